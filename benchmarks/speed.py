@@ -1,0 +1,43 @@
+"""Speed benchmarks: ``python -m benchmarks.speed predictor|mpc|sim [--json FILE]``.
+
+Each target lives in its own module (``benchmarks/speed_<target>.py``) with
+``add_arguments(parser)`` and ``run(args) -> list[dict]`` (the rows). Every target
+measures its baseline in the same run, repeats, and reports medians.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import os
+import sys
+from pathlib import Path
+
+TARGETS = {
+    "predictor": "inference latency and training throughput of the predictor",
+    "mpc": "MPC solve times per solver, M obstacles x K samples, vs a naive Opti baseline",
+    "sim": "environment steps per second per scenario",
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.speed", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="target", required=True)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    for name, help_ in TARGETS.items():
+        p = sub.add_parser(name, help=help_)
+        p.add_argument("--json", type=Path, help="write the rows as a JSON list to this file")
+        if argv and argv[0] == name:
+            importlib.import_module(f"benchmarks.speed_{name}").add_arguments(p)
+    args = parser.parse_args(argv)
+    rows = importlib.import_module(f"benchmarks.speed_{args.target}").run(args)
+    if args.json:
+        tmp = args.json.with_suffix(args.json.suffix + ".tmp")
+        tmp.write_text(json.dumps(rows, indent=2))
+        os.replace(tmp, args.json)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
