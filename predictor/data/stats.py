@@ -1,0 +1,104 @@
+"""`prefcvae data stats`: scenes, windows, agents and speed percentiles per split.
+
+Speeds are the finite-difference speeds between consecutive 2 Hz frames of each agent
+(rows where the agent is present at both frames), in m/s. ``windows`` and
+``agent-windows`` follow the window rule of ``windows.py``; ``agents`` counts unique
+(scene, agent index) pairs.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from predictor.data.dataset import TrajectoryDataset, splits
+from predictor.errors import InputError
+
+PERCENTILES = (10, 50, 90, 99)
+
+
+@dataclass
+class SplitStats:
+    """Counts and speeds of one split."""
+
+    split: str
+    scenes: int
+    windows: int
+    agent_windows: int
+    agents: int
+    speeds: np.ndarray  # float64 [S] m/s
+
+    def percentiles(self) -> list[float]:
+        """Speed percentiles (PERCENTILES), m/s; NaN when there are no speeds."""
+        if len(self.speeds) == 0:
+            return [float("nan")] * len(PERCENTILES)
+        return [float(v) for v in np.percentile(self.speeds, PERCENTILES)]
+
+
+def split_stats(data_root, split: str) -> SplitStats:
+    """Statistics of one split (maps are not read)."""
+    ds = TrajectoryDataset(data_root, split, use_map=False)
+    speeds = [t.speeds() for t in ds.tracks]
+    return SplitStats(split, len(ds.tracks), len(ds), ds.agent_window_count(),
+                      int(sum(len(t.agents) for t in ds.tracks)),
+                      np.concatenate(speeds) if speeds else np.zeros(0))
+
+
+def format_table(rows: list[SplitStats]) -> str:
+    """A fixed-width text table, one line per split."""
+    head = ["split", "scenes", "windows", "agent-windows", "agents"] + [f"p{p} m/s" for p in PERCENTILES]
+    body = [[r.split, str(r.scenes), str(r.windows), str(r.agent_windows), str(r.agents)]
+            + [f"{v:.2f}" for v in r.percentiles()] for r in rows]
+    widths = [max(len(h), *(len(b[i]) for b in body)) for i, h in enumerate(head)]
+    line = lambda cells: "  ".join(c.ljust(w) if i == 0 else c.rjust(w)  # noqa: E731
+                                    for i, (c, w) in enumerate(zip(cells, widths)))
+    return "\n".join([line(head), line(["-" * w for w in widths])] + [line(b) for b in body])
+
+
+def plot_speeds(rows: list[SplitStats], path: Path) -> None:
+    """Speed histogram per split (density, step outlines) as a PNG, written atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    top = max((np.percentile(r.speeds, 99.5) for r in rows if len(r.speeds)), default=1.0)
+    bins = np.linspace(0, max(top, 1.0), 60)
+    for r in rows:
+        ax.hist(r.speeds, bins=bins, density=True, histtype="step", linewidth=1.5,
+                label=f"{r.split} ({len(r.speeds):,} steps)")
+    ax.set_xlabel("speed between 2 Hz frames (m/s)")
+    ax.set_ylabel("density")
+    ax.set_title("Agent speeds per split")
+    ax.legend()
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    fig.savefig(tmp, format="png", dpi=120)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def add_arguments(parser) -> None:
+    """Options of `prefcvae data stats`."""
+    parser.add_argument("--data", required=True, type=Path, help="data root holding label/<split>/ (and map_0.1/)")
+    parser.add_argument("--plot", type=Path, default=None, help="write a speed histogram per split to this PNG")
+
+
+def run(args) -> int:
+    """Print the table (and write the plot)."""
+    names = splits(args.data)
+    if not names:
+        raise InputError(f"{Path(args.data) / 'label'}: no split folder with scene files")
+    if args.plot is not None and args.plot.suffix.lower() != ".png":
+        raise InputError(f"--plot {args.plot}: the plot is a PNG, give a .png file name")
+    rows = [split_stats(args.data, s) for s in names]
+    print(format_table(rows))
+    if args.plot is not None:
+        plot_speeds(rows, args.plot)
+        print(f"speed histogram written to {args.plot}")
+    return 0
