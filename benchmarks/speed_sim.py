@@ -1,0 +1,71 @@
+"""Environment steps per second per scenario, with and without building the observation.
+
+``python -m benchmarks.speed sim [--scenarios ...] [--steps N] [--repeats R] [--json FILE]``.
+"with observation" is ``env.step`` (simulation + 2 Hz history + lanes + safety info); the
+baseline "simulation only" is ``env.unwrapped.simulate`` on the same env in the same run.
+Each repeat resets with its own seed, drives a lane-following ego for ``--steps`` steps
+(episode ends trigger a reset outside the timed region) and the medians are reported.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+import sim
+from sim.diagnostics import lane_follow_action
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenarios", nargs="+", default=list(sim.SCENARIOS), choices=list(sim.SCENARIOS))
+    p.add_argument("--steps", type=int, default=200, help="timed steps per repeat")
+    p.add_argument("--repeats", type=int, default=3)
+
+
+def _timed(env, steps: int, seed: int, observe: bool) -> tuple[float, float]:
+    """(steps per second, median number of surrounding vehicles)."""
+    obs, _ = env.reset(seed=seed)
+    spent, counts = 0.0, []
+    for _ in range(steps):
+        action = lane_follow_action(obs)
+        t0 = time.perf_counter()
+        if observe:
+            obs, _, terminated, truncated, _ = env.step(action)
+        else:
+            env.unwrapped.simulate(action)
+            terminated = truncated = False
+        spent += time.perf_counter() - t0
+        counts.append(len(env.unwrapped._traffic()[0]))
+        if not observe:  # untimed: keeps the ego's driver informed
+            env.unwrapped._record()
+            obs = env.unwrapped._observe()[0]
+        if terminated or truncated:
+            obs, _ = env.reset(seed=seed + 1000)
+    return steps / spent, float(np.median(counts))
+
+
+def run(args) -> list[dict]:
+    rows = []
+    for name in args.scenarios:
+        env = sim.make(name, seed=0)
+        for observe in (False, True):
+            rates, vehicles = [], []
+            for r in range(args.repeats):
+                rate, n = _timed(env, args.steps, seed=r, observe=observe)
+                rates.append(rate)
+                vehicles.append(n)
+            rows.append({"scenario": name, "observation": observe, "steps_per_s": round(statistics.median(rates), 1),
+                         "vehicles": statistics.median(vehicles), "repeats": args.repeats, "steps": args.steps})
+        env.close()
+        base, full = rows[-2]["steps_per_s"], rows[-1]["steps_per_s"]
+        rows[-1]["ratio_vs_sim_only"] = round(full / base, 3) if base else None
+    print("| scenario | observation | steps_per_s | vehicles | ratio vs sim only |")
+    print("|---|---|---:|---:|---:|")
+    for row in rows:
+        ratio = row.get("ratio_vs_sim_only")
+        print(f"| {row['scenario']} | {'with history' if row['observation'] else 'sim only'} | "
+              f"{row['steps_per_s']} | {row['vehicles']:g} | {'' if ratio is None else ratio} |")
+    return rows

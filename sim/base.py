@@ -1,0 +1,243 @@
+"""Backend-neutral driving env: config, ego safety tests, reward, observation and info.
+
+A backend subclass provides the world (``_start``, ``_advance``, ``_ego``, ``_traffic``,
+``lanes``, ``route``, ``_style_of``); this class turns it into the gymnasium contract
+(see :mod:`sim.observation`). One ``step`` is 0.1 s; the action is Box float32[2] =
+[acceleration m/s^2, steering angle rad], clipped to ``accel_range`` / ``steer_range``.
+
+Reward per step (documented contract)::
+
+    r = progress / (speed_limit * dt)          # ~1 when driving at the limit along the lane
+        - collision_penalty * collision        # 10 by default, the episode terminates
+        - offroad_penalty * offroad            # 10 by default, the episode terminates
+        - comfort_weight * ((a / 3)^2 + (steer / 0.3)^2)   # 0.02 by default
+
+Terminates on a collision of the ego (own rectangle-overlap test) or when the ego's centre is
+more than ``offroad_margin`` m outside every lane; truncates after ``duration`` s or at the end
+of the ego's lane (the end of the road or route). ``reset`` first runs ``warmup`` s with the
+ego following its lane (IDM behind its leader, pure pursuit) so the 2 Hz history is full at
+t = 0; a start where the ego collides during the warm-up is redrawn with another seed.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from sim.errors import SimInputError
+from sim.geometry import Lane, LaneMap, rect_overlap, time_to_collision
+from sim.observation import History, lanes_observation, observation_space, others_observation
+from sim.styles import StylePopulation, parse_mix, style_label
+
+DT = 0.1
+
+BASE_CONFIG: dict[str, Any] = {
+    "duration": 40.0,  # s, truncation
+    "warmup": 1.5,  # s of lane following before t = 0 so the history is full
+    "max_vehicles": 16,
+    "n_lanes": 4,
+    "lane_points": 31,
+    "lane_step": 5.0,
+    "mix": None,  # population mix {label: weight}, a label, or an aggressiveness for everyone
+    "density": 1.0,  # traffic density multiplier (backend-specific meaning, 1 = scenario default)
+    "ego_speed": None,  # m/s at reset (None: scenario default)
+    "accel_range": (-6.0, 3.0),
+    "steer_range": (-0.5, 0.5),
+    "collision_penalty": 10.0,
+    "offroad_penalty": 10.0,
+    "offroad_margin": 1.0,
+    "comfort_weight": 0.02,
+    "render_size": (600, 300),
+    "render_span": 100.0,  # m shown along the image width
+}
+
+
+class DrivingEnv(gym.Env):
+    """The gymnasium face of every scenario."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    scenario_config: dict[str, Any] = {}
+
+    def __init__(self, seed: int | None = None, render_mode: str | None = "rgb_array", **options):
+        config = {**BASE_CONFIG, **self.scenario_config}
+        unknown = set(options) - set(config)
+        if unknown:
+            raise SimInputError(f"{self.name}: unknown option(s) {sorted(unknown)}; known: {sorted(config)}")
+        config.update(options)
+        parse_mix(config["mix"])  # validate early: a bad mix is a user error, not a crash mid-episode
+        if float(config["density"]) <= 0:
+            raise SimInputError(f"{self.name}: density must be > 0, got {config['density']}")
+        self.config = config
+        self.render_mode = render_mode
+        self.observation_space = observation_space(config["max_vehicles"], config["n_lanes"], config["lane_points"])
+        lo, hi = zip(config["accel_range"], config["steer_range"])
+        self.action_space = spaces.Box(np.array(lo, np.float32), np.array(hi, np.float32), dtype=np.float32)
+        self._default_seed = seed
+        self._episode = 0
+        self.history = History()
+        self.lanes: list[Lane] = []
+        self.route: Lane | None = None
+        self.styles: dict[int, float] = {}
+        self._last_obs = None
+
+    name = "driving"
+
+    # --- backend hooks -----------------------------------------------------------------
+    def _start(self, seed: int) -> None:
+        """Build a new episode's world for this seed."""
+        raise NotImplementedError
+
+    def _advance(self, accel: float, steer: float) -> None:
+        """Advance the world by one 0.1 s step with the ego's control."""
+        raise NotImplementedError
+
+    def _ego(self) -> np.ndarray:
+        """Ego [6] = x, y, yaw, speed, length, width."""
+        raise NotImplementedError
+
+    def _traffic(self) -> tuple[np.ndarray, np.ndarray]:
+        """Surrounding vehicles now: ids int64[N], states float64[N, 6] (ego layout)."""
+        raise NotImplementedError
+
+    # --- gymnasium API -----------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if seed is None and self._episode == 0:
+            seed = self._default_seed
+        super().reset(seed=seed)
+        episode_seed = int(self.np_random.integers(2**31 - 1))
+        self._episode += 1
+        for _attempt in range(5):  # a start that crashes during the warm-up is redrawn
+            self.population = StylePopulation(self.config["mix"], episode_seed + 1)
+            self.styles = {}
+            self.history.clear()
+            self._start(episode_seed)
+            self.lane_map = LaneMap(self.lanes)
+            if self._warm_up():
+                break
+            episode_seed = (episode_seed + 7919) % (2**31 - 1)
+        self.time, self.progress = 0.0, 0.0
+        self._route_done = False
+        obs, ego_lane = self._observe()
+        self._ego_lane = ego_lane
+        info = self._info(collision_with=None, offroad=False)
+        return obs, info
+
+    def step(self, action):
+        a = np.clip(np.asarray(action, np.float64).reshape(2), self.action_space.low, self.action_space.high)
+        before = self._ego()
+        self._advance(float(a[0]), float(a[1]))
+        self._record()
+        self.time += DT
+        ego = self._ego()
+        ids, states = self._traffic()
+        collision_with = self._collision(ego, ids, states)
+        offroad = self.lane_map.edge_excess(ego[:2]) > self.config["offroad_margin"]
+        obs, ego_lane = self._observe()
+        step_progress = self._step_progress(before, ego, ego_lane or self._ego_lane)
+        self._ego_lane = ego_lane or self._ego_lane
+        self.progress += step_progress
+        cfg = self.config
+        limit = max(float(obs["speed_limit"][0]), 1.0)
+        reward = (step_progress / (limit * DT) - cfg["collision_penalty"] * (collision_with is not None)
+                  - cfg["offroad_penalty"] * offroad
+                  - cfg["comfort_weight"] * ((a[0] / 3.0) ** 2 + (a[1] / 0.3) ** 2))
+        terminated = collision_with is not None or offroad
+        truncated = (not terminated) and (self.time >= cfg["duration"] - 1e-9 or self._route_done)
+        info = self._info(collision_with=collision_with, offroad=offroad, ids=ids, states=states)
+        return obs, float(reward), bool(terminated), bool(truncated), info
+
+    def simulate(self, action) -> None:
+        """Advance the world one step without building the observation (for speed measurements)."""
+        a = np.clip(np.asarray(action, np.float64).reshape(2), self.action_space.low, self.action_space.high)
+        self._advance(float(a[0]), float(a[1]))
+
+    def render(self, overlays=()):
+        """Top-down uint8 [H, W, 3]; `overlays` = [(world points [N, 2], (r, g, b)[, width px])]."""
+        from sim.render import render_topdown
+
+        _, states = self._traffic()
+        return render_topdown(self.lanes, self._ego(), states, self.config["render_size"],
+                              self.config["render_span"], overlays)
+
+    # --- pieces ------------------------------------------------------------------------
+    def _warm_up(self) -> bool:
+        """Drive ``warmup`` s with a lane-following IDM ego; False if it collided meanwhile."""
+        from sim.diagnostics import lane_follow_action
+
+        self._record()
+        speed = float(self._ego()[3])
+        for _ in range(int(round(self.config["warmup"] / DT))):
+            obs, _ = self._observe()
+            self._advance(*(float(v) for v in lane_follow_action(obs, desired_speed=speed)))
+            self._record()
+            ids, states = self._traffic()
+            if self._collision(self._ego(), ids, states) is not None:
+                return False
+        return True
+
+    def _style_of(self, vid: int) -> float:
+        """The style of a vehicle, drawn (and applied by the backend) on first sight."""
+        if vid not in self.styles:
+            self.styles[vid] = self.population.draw()
+        return self.styles[vid]
+
+    def _record(self) -> None:
+        ids, states = self._traffic()
+        self.history.push(ids, states)
+
+    def _observe(self) -> tuple[dict[str, np.ndarray], Lane | None]:
+        ego = self._ego()
+        cfg = self.config
+        obs = {"ego": ego.astype(np.float32)}
+        obs.update(others_observation(ego, self.history, cfg["max_vehicles"]))
+        lane_obs, ego_lane = lanes_observation(self.lanes, ego, cfg["n_lanes"], cfg["lane_points"],
+                                               cfg["lane_step"], self.route)
+        obs.update(lane_obs)
+        if ego_lane is not None:  # lanes are source-to-sink chains: their end is the end of the road
+            s, _, _ = ego_lane.project(ego[:2])
+            self._route_done = s >= ego_lane.length - ego[4]  # stop before the backend retires the ego
+        self._last_obs = obs
+        return obs, ego_lane
+
+    @staticmethod
+    def _step_progress(before: np.ndarray, after: np.ndarray, lane: Lane | None) -> float:
+        """Displacement along the ego lane's direction (m)."""
+        disp = after[:2] - before[:2]
+        if lane is None:
+            return float(np.linalg.norm(disp))
+        _, _, heading = lane.project(after[:2])
+        return float(disp[0] * np.cos(heading) + disp[1] * np.sin(heading))
+
+    @staticmethod
+    def _collision(ego: np.ndarray, ids: np.ndarray, states: np.ndarray) -> int | None:
+        """Id of the nearest vehicle the ego rectangle overlaps (-1: a road object), or None."""
+        if len(ids) == 0:
+            return None
+        dist = np.linalg.norm(states[:, :2] - ego[:2], axis=1)
+        reach = (np.hypot(ego[4], ego[5]) + np.hypot(states[:, 4], states[:, 5])) / 2
+        near = np.flatnonzero(dist <= reach)
+        if len(near) == 0:
+            return None
+        hit = near[rect_overlap(ego[[0, 1, 2, 4, 5]], states[near][:, [0, 1, 2, 4, 5]])]
+        return int(ids[hit[np.argmin(dist[hit])]]) if len(hit) else None
+
+    def _info(self, collision_with: int | None, offroad: bool, ids=None, states=None) -> dict[str, Any]:
+        ego = self._ego()
+        if ids is None:
+            ids, states = self._traffic()
+        dist = np.linalg.norm(states[:, :2] - ego[:2], axis=1) if len(ids) else np.zeros(0)
+        return {
+            "collision": collision_with is not None,
+            "collision_with": collision_with,
+            "offroad": bool(offroad),
+            "min_ttc": time_to_collision(ego, states),
+            "min_distance": float(dist.min()) if len(dist) else float("inf"),
+            "styles": dict(self.styles),
+            "style_labels": {k: style_label(v) for k, v in self.styles.items()},
+            "time": round(self.time, 6),
+            "progress": self.progress,
+            "scenario": self.name,
+        }

@@ -1,0 +1,129 @@
+"""Backend-neutral geometry: lane polylines, rectangle overlap, time-to-collision, bicycle model."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class Lane:
+    """A lane centreline as a polyline in the direction of travel, with its width."""
+
+    points: np.ndarray  # [P, 2] world metres
+    width: float
+    speed_limit: float
+    name: str = ""
+    s: np.ndarray = field(init=False)  # [P] arclength at each point
+
+    def __post_init__(self):
+        self.points = np.asarray(self.points, dtype=np.float64)
+        seg = np.linalg.norm(np.diff(self.points, axis=0), axis=1)
+        keep = np.concatenate([[True], seg > 1e-6])  # drop repeated points: they break interpolation
+        self.points = self.points[keep]
+        self.s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(self.points, axis=0), axis=1))])
+
+    @property
+    def length(self) -> float:
+        return float(self.s[-1])
+
+    def project(self, xy: np.ndarray) -> tuple[float, float, float]:
+        """(arclength, signed lateral offset (+ = left), lane heading) of the nearest point."""
+        a, b = self.points[:-1], self.points[1:]
+        d = b - a
+        seg_len2 = np.maximum((d * d).sum(1), 1e-12)
+        t = np.clip(((xy - a) * d).sum(1) / seg_len2, 0.0, 1.0)
+        foot = a + t[:, None] * d
+        dist2 = ((xy - foot) ** 2).sum(1)
+        i = int(np.argmin(dist2))
+        cross = d[i, 0] * (xy[1] - a[i, 1]) - d[i, 1] * (xy[0] - a[i, 0])
+        lateral = float(np.sqrt(dist2[i])) * (1.0 if cross >= 0 else -1.0)
+        return float(self.s[i] + t[i] * np.sqrt(seg_len2[i])), lateral, float(np.arctan2(d[i, 1], d[i, 0]))
+
+    def sample(self, s_values: np.ndarray) -> np.ndarray:
+        """Points at the given arclengths; beyond the ends the end segments are extended straight."""
+        p = self.points
+        out = np.stack([np.interp(s_values, self.s, p[:, 0]), np.interp(s_values, self.s, p[:, 1])], 1)
+        for mask, (i0, i1), s_end in ((s_values < 0, (0, 1), 0.0), (s_values > self.length, (-2, -1), self.length)):
+            if mask.any():
+                u = p[i1] - p[i0]
+                u = u / max(np.linalg.norm(u), 1e-9)
+                anchor = p[0] if s_end == 0.0 else p[-1]
+                out[mask] = anchor + (s_values[mask] - s_end)[:, None] * u
+        return out
+
+
+class LaneMap:
+    """All lane segments of a map, for the off-road test: distance to the nearest centreline."""
+
+    def __init__(self, lanes: list[Lane]):
+        self.a = np.concatenate([ln.points[:-1] for ln in lanes])  # [S, 2]
+        self.d = np.concatenate([np.diff(ln.points, axis=0) for ln in lanes])  # [S, 2]
+        self.half_width = np.concatenate([np.full(len(ln.points) - 1, ln.width / 2) for ln in lanes])
+        self.len2 = np.maximum((self.d * self.d).sum(1), 1e-12)
+
+    def edge_excess(self, xy: np.ndarray) -> float:
+        """How far (m) the point lies outside the nearest lane's edge (<= 0 when on a lane)."""
+        t = np.clip(((xy - self.a) * self.d).sum(1) / self.len2, 0.0, 1.0)
+        dist = np.linalg.norm(xy - (self.a + t[:, None] * self.d), axis=1)
+        return float(np.min(dist - self.half_width))
+
+
+def rect_overlap(ego: np.ndarray, others: np.ndarray) -> np.ndarray:
+    """Separating-axis test of the ego rectangle against N others.
+
+    ego: [5] = x, y, yaw, length, width; others: [N, 5] same layout. Returns bool [N].
+    """
+    if len(others) == 0:
+        return np.zeros(0, dtype=bool)
+    d = others[:, :2] - ego[:2]  # [N, 2]
+    ue = np.array([np.cos(ego[2]), np.sin(ego[2])])
+    ne = np.array([-ue[1], ue[0]])
+    uo = np.stack([np.cos(others[:, 2]), np.sin(others[:, 2])], 1)  # [N, 2]
+    no = np.stack([-uo[:, 1], uo[:, 0]], 1)
+    separated = np.zeros(len(others), dtype=bool)
+    for axis in (np.broadcast_to(ue, uo.shape), np.broadcast_to(ne, uo.shape), uo, no):
+        he = np.abs(ego[3] / 2 * (axis @ ue)) + np.abs(ego[4] / 2 * (axis @ ne))  # [N]
+        ho = np.abs(others[:, 3] / 2 * (axis * uo).sum(1)) + np.abs(others[:, 4] / 2 * (axis * no).sum(1))
+        separated |= np.abs((d * axis).sum(1)) > he + ho
+    return ~separated
+
+
+def time_to_collision(ego: np.ndarray, others: np.ndarray, lateral_margin: float = 0.3) -> float:
+    """Car-following TTC (s) to the nearest vehicle sharing the ego's lateral corridor, ahead or behind.
+
+    ego: [6] = x, y, yaw, speed, length, width; others: [N, 6] same layout. Constant velocities;
+    inf when nobody closes in, 0 when already overlapping longitudinally inside the corridor.
+    """
+    if len(others) == 0:
+        return float("inf")
+    c, s = np.cos(ego[2]), np.sin(ego[2])
+    rel = others[:, :2] - ego[:2]
+    lon = rel[:, 0] * c + rel[:, 1] * s
+    lat = -rel[:, 0] * s + rel[:, 1] * c
+    v_lon = others[:, 3] * np.cos(others[:, 2] - ego[2])  # others' speed along the ego's axis
+    in_corridor = np.abs(lat) < (ego[5] + others[:, 5]) / 2 + lateral_margin
+    gap = np.abs(lon) - (ego[4] + others[:, 4]) / 2
+    closing = np.where(lon >= 0, ego[3] - v_lon, v_lon - ego[3])  # > 0 when the gap shrinks
+    ttc = np.full(len(others), np.inf)
+    touching = in_corridor & (gap <= 0)
+    ttc[touching] = 0.0
+    approach = in_corridor & (gap > 0) & (closing > 1e-6)
+    ttc[approach] = gap[approach] / closing[approach]
+    return float(ttc.min())
+
+
+def bicycle_step(state: np.ndarray, accel: float, steer: float, length: float, dt: float) -> np.ndarray:
+    """One Euler step of the kinematic bicycle about the centre (as highway-env's Vehicle).
+
+    state: [4] = x, y, yaw, speed. Slip angle beta = atan(tan(steer) / 2) with both axles
+    length/2 from the centre; speed is kept >= 0 (no reversing).
+    """
+    x, y, yaw, v = state
+    beta = np.arctan(0.5 * np.tan(steer))
+    x += v * np.cos(yaw + beta) * dt
+    y += v * np.sin(yaw + beta) * dt
+    yaw += v * np.sin(beta) / (length / 2) * dt
+    v = max(v + accel * dt, 0.0)
+    return np.array([x, y, np.arctan2(np.sin(yaw), np.cos(yaw)), v])

@@ -1,0 +1,151 @@
+"""The simulator observation contract: Dict space, 2 Hz history buffer, lane extraction.
+
+Observation (V = ``max_vehicles``, L = ``n_lanes``, P = ``lane_points``):
+
+- ``ego`` float32[6]: x, y, yaw, speed, length, width (world frame, yaw CCW from +x).
+- ``others_hist`` float32[V, 4, 2]: positions at t-1.5, t-1.0, t-0.5, t s (oldest first);
+  ``others_heading`` / ``others_speed`` float32[V, 4]; ``others_size`` float32[V, 2] (length, width);
+  ``others_id`` int64[V] (-1 = padding); ``others_mask`` int8[V, 4] (1 = valid frame). Vehicles are
+  those present now, nearest to the ego first. Invalid frames and padding hold 0 (not NaN, so the
+  observation stays inside its Box); users turn ``mask == 0`` into NaN for the predictor.
+- ``lanes`` float32[L, P, 2]: centrelines sampled every ``lane_step`` m from 30 m behind to
+  120 m ahead of the ego's projection, in the direction of travel, ordered right -> left;
+  ``lane_widths`` float32[L]; ``lane_mask`` int8[L]; ``ego_lane`` int64[1]; ``speed_limit`` float32[1].
+  Junction scenarios pass the ego's route as ``route``: it is always included (it is the ego lane)
+  and other lanes only as its parallel neighbours.
+
+The history is kept at the 10 Hz step rate (16 snapshots) and read back every 5th one, so the
+four frames are exactly 0.5 s apart at every step, not only on 2 Hz boundaries.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+from gymnasium import spaces
+
+from sim.geometry import Lane
+
+HIST_FRAMES = 4
+STEPS_PER_FRAME = 5  # 10 Hz steps per 2 Hz frame
+LANE_BEHIND, LANE_AHEAD = 30.0, 120.0
+
+
+def observation_space(max_vehicles: int, n_lanes: int, lane_points: int) -> spaces.Dict:
+    """The Dict space of the contract."""
+    V, L, P, T = max_vehicles, n_lanes, lane_points, HIST_FRAMES
+    f = dict(low=-np.inf, high=np.inf, dtype=np.float32)
+    return spaces.Dict({
+        "ego": spaces.Box(shape=(6,), **f),
+        "others_hist": spaces.Box(shape=(V, T, 2), **f),
+        "others_heading": spaces.Box(shape=(V, T), **f),
+        "others_speed": spaces.Box(shape=(V, T), **f),
+        "others_size": spaces.Box(shape=(V, 2), **f),
+        "others_id": spaces.Box(low=-1, high=np.iinfo(np.int64).max, shape=(V,), dtype=np.int64),
+        "others_mask": spaces.Box(low=0, high=1, shape=(V, T), dtype=np.int8),
+        "lanes": spaces.Box(shape=(L, P, 2), **f),
+        "lane_widths": spaces.Box(low=0.0, high=np.inf, shape=(L,), dtype=np.float32),
+        "lane_mask": spaces.Box(low=0, high=1, shape=(L,), dtype=np.int8),
+        "ego_lane": spaces.Box(low=0, high=max(L - 1, 0), shape=(1,), dtype=np.int64),
+        "speed_limit": spaces.Box(low=0.0, high=np.inf, shape=(1,), dtype=np.float32),
+    })
+
+
+class History:
+    """The last 16 snapshots (10 Hz) of every vehicle: id -> [x, y, yaw, speed, length, width]."""
+
+    def __init__(self):
+        self.snaps: deque[dict[int, np.ndarray]] = deque(maxlen=(HIST_FRAMES - 1) * STEPS_PER_FRAME + 1)
+
+    def clear(self) -> None:
+        self.snaps.clear()
+
+    def push(self, ids: np.ndarray, states: np.ndarray) -> None:
+        self.snaps.append(dict(zip(ids.tolist(), states)))
+
+    def frames(self) -> list[dict[int, np.ndarray] | None]:
+        """The 4 snapshots at t-1.5 .. t s, oldest first (None where the buffer is too short)."""
+        n = len(self.snaps)
+        out = []
+        for k in range(HIST_FRAMES - 1, -1, -1):
+            back = k * STEPS_PER_FRAME
+            out.append(self.snaps[n - 1 - back] if back < n else None)
+        return out
+
+
+def others_observation(ego: np.ndarray, history: History, max_vehicles: int) -> dict[str, np.ndarray]:
+    """The others_* entries: the nearest vehicles present now, with their 2 Hz tracks."""
+    V, T = max_vehicles, HIST_FRAMES
+    obs = {
+        "others_hist": np.zeros((V, T, 2), np.float32), "others_heading": np.zeros((V, T), np.float32),
+        "others_speed": np.zeros((V, T), np.float32), "others_size": np.zeros((V, 2), np.float32),
+        "others_id": np.full(V, -1, np.int64), "others_mask": np.zeros((V, T), np.int8),
+    }
+    frames = history.frames()
+    now = frames[-1] or {}
+    if not now:
+        return obs
+    ids = np.fromiter(now.keys(), np.int64, len(now))
+    xy = np.stack([now[i][:2] for i in ids.tolist()])
+    order = np.argsort(np.linalg.norm(xy - ego[:2], axis=1), kind="stable")[:V]
+    for row, vid in enumerate(ids[order].tolist()):
+        obs["others_id"][row] = vid
+        obs["others_size"][row] = now[vid][4:6]
+        for t, frame in enumerate(frames):
+            state = frame.get(vid) if frame is not None else None
+            if state is not None:
+                obs["others_hist"][row, t] = state[:2]
+                obs["others_heading"][row, t] = state[2]
+                obs["others_speed"][row, t] = state[3]
+                obs["others_mask"][row, t] = 1
+    return obs
+
+
+def _angle_diff(a: float, b: float) -> float:
+    return abs((a - b + np.pi) % (2 * np.pi) - np.pi)
+
+
+def nearby_lanes(lanes: list[Lane], ego: np.ndarray, n_lanes: int, route: Lane | None = None,
+                 reach: float = 12.0) -> tuple[list[tuple[Lane, float, float]], int]:
+    """Up to n_lanes (lane, arclength, lateral) near the ego, right -> left, and the ego lane's index."""
+    xy, yaw = ego[:2], float(ego[2])
+    cands = []
+    for lane in lanes:
+        s, lat, heading = lane.project(xy)
+        if abs(lat) < reach and _angle_diff(heading, yaw) < np.pi / 3:
+            cands.append((lane, s, lat))
+    chosen: list[tuple[Lane, float, float]] = []
+    if route is not None:
+        s, lat, _ = route.project(xy)
+        chosen.append((route, s, lat))
+    for cand in sorted(cands, key=lambda c: abs(c[2])):
+        # alternatives that share the chosen lanes here (branches at a junction) are not neighbours
+        if all(abs(cand[2] - c[2]) > 0.5 * min(cand[0].width, c[0].width) for c in chosen):
+            chosen.append(cand)
+    chosen = chosen[:n_lanes]
+    ego_lane = chosen[0][0] if chosen else None
+    chosen.sort(key=lambda c: c[2], reverse=True)  # lateral offset of the lane seen from the ego: + = lane on the right
+    index = next((i for i, c in enumerate(chosen) if c[0] is ego_lane), 0)
+    return chosen, index
+
+
+def lanes_observation(lanes: list[Lane], ego: np.ndarray, n_lanes: int, lane_points: int,
+                      lane_step: float, route: Lane | None = None) -> tuple[dict[str, np.ndarray], Lane | None]:
+    """The lane entries of the observation, and the ego's lane."""
+    obs = {
+        "lanes": np.zeros((n_lanes, lane_points, 2), np.float32),
+        "lane_widths": np.zeros(n_lanes, np.float32), "lane_mask": np.zeros(n_lanes, np.int8),
+        "ego_lane": np.zeros(1, np.int64), "speed_limit": np.zeros(1, np.float32),
+    }
+    chosen, index = nearby_lanes(lanes, ego, n_lanes, route)
+    offsets = -LANE_BEHIND + lane_step * np.arange(lane_points)
+    for i, (lane, s, _) in enumerate(chosen):
+        obs["lanes"][i] = lane.sample(s + offsets)
+        obs["lane_widths"][i] = lane.width
+        obs["lane_mask"][i] = 1
+    if not chosen:
+        return obs, None
+    obs["ego_lane"][0] = index
+    obs["speed_limit"][0] = chosen[index][0].speed_limit
+    return obs, chosen[index][0]

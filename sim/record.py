@@ -1,0 +1,182 @@
+"""``prefcvae data highway|sumo``: record simulator traffic in the predictor's label format.
+
+Layout written under ``--out`` (as ``../shared/data/README.md`` describes the nuScenes data):
+
+- ``label/<train|val|test>/<scene>.txt``: 18-column rows at 2 Hz (frame, agent, class,
+  -1 x7, width height length, x z y, yaw, target flag), split by episode;
+- ``map_0.1/<scene>.png`` + ``meta_<scene>.txt``: the lanes rasterised at 3 px/m with
+  row = (x - x_min) * 3, col = (y - y_min) * 3; RGB-read channels (lane divider, road divider,
+  drivable) like the shared maps: drivable = lane surfaces, lane divider = lane edges, road
+  divider empty (the scenarios have no opposing-direction medians);
+- ``styles/<scene>.json``: each agent's aggressiveness and label (the sidecar), with its split.
+
+Agent 0 is the ego (driven by a lane-following IDM driver, target flag 0); agent ``k + 1`` is
+simulator vehicle ``k`` (target flag 1). Only vehicles within ``--radius`` m of the ego are
+written. Episodes already on disk are skipped, so an interrupted run resumes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+from PIL import Image, ImageDraw
+from tqdm import tqdm
+
+import sim
+from sim.diagnostics import lane_follow_action
+from sim.errors import SimInputError
+from sim.styles import style_label
+
+BACKENDS = {"highway": ("highway", "merge", "intersection"),
+            "sumo": ("sumo-highway", "sumo-merge", "sumo-intersection")}
+PPM = 3.0
+HEIGHT = 1.5  # m, box height written in column 11
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--episodes", type=int, required=True, help="number of episodes (scenes) to record")
+    p.add_argument("--out", type=Path, required=True, help="output data root")
+    p.add_argument("--scenarios", nargs="+", help="scenarios to cycle through (default: all of the backend)")
+    p.add_argument("--seed", type=int, default=0, help="seed of episode 0 (episode i uses seed + i)")
+    p.add_argument("--duration", type=float, default=None, help="seconds per episode (default: scenario's)")
+    p.add_argument("--radius", type=float, default=100.0, help="record vehicles within this many m of the ego")
+    p.add_argument("--split", type=float, nargs=3, default=(0.7, 0.15, 0.15), metavar=("TRAIN", "VAL", "TEST"),
+                   help="fractions of episodes per split")
+    p.add_argument("--mix", default=None, help="everyone drives this style (label or aggressiveness); default mixed")
+    p.add_argument("--density", type=float, default=1.0, help="traffic density multiplier")
+
+
+def _splits(n: int, fractions, seed: int) -> list[str]:
+    """A split name per episode: shuffled, with each non-zero split getting >= 1 episode when n >= 3."""
+    f = np.asarray(fractions, np.float64)
+    if (f < 0).any() or f.sum() <= 0:
+        raise SimInputError(f"--split: fractions must be >= 0 and not all zero, got {list(fractions)}")
+    f = f / f.sum()
+    counts = np.floor(f * n).astype(int)
+    if n >= 3:
+        counts = np.maximum(counts, (f > 0).astype(int))
+    counts[0] = n - counts[1:].sum()
+    names = ["train"] * counts[0] + ["val"] * counts[1] + ["test"] * counts[2]
+    return list(np.random.default_rng(seed).permutation(names))
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _rows(frame: int, ego: np.ndarray, ids: np.ndarray, states: np.ndarray, radius: float) -> list[str]:
+    def row(agent, st, flag):
+        x, y, yaw, _, length, width = st
+        return (f"{frame} {agent} Car -1 -1 -1 -1 -1 -1 -1 {width:.3f} {HEIGHT:.3f} {length:.3f} "
+                f"{x:.3f} 0.000 {y:.3f} {yaw:.6f} {flag}")
+
+    out = [row(0, ego, 0)]
+    near = np.linalg.norm(states[:, :2] - ego[:2], axis=1) <= radius if len(ids) else np.zeros(0, bool)
+    for vid, st in zip(ids[near], states[near]):
+        out.append(row(int(vid) + 1, st, 1))
+    return out
+
+
+def rasterise(lanes, lo: np.ndarray, hi: np.ndarray) -> Image.Image:
+    """RGB PNG of the lanes over the box [lo, hi] (x -> rows, y -> columns, 3 px/m)."""
+    rows, cols = (np.ceil((hi - lo) * PPM).astype(int) + 1).tolist()
+    drivable = Image.new("L", (cols, rows), 0)  # PIL size is (width = columns, height = rows)
+    divider = Image.new("L", (cols, rows), 0)
+    dd, dv = ImageDraw.Draw(drivable), ImageDraw.Draw(divider)
+
+    def uv(points):  # world -> PIL (column, row)
+        return [(float((y - lo[1]) * PPM), float((x - lo[0]) * PPM)) for x, y in points]
+
+    for lane in lanes:
+        s = np.arange(0.0, lane.length + 1e-9, 1.0)
+        pts = lane.sample(s)
+        inside = np.all((pts >= lo - 20) & (pts <= hi + 20), axis=1)
+        if inside.sum() < 2:
+            continue
+        pts = pts[inside]
+        dd.line(uv(pts), fill=255, width=max(int(round(lane.width * PPM)), 1))
+        tangent = np.gradient(pts, axis=0)
+        normal = np.stack([-tangent[:, 1], tangent[:, 0]], 1) / np.maximum(
+            np.linalg.norm(tangent, axis=1, keepdims=True), 1e-9)
+        for side in (-1.0, 1.0):
+            dv.line(uv(pts + side * lane.width / 2 * normal), fill=255, width=1)
+    zeros = np.zeros((rows, cols), np.uint8)
+    return Image.fromarray(np.stack([np.asarray(divider), zeros, np.asarray(drivable)], 2), "RGB")
+
+
+def record_episode(scenario: str, seed: int, out: Path, scene: str, split: str, args) -> dict:
+    """Run one episode and write its label file, map raster and style sidecar."""
+    options = {"density": args.density}
+    if args.mix is not None:
+        options["mix"] = args.mix
+    if args.duration is not None:
+        options["duration"] = args.duration
+    env = sim.make(scenario, seed=seed, **options)
+    try:
+        obs, info = env.reset()
+        base = env.unwrapped
+        rows, points, agents, step = [], [], set(), 0
+        frame = 0
+        while True:
+            if step % 5 == 0:  # 10 Hz steps -> 2 Hz frames
+                ids, states = base._traffic()
+                ego = base._ego()
+                new = _rows(frame, ego, ids, states, args.radius)
+                rows += new
+                agents.update(int(r.split()[1]) for r in new)
+                points.append(ego[:2])
+                near = np.linalg.norm(states[:, :2] - ego[:2], axis=1) <= args.radius if len(ids) else []
+                if len(ids):
+                    points.extend(states[near, :2])
+                frame += 1
+            obs, _, terminated, truncated, info = env.step(lane_follow_action(obs))
+            step += 1
+            if terminated or truncated:
+                break
+        pts = np.array(points)
+        lo, hi = np.floor(pts.min(0) - 30.0), np.ceil(pts.max(0) + 30.0)
+        image = rasterise(base.lanes, lo, hi)
+    finally:
+        env.close()
+    label = out / "label" / split / f"{scene}.txt"
+    png, meta = out / "map_0.1" / f"{scene}.png", out / "map_0.1" / f"meta_{scene}.txt"
+    png.parent.mkdir(parents=True, exist_ok=True)
+    tmp_png = png.with_name(f".{png.name}.tmp{os.getpid()}")
+    image.save(tmp_png, format="PNG")
+    os.replace(tmp_png, png)
+    _atomic_write(meta, f"{lo[0]:.2f}\n{lo[1]:.2f}\n{PPM:.2f}\n")
+    styles = {str(a): {"aggressiveness": info["styles"][a - 1], "label": style_label(info["styles"][a - 1]),
+                       "sim_id": a - 1} for a in sorted(agents) if a > 0}
+    sidecar = {"scene": scene, "scenario": scenario, "seed": seed, "split": split, "frame_dt": 0.5,
+               "frames": frame, "ego_agent": 0, "ego_collision": bool(info["collision"]), "agents": styles}
+    _atomic_write(out / "styles" / f"{scene}.json", json.dumps(sidecar, indent=1))
+    _atomic_write(label, "\n".join(rows) + "\n")  # last: its presence marks the episode done
+    return sidecar
+
+
+def run(args) -> int:
+    scenarios = args.scenarios or list(BACKENDS[args.backend])
+    for name in scenarios:
+        if name not in BACKENDS[args.backend]:
+            raise SimInputError(f"--scenarios: {name!r} is not a {args.backend} scenario "
+                                f"(expected {', '.join(BACKENDS[args.backend])})")
+    if args.episodes < 1:
+        raise SimInputError(f"--episodes: must be >= 1, got {args.episodes}")
+    splits = _splits(args.episodes, args.split, args.seed)
+    done = 0
+    for i in tqdm(range(args.episodes), desc=f"recording {args.backend}", unit="episode"):
+        scenario = scenarios[i % len(scenarios)]
+        scene = f"{scenario}-{args.seed + i:05d}"
+        if (args.out / "label" / splits[i] / f"{scene}.txt").exists():
+            continue
+        record_episode(scenario, args.seed + i, args.out, scene, splits[i], args)
+        done += 1
+    print(f"recorded {done} episode(s) ({args.episodes - done} already present) into {args.out}")
+    return 0

@@ -1,0 +1,1 @@
+"""One short module per scenario; each defines one env class."""

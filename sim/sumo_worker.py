@@ -1,0 +1,143 @@
+"""The SUMO worker process: owns one libsumo simulation and answers requests over a pipe.
+
+libsumo runs one simulation per process, so every SUMO env talks to its own worker
+(``python -m sim.sumo_worker FD``, FD = its end of a socket pair). Protocol, one request -> one reply:
+
+- ``("load", args: list[str])`` -> ``("ok", None)``: (re)start SUMO with these options.
+- ``("step", {"styles": {sumo_id: DriverParams fields}, "add_ego": dict | None,
+  "ego": (x, y, yaw, speed) | None})`` -> ``("ok", snapshot)``: apply the new styles, add / move
+  the ego, advance 0.1 s, and report every vehicle except the ego: ``ids`` (list of str),
+  ``states`` float64[N, 6] (centre x, y, yaw, speed, length, width), ``ego_colliders``
+  (ids SUMO saw colliding with the ego this step) and ``ego_in_sumo`` (centre x, y, lane id,
+  speed of the ego as SUMO placed it, or None).
+- ``("run", {"steps": n, "styles": [DriverParams fields, ...]})`` -> ``("ok", snapshot)``: advance
+  n steps in one request (the traffic pre-run), giving each departing vehicle the next style of
+  the list; the snapshot adds ``assigned``, the vehicles that got them, in order.
+- ``("close", None)`` -> ``("ok", None)`` and the process exits.
+
+Any exception is sent back as ``("error", "Type: message")``; the client turns it into an error.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from multiprocessing.connection import Connection
+
+import numpy as np
+
+EGO = "ego"
+
+
+def _apply_style(traci, vid: str, p: dict) -> None:
+    """Per-vehicle car-following (Krauss) and lane-change (LC2013) parameters from a style."""
+    v = traci.vehicle
+    v.setSpeedFactor(vid, p["speed_factor"])
+    v.setTau(vid, p["time_headway"])
+    v.setMinGap(vid, p["min_gap"])
+    v.setAccel(vid, p["max_accel"])
+    v.setDecel(vid, p["comfort_decel"])
+    v.setParameter(vid, "laneChangeModel.lcAssertive", str(p["assertiveness"]))
+    v.setParameter(vid, "laneChangeModel.lcCooperative", str(p["politeness"]))
+    v.setParameter(vid, "laneChangeModel.lcSpeedGain", str(1.0 + 2.0 * p["aggressiveness"]))
+
+
+def _add_ego(traci, spec: dict) -> None:
+    traci.route.add("ego_route", spec["route"])
+    traci.vehicle.add(EGO, "ego_route", typeID="ego_type", depart="now", departLane=str(spec["lane"]),
+                      departPos=str(spec["pos"]), departSpeed=str(spec["speed"]))
+    traci.vehicle.setSpeedMode(EGO, 0)  # the ego obeys our integration only
+    traci.vehicle.setLaneChangeMode(EGO, 0)
+
+
+def _move_ego(traci, pose) -> None:
+    x, y, yaw, speed = pose
+    length = traci.vehicletype.getLength("ego_type")
+    # SUMO positions a vehicle by its front bumper and measures angles clockwise from north in degrees
+    fx, fy = x + math.cos(yaw) * length / 2, y + math.sin(yaw) * length / 2
+    # keepRoute=1: map onto the closest lane of the ego's route edges, any lane (lane changes allowed)
+    traci.vehicle.moveToXY(EGO, "", -1, fx, fy, angle=90.0 - math.degrees(yaw), keepRoute=1)
+    traci.vehicle.setSpeed(EGO, speed)
+
+
+def _snapshot(traci) -> dict:
+    v = traci.vehicle
+    ids = [i for i in v.getIDList() if i != EGO]
+    states = np.zeros((len(ids), 6))
+    for k, vid in enumerate(ids):
+        fx, fy = v.getPosition(vid)
+        yaw = math.radians(90.0 - v.getAngle(vid))
+        length = v.getLength(vid)
+        states[k] = (fx - math.cos(yaw) * length / 2, fy - math.sin(yaw) * length / 2, yaw,
+                     v.getSpeed(vid), length, v.getWidth(vid))
+    colliders = []
+    for c in traci.simulation.getCollisions():
+        if c.collider == EGO:
+            colliders.append(c.victim)
+        elif c.victim == EGO:
+            colliders.append(c.collider)
+    ego = None
+    if EGO in v.getIDList():  # where SUMO placed the ego (its lane, its centre), for checks
+        fx, fy = v.getPosition(EGO)
+        yaw = math.radians(90.0 - v.getAngle(EGO))
+        ego = (fx - math.cos(yaw) * 2.5, fy - math.sin(yaw) * 2.5, v.getLaneID(EGO), v.getSpeed(EGO))
+    return {"ids": ids, "states": states, "ego_colliders": colliders, "ego_in_sumo": ego}
+
+
+def serve(conn) -> None:
+    """Answer requests until "close" or the pipe breaks."""
+    import libsumo as traci
+
+    started = False
+    while True:
+        try:
+            cmd, payload = conn.recv()
+        except (EOFError, OSError):
+            break
+        try:
+            if cmd == "load":
+                if started:
+                    traci.load(payload[1:])
+                else:
+                    traci.start(payload)
+                    started = True
+                reply = None
+            elif cmd == "step":
+                for vid, params in payload["styles"].items():
+                    if vid in traci.vehicle.getIDList():
+                        _apply_style(traci, vid, params)
+                if payload.get("add_ego"):
+                    _add_ego(traci, payload["add_ego"])
+                if payload.get("ego") is not None and EGO in traci.vehicle.getIDList():
+                    _move_ego(traci, payload["ego"])  # (absent once SUMO let it arrive at its route end)
+                traci.simulationStep()
+                reply = _snapshot(traci)
+            elif cmd == "run":
+                queue = list(payload["styles"])
+                assigned = []
+                for _ in range(payload["steps"]):
+                    traci.simulationStep()
+                    for vid in traci.simulation.getDepartedIDList():
+                        if vid != EGO and queue:
+                            _apply_style(traci, vid, queue.pop(0))
+                            assigned.append(vid)
+                reply = _snapshot(traci)
+                reply["assigned"] = assigned
+            elif cmd == "close":
+                conn.send(("ok", None))
+                break
+            else:
+                raise ValueError(f"unknown request {cmd!r}")
+            conn.send(("ok", reply))
+        except Exception as exc:  # noqa: BLE001 - every failure goes back to the client as text
+            conn.send(("error", f"{type(exc).__name__}: {exc}"))
+    if started:
+        try:
+            traci.close()
+        except Exception:  # noqa: BLE001 - closing a broken simulation may fail; the process ends anyway
+            pass
+    conn.close()
+
+
+if __name__ == "__main__":
+    serve(Connection(int(sys.argv[1])))

@@ -1,0 +1,64 @@
+"""PredictionWrapper: adds a predictor's futures of the surrounding vehicles to ``info``.
+
+The predictor is duck-typed (the Predictor contract of ``predictor.api``):
+``predict(history [A, 4, 2] (NaN = missing frame), mode=, k=, headings=[A, 4], sizes=[A, 2])
+-> [A, k, 12, 2]`` world positions at t+0.5 .. t+6.0 s. Added keys: ``futures`` float32
+[A, k, 12, 2], ``futures_ids`` int64[A] (the rows' vehicle ids, nearest first, as in the
+observation), ``prediction_mode``, ``prediction_k`` and, for mode "controlled", ``latent_levels``
+(the semantic latent of each of the k samples: linspace(0.1, 0.9, k)).
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+from sim.errors import SimInputError
+
+
+def observed_tracks(obs: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(ids [A], history [A, 4, 2] with NaN gaps, headings [A, 4] with NaN gaps, sizes [A, 2])."""
+    rows = np.flatnonzero(obs["others_id"] >= 0)
+    valid = obs["others_mask"][rows].astype(bool)  # [A, 4]
+    history = np.where(valid[..., None], obs["others_hist"][rows], np.nan).astype(np.float32)
+    headings = np.where(valid, obs["others_heading"][rows], np.nan).astype(np.float32)
+    return obs["others_id"][rows].copy(), history, headings, obs["others_size"][rows].astype(np.float32)
+
+
+class PredictionWrapper(gym.Wrapper):
+    """Calls ``predictor.predict`` on every ``every``-th step and puts the futures in ``info``."""
+
+    def __init__(self, env: gym.Env, predictor, mode: str = "controlled", k: int = 5, every: int = 1):
+        super().__init__(env)
+        if not hasattr(predictor, "predict"):
+            raise SimInputError("PredictionWrapper: predictor has no predict() method")
+        if int(k) < 1 or int(every) < 1:
+            raise SimInputError(f"PredictionWrapper: k and every must be >= 1, got k={k}, every={every}")
+        self.predictor, self.mode, self.k, self.every = predictor, mode, int(k), int(every)
+        self._count, self._last = 0, None
+
+    def _predict(self, obs: dict) -> dict:
+        if self._count % self.every == 0 or self._last is None:
+            ids, history, headings, sizes = observed_tracks(obs)
+            if len(ids):
+                futures = np.asarray(self.predictor.predict(history, mode=self.mode, k=self.k,
+                                                            headings=headings, sizes=sizes), np.float32)
+            else:
+                futures = np.zeros((0, self.k, 12, 2), np.float32)
+            self._last = {"futures": futures, "futures_ids": ids, "prediction_mode": self.mode,
+                          "prediction_k": self.k}
+            if self.mode == "controlled":
+                self._last["latent_levels"] = np.linspace(0.1, 0.9, self.k)
+        self._count += 1
+        return dict(self._last)
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._count, self._last = 0, None
+        info.update(self._predict(obs))
+        return obs, info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        info.update(self._predict(obs))
+        return obs, reward, terminated, truncated, info

@@ -1,0 +1,89 @@
+"""Backend-neutral pieces: geometry, styles, history buffer, PredictionWrapper, registration."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import sim
+from sim.geometry import Lane, bicycle_step, rect_overlap, time_to_collision
+from sim.observation import History, others_observation
+from sim.styles import StylePopulation, driver_params, parse_style, style_label
+
+
+def test_rectangle_overlap_catches_side_by_side_and_rotation():
+    ego = np.array([0.0, 0.0, 0.0, 5.0, 2.0])
+    others = np.array([
+        [0.0, 1.9, 0.0, 5.0, 2.0],  # side by side, 0.1 m overlap
+        [0.0, 2.1, 0.0, 5.0, 2.0],  # side by side, 0.1 m apart
+        [4.9, 0.0, 0.0, 5.0, 2.0],  # nose to tail, touching
+        [3.8, 3.8, np.pi / 4, 5.0, 2.0],  # rotated, clear: only the other's axis separates them
+    ])
+    np.testing.assert_array_equal(rect_overlap(ego, others), [True, False, True, False])
+
+
+def test_ttc_follows_closing_speed_in_the_corridor_only():
+    ego = np.array([0.0, 0.0, 0.0, 20.0, 5.0, 2.0])
+    ahead = np.array([[25.0, 0.0, 0.0, 10.0, 5.0, 2.0]])  # gap 20 m, closing 10 m/s
+    beside = np.array([[25.0, 3.6, 0.0, 0.0, 5.0, 2.0]])
+    assert time_to_collision(ego, ahead) == pytest.approx(2.0)
+    assert time_to_collision(ego, beside) == np.inf
+
+
+def test_lane_projection_sampling_and_bicycle():
+    lane = Lane(np.array([[0.0, 0.0], [100.0, 0.0]]), 3.5, 30.0)
+    s, lat, heading = lane.project(np.array([40.0, 1.0]))
+    assert (s, lat, heading) == pytest.approx((40.0, 1.0, 0.0))
+    np.testing.assert_allclose(lane.sample(np.array([-10.0, 50.0, 110.0])), [[-10, 0], [50, 0], [110, 0]])
+    state = np.array([0.0, 0.0, 0.0, 10.0])
+    for _ in range(10):
+        state = bicycle_step(state, 1.0, 0.1, 5.0, 0.1)
+    assert state[3] == pytest.approx(11.0) and state[2] > 0 and state[1] > 0  # positive steer turns left
+    assert bicycle_step(np.array([0, 0, 0, 0.1]), -6.0, 0.0, 5.0, 0.1)[3] == 0.0  # no reversing
+
+
+def test_styles_are_monotone_and_labelled():
+    cons, aggr = driver_params(0.0), driver_params(1.0)
+    assert aggr.time_headway < cons.time_headway and aggr.min_gap < cons.min_gap
+    assert aggr.speed_factor > cons.speed_factor and aggr.max_accel > cons.max_accel
+    assert aggr.politeness < cons.politeness and aggr.assertiveness > cons.assertiveness
+    assert [style_label(parse_style(x)) for x in ("conservative", "normal", "aggressive")] == [
+        "conservative", "normal", "aggressive"]
+    draws = [StylePopulation({"aggressive": 1.0}, 0).draw() for _ in range(5)]
+    assert all(2 / 3 <= a <= 1 for a in draws)
+    a, b = StylePopulation(None, 3), StylePopulation(None, 3)
+    assert [a.draw() for _ in range(10)] == [b.draw() for _ in range(10)]
+    with pytest.raises(sim.SimInputError):
+        parse_style(1.5)
+
+
+def test_history_reads_frames_half_a_second_apart():
+    h = History()
+    for t in range(20):  # 10 Hz, one vehicle moving 1 m per step
+        h.push(np.array([7]), np.array([[float(t), 0.0, 0.0, 10.0, 4.0, 2.0]]))
+    obs = others_observation(np.zeros(6), h, 4)
+    assert obs["others_id"].tolist() == [7, -1, -1, -1]
+    np.testing.assert_allclose(obs["others_hist"][0, :, 0], [4.0, 9.0, 14.0, 19.0])
+    assert obs["others_mask"][0].tolist() == [1, 1, 1, 1] and obs["others_mask"][1:].sum() == 0
+
+
+def test_all_scenarios_registered():
+    assert set(sim.SCENARIOS) == {"highway", "merge", "intersection", "sumo-highway", "sumo-merge",
+                                  "sumo-intersection"}
+    for gym_id in sim.GYM_IDS.values():
+        assert gym_id in gym.registry
+
+
+def test_prediction_wrapper_adds_futures():
+    api = pytest.importorskip("predictor.api")
+    env = sim.PredictionWrapper(sim.make("highway", seed=0), api.Predictor.baseline(), mode="cv", k=1)
+    obs, info = env.reset()
+    n = int((obs["others_id"] >= 0).sum())
+    assert info["futures"].shape == (n, 1, 12, 2)
+    np.testing.assert_array_equal(info["futures_ids"], obs["others_id"][:n])
+    obs, _, _, _, info = env.step(np.zeros(2, np.float32))
+    row = 0  # constant velocity: the first future point is ~0.5 s * speed ahead of the last position
+    moved = np.linalg.norm(info["futures"][row, 0, 0] - obs["others_hist"][row, -1])
+    assert moved == pytest.approx(0.5 * obs["others_speed"][row, -1], rel=0.2, abs=0.5)
+    env.close()

@@ -1,0 +1,125 @@
+"""SUMO scenarios through libsumo workers: contract, collisions (incl. side by side), determinism, styles."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import sim
+from sim.diagnostics import chase, local, median_headway, target_of
+from sim.geometry import rect_overlap
+
+SUMO = ["sumo-highway", "sumo-merge", "sumo-intersection"]
+
+
+@pytest.mark.parametrize("name", SUMO)
+def test_reset_step_constant_action_and_check_env(name):
+    env = gym.make(sim.GYM_IDS[name], seed=0)
+    obs, info = env.reset()
+    assert env.observation_space.contains(obs)
+    assert (obs["others_id"] >= 0).sum() >= 3  # traffic was pre-run
+    assert obs["lane_mask"][obs["ego_lane"][0]] == 1 and obs["speed_limit"][0] > 0
+    assert set(obs["others_id"][obs["others_id"] >= 0].tolist()) <= set(info["styles"])
+    for _ in range(10):
+        obs, reward, terminated, truncated, info = env.step(np.array([0.5, 0.0], np.float32))
+        assert env.observation_space.contains(obs) and np.isfinite(reward)
+    assert not terminated and info["progress"] > 0
+    check_env(env.unwrapped)
+    env.close()
+
+
+def test_two_sumo_envs_live_in_one_process():
+    a, b = sim.make("sumo-highway", seed=1), sim.make("sumo-merge", seed=1)
+    oa, _ = a.reset()
+    ob, _ = b.reset()
+    for _ in range(5):
+        oa, *_ = a.step(np.zeros(2, np.float32))
+        ob, *_ = b.step(np.zeros(2, np.float32))
+    assert a.unwrapped.worker.proc.pid != b.unwrapped.worker.proc.pid
+    a.close()
+    b.close()
+    assert a.unwrapped.worker is None and b.unwrapped.worker is None
+
+
+def test_driving_into_the_leader_is_a_collision():
+    env = sim.make("sumo-highway", seed=4)
+    obs, _ = env.reset()
+    obs, info = chase(env, obs, target_of(obs, ahead=True, same_lane=True))
+    assert info["collision"] and info["collision_with"] in info["styles"]
+    env.close()
+
+
+def test_side_by_side_overlap_is_a_collision():
+    env = sim.make("sumo-highway", seed=6)
+    obs, _ = env.reset()
+    target = target_of(obs, ahead=False, same_lane=False)
+    obs, info = chase(env, obs, target, side=True)
+    assert info["collision"], "edging sideways into a neighbour must collide"
+    row = np.flatnonzero(obs["others_id"] == info["collision_with"])[0]
+    rel = local(obs["ego"].astype(np.float64), obs["others_hist"][row, -1])[0]
+    assert abs(rel[0]) < 5.0 and abs(rel[1]) > 1.0  # beside the other car, not behind it
+    other = np.r_[obs["others_hist"][row, -1], obs["others_heading"][row, -1], obs["others_size"][row]]
+    assert rect_overlap(obs["ego"][[0, 1, 2, 4, 5]].astype(np.float64), other[None].astype(np.float64))[0]
+    env.close()
+
+
+def test_same_seed_same_episode():
+    def run(seed):
+        env = sim.make("sumo-merge", seed=seed)
+        obs, _ = env.reset()
+        for _ in range(20):
+            obs, *_ = env.step(np.array([0.2, 0.0], np.float32))
+        env.close()
+        return obs
+
+    a, b, c = run(3), run(3), run(9)
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key])
+    assert not np.array_equal(a["others_hist"], c["others_hist"])
+
+
+def test_aggressive_drivers_keep_shorter_headways():
+    def headway(mix):
+        env = sim.make("sumo-highway", seed=5, mix=mix)
+        env.reset()
+        values = []
+        for t in range(60):
+            env.step(np.zeros(2, np.float32))
+            if t % 10 == 9:
+                values.append(median_headway(env.unwrapped._traffic()[1]))
+        env.close()
+        return np.nanmedian(values)
+
+    aggressive, conservative = headway("aggressive"), headway("conservative")
+    assert aggressive < 0.75 * conservative, (aggressive, conservative)
+
+
+def test_dead_worker_is_a_clear_error_and_reset_recovers():
+    env = sim.make("sumo-highway", seed=2)
+    env.reset()
+    env.unwrapped.worker.proc.kill()
+    with pytest.raises(RuntimeError, match="SUMO worker"):
+        for _ in range(3):
+            env.step(np.zeros(2, np.float32))
+    obs, _ = env.reset()
+    assert env.observation_space.contains(obs)
+    env.close()
+
+
+def test_hung_worker_times_out_instead_of_hanging():
+    env = sim.make("sumo-highway", seed=2)
+    env.reset()
+    worker = env.unwrapped.worker
+    worker.timeout = 3.0
+    os.kill(worker.proc.pid, signal.SIGSTOP)  # a SUMO that stops answering
+    start = time.monotonic()
+    with pytest.raises(RuntimeError, match="did not answer"):
+        env.step(np.zeros(2, np.float32))
+    assert time.monotonic() - start < 15 and worker.proc.poll() is not None  # killed, not left behind
+    env.close()
