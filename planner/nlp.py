@@ -1,0 +1,250 @@
+"""The MPC as one parametric NLP, built once per (config) and solved many times.
+
+Stage-wise ordered for FATROP's structure detection: variables z0, w0, z1, w1, ..., zN and,
+per stage, the dynamics gap z_{k+1} - F(z_k, w_k) followed by the stage's path constraints.
+
+State z = (x, y, yaw, v, a, steer, sigma_col, sigma_road): the applied controls are states
+so that their rates are plain input bounds (and only the dynamics couple stages); the two
+slacks are states driven by inputs (sigma_{k+1} = nu_k) so stage k's constraints use
+stage-k variables only. Input w = (jerk, steer rate, nu_col, nu_road).
+
+Parameters p = init [6] (x, y, yaw, v, a_prev, steer_prev), v_des [1], ref [N, 6] (per step
+1..N: x_ref, y_ref, cos, sin, corridor lo, hi), obs [N, C, 7] (per step and constraint slot:
+x, y, cos, sin of one obstacle sample, its ellipse semi-axes, active 0/1). The planner fills
+the C slots of each step with the samples nearest the expected ego path (see ``planner.mpc``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from . import bicycle
+from .obstacles import ego_discs
+from .types import PlannerConfig
+
+NZ, NW, NINIT = 8, 4, 6
+SLOT = 7  # per constraint slot and step: x, y, cos, sin of one obstacle sample, ellipse a, b, active
+
+
+@dataclass
+class Layout:
+    """Sizes and index helpers of the NLP's variables and parameters."""
+
+    n: int
+    c: int  # constraint slots per step (obstacle samples)
+    discs: int
+    softmin: bool
+
+    @property
+    def n_path(self) -> int:
+        """Path constraints per step k >= 1: collision rows, then the two corridor rows."""
+        return self.c * (1 if self.softmin else self.discs) + 2
+
+    @property
+    def nx(self) -> int:
+        """Number of decision variables."""
+        return self.n * (NZ + NW) + NZ
+
+    def z_index(self, stage: int) -> int:
+        """Offset of z_stage in the variable vector."""
+        return stage * (NZ + NW)
+
+    @property
+    def np_(self) -> int:
+        """Number of parameters."""
+        return NINIT + 1 + self.n * 6 + self.n * self.c * SLOT
+
+    def pack(self, init, v_des, ref, obs) -> np.ndarray:
+        """Parameter vector from init [6], v_des, ref [N, 6], obs [N, C, SLOT]."""
+        return np.concatenate([np.ravel(init), [v_des], np.ravel(ref), np.ravel(obs)])
+
+    def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """States [N+1, NZ] and inputs [N, NW] from the variable vector."""
+        zw = np.asarray(x).ravel()[: self.n * (NZ + NW)].reshape(self.n, NZ + NW)
+        z = np.vstack([zw[:, :NZ], np.asarray(x).ravel()[-NZ:]])
+        return z, zw[:, NZ:]
+
+    def join(self, z: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """Variable vector from states [N+1, NZ] and inputs [N, NW]."""
+        return np.concatenate([np.hstack([z[:-1], w]).ravel(), z[-1]])
+
+
+def _dynamics(cfg: PlannerConfig) -> ca.Function:
+    """z_{k+1} = F(z_k, w_k): controls integrate their rates, then one RK4 step of the bicycle."""
+    z, w = ca.SX.sym("z", NZ), ca.SX.sym("w", NW)
+    a = z[4] + cfg.dt * w[0]
+    d = z[5] + cfg.dt * w[1]
+    nxt = bicycle.rk4(z[:4], a, d, cfg.dt, cfg.wheelbase, lib=ca)
+    return ca.Function("F", [z, w], [ca.vertcat(nxt, a, d, w[2], w[3])])
+
+
+def _lateral_error(z, ref):
+    """Signed lateral offset (left +) of the ego from the reference tangent line, and cos(yaw error)."""
+    dx, dy = z[0] - ref[0], z[1] - ref[1]
+    e = -ref[3] * dx + ref[2] * dy
+    cos_err = ca.cos(z[2]) * ref[2] + ca.sin(z[2]) * ref[3]
+    return e, cos_err
+
+
+def _state_cost(cfg: PlannerConfig) -> ca.Function:
+    """Tracking, speed, control magnitude and slack penalties of one stage's state."""
+    z, ref, vdes = ca.SX.sym("z", NZ), ca.SX.sym("ref", 6), ca.SX.sym("vdes")
+    e, cos_err = _lateral_error(z, ref)
+    slack = z[6] + z[7]
+    j = (cfg.w_lateral * e**2 + cfg.w_heading * 2.0 * (1.0 - cos_err) + cfg.w_speed * (z[3] - vdes) ** 2
+         + cfg.w_accel * z[4] ** 2 + cfg.w_steer * z[5] ** 2
+         + cfg.w_slack * slack + cfg.w_slack_sq * (z[6] ** 2 + z[7] ** 2))
+    return ca.Function("Lz", [z, ref, vdes], [j])
+
+
+def _input_cost(cfg: PlannerConfig) -> ca.Function:
+    """Control rates and lateral jerk (d/dt of v^2 sin(beta) / l_r along the stage)."""
+    z, w = ca.SX.sym("z", NZ), ca.SX.sym("w", NW)
+    v, d = ca.SX.sym("v"), ca.SX.sym("d")
+    alat = bicycle.lateral_accel(v, d, cfg.wheelbase, lib=ca)
+    grad = ca.Function("g", [v, d], [ca.gradient(alat, v), ca.gradient(alat, d)])
+    dv, dd = grad(z[3], z[5])
+    jlat = dv * z[4] + dd * w[1]
+    j = cfg.w_jerk * w[0] ** 2 + cfg.w_steer_rate * w[1] ** 2 + cfg.w_lat_jerk * jlat**2
+    return ca.Function("Lw", [z, w], [j])
+
+
+def _softmin(h: list, beta: float):
+    """Smooth lower bound of min(h): -log(sum exp(-beta h)) / beta <= min(h) (so >= 0 implies all >= 0).
+
+    Shifted by the exact minimum for numerical range; the shift cancels in value and gradient.
+    """
+    if len(h) == 1:
+        return h[0]
+    lo = h[0]
+    for hi in h[1:]:
+        lo = ca.fmin(lo, hi)
+    return lo - ca.log(sum(ca.exp(-beta * (hi - lo)) for hi in h)) / beta
+
+
+def _path_constraints(cfg: PlannerConfig, lay: Layout) -> ca.Function:
+    """Stage k >= 1: every disc outside the ellipse of every slot's sample (+ slack), the corridor (+ slack)."""
+    z, ref, obs = ca.SX.sym("z", NZ), ca.SX.sym("ref", 6), ca.SX.sym("obs", lay.c * SLOT)
+    offsets, _ = ego_discs(cfg.ego_length, cfg.ego_width, cfg.ego_discs)
+    cy, sy = ca.cos(z[2]), ca.sin(z[2])
+    g = []
+    for i in range(lay.c):
+        ox, oy, oc, os_, ea, eb, act = (obs[SLOT * i + j] for j in range(SLOT))
+        h = []
+        for off in offsets:
+            dx = z[0] + off * cy - ox
+            dy = z[1] + off * sy - oy
+            u = (oc * dx + os_ * dy) / ea
+            v = (-os_ * dx + oc * dy) / eb
+            h.append(u**2 + v**2 - 1.0)
+        hm = [_softmin(h, cfg.softmin_beta)] if cfg.softmin_beta > 0 else h
+        # unused slots read as clear: act = 0 -> 1 + sigma >= 0
+        g += [act * hi + (1.0 - act) + z[6] for hi in hm]
+    e, _ = _lateral_error(z, ref)
+    half = 0.5 * cfg.ego_width
+    g += [e - ref[4] - half + z[7], ref[5] - half - e + z[7]]
+    return ca.Function("G", [z, ref, obs], [ca.vertcat(*g)])
+
+
+def slot_count(cfg: PlannerConfig) -> int:
+    """Constraint slots per step: every sample of every obstacle, capped at cfg.constraint_slots."""
+    return max(1, min(cfg.max_obstacles * cfg.samples, cfg.constraint_slots))
+
+
+def build_nlp(cfg: PlannerConfig) -> tuple[dict, Layout, np.ndarray, np.ndarray, list[bool]]:
+    """The NLP dict {x, p, f, g}, its layout, lbg, ubg and the equality flags (stage-wise ordered)."""
+    lay = Layout(cfg.horizon, slot_count(cfg), cfg.ego_discs, cfg.softmin_beta > 0)
+    F, Lz, Lw, G = _dynamics(cfg), _state_cost(cfg), _input_cost(cfg), _path_constraints(cfg, lay)
+    X = ca.MX.sym("X", lay.nx)
+    P = ca.MX.sym("P", lay.np_)
+    o = 0
+    init = P[o:o + NINIT]
+    o += NINIT
+    vdes = P[o]
+    o += 1
+    ref = ca.reshape(P[o:o + lay.n * 6], 6, lay.n)
+    o += lay.n * 6
+    obs = ca.reshape(P[o:o + lay.n * lay.c * SLOT], lay.c * SLOT, lay.n)
+    zs = [X[lay.z_index(k):lay.z_index(k) + NZ] for k in range(lay.n + 1)]
+    ws = [X[lay.z_index(k) + NZ:lay.z_index(k) + NZ + NW] for k in range(lay.n)]
+    f, g, eq, lbg = 0, [], [], []
+    n_path = lay.n_path
+    # FATROP's detection wants, per stage k: the gap z_{k+1} - F(z_k, w_k) first, then k's path rows
+    for k in range(lay.n + 1):
+        if k < lay.n:
+            f += Lw(zs[k], ws[k])
+            g.append(zs[k + 1] - F(zs[k], ws[k]))
+            eq += [True] * NZ
+            lbg += [0.0] * NZ
+        if k == 0:
+            g.append(zs[0][:NINIT] - init)  # the initial state is a parameter, enforced as a constraint
+            eq += [True] * NINIT
+            lbg += [0.0] * NINIT
+            f += 1e-2 * cfg.w_slack * (zs[0][6] + zs[0][7])  # pins the unused stage-0 slacks to 0
+        else:
+            g.append(G(zs[k], ref[:, k - 1], obs[:, k - 1]))
+            eq += [False] * n_path
+            lbg += [0.0] * n_path
+            f += Lz(zs[k], ref[:, k - 1], vdes)
+    lbg = np.array(lbg)
+    ubg = np.where(eq, 0.0, np.inf)
+    nlp = {"x": X, "p": P, "f": f, "g": ca.vertcat(*g)}
+    return nlp, lay, lbg, ubg, eq
+
+
+def variable_bounds(cfg: PlannerConfig, lay: Layout, v_lo: np.ndarray, v_hi: np.ndarray):
+    """lbx, ubx: input rate bounds, control and speed bounds at steps 1..N (v_lo/v_hi [N])."""
+    zlo = np.tile([-np.inf, -np.inf, -np.inf, -np.inf, cfg.accel_bounds[0], -cfg.steer_bound, 0.0, 0.0],
+                  (lay.n + 1, 1))
+    zhi = np.tile([np.inf, np.inf, np.inf, np.inf, cfg.accel_bounds[1], cfg.steer_bound, np.inf, np.inf],
+                  (lay.n + 1, 1))
+    zlo[0, :6], zhi[0, :6] = -np.inf, np.inf  # stage 0 is fixed by the initial-state constraint
+    zlo[1:, 3], zhi[1:, 3] = v_lo, v_hi
+    wlo = np.tile([-cfg.jerk_bound, -cfg.steer_rate_bound, 0.0, 0.0], (lay.n, 1))
+    whi = np.tile([cfg.jerk_bound, cfg.steer_rate_bound, np.inf, np.inf], (lay.n, 1))
+    return lay.join(zlo, wlo), lay.join(zhi, whi)
+
+
+def solver_options(cfg: PlannerConfig, eq: list[bool]) -> tuple[str, dict]:
+    """The nlpsol plugin name and options for cfg.solver."""
+    common = {"expand": True, "print_time": False, "error_on_fail": False}
+    if cfg.solver == "ipopt":
+        opts = {**common, "ipopt": {
+            "print_level": 0, "sb": "yes", "tol": cfg.tol, "max_iter": cfg.max_iter,
+            "linear_solver": "mumps", "mu_strategy": "adaptive", "acceptable_tol": 1e-1,
+            "acceptable_iter": 2, "acceptable_dual_inf_tol": 1e2, "acceptable_constr_viol_tol": 1e-3,
+            "warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
+            "warm_start_mult_bound_push": 1e-6, "mu_init": 1e-2}}
+        if cfg.time_budget_ms is not None:
+            opts["ipopt"]["max_wall_time"] = max(1e-3 * cfg.time_budget_ms, 1e-6)
+        return "ipopt", _merge(opts, cfg.solver_options)
+    if cfg.solver == "fatrop":
+        opts = {**common, "structure_detection": "auto", "equality": eq, "debug": False,
+                "fatrop": {"print_level": 0, "tol": cfg.tol, "max_iter": cfg.max_iter, "mu_init": 1e-1}}
+        return "fatrop", _merge(opts, cfg.solver_options)
+    if cfg.solver == "sqp":
+        opts = {**common, "qpsol": cfg.qpsol, "max_iter": cfg.max_iter, "tol_pr": cfg.tol, "tol_du": cfg.tol,
+                "print_header": False, "print_iteration": False, "print_status": False,
+                "convexify_strategy": "regularize", "convexify_margin": 1e-6,
+                "qpsol_options": {"print_iter": False, "print_header": False, "error_on_fail": False}
+                if cfg.qpsol == "qrqp" else {"error_on_fail": False, "osqp": {"verbose": False}}}
+        return "sqpmethod", _merge(opts, cfg.solver_options)
+    raise ValueError(f"unknown solver {cfg.solver!r}")
+
+
+def _merge(base: dict, extra: dict) -> dict:
+    """Two-level merge of solver options (plugin sub-dicts merged, not replaced)."""
+    out = dict(base)
+    for key, val in extra.items():
+        out[key] = {**out[key], **val} if isinstance(val, dict) and isinstance(out.get(key), dict) else val
+    return out
+
+
+def make_solver(cfg: PlannerConfig):
+    """Build the nlpsol Function once; returns (solver, layout, lbg, ubg)."""
+    nlp, lay, lbg, ubg, eq = build_nlp(cfg)
+    plugin, opts = solver_options(cfg, eq)
+    return ca.nlpsol("mpc", plugin, nlp, opts), lay, lbg, ubg

@@ -1,0 +1,118 @@
+"""Lane geometry: project onto centreline polylines, sample a per-step reference and road corridor.
+
+The MPC tracks, at step k, the tangent line of the target lane at arc length s_k, where
+s_k follows the ego's expected progress (the warm-start speeds). Measuring the lateral
+error against the local tangent keeps curved lanes (merge ramps, junction turns)
+accurate to O(curvature * ds^2) without a path-relative model.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class Polyline:
+    """A centreline with arc length, for projection and interpolation."""
+
+    def __init__(self, points: np.ndarray):
+        pts = np.asarray(points, dtype=float)  # [P, 2]
+        keep = np.concatenate([[True], np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-6])
+        self.points = pts[keep]
+        seg = np.diff(self.points, axis=0)  # [P-1, 2]
+        self.seg_len = np.maximum(np.linalg.norm(seg, axis=1), 1e-9)
+        self.tangent = seg / self.seg_len[:, None]
+        self.s = np.concatenate([[0.0], np.cumsum(self.seg_len)])  # [P]
+
+    @property
+    def length(self) -> float:
+        """Total arc length (m)."""
+        return float(self.s[-1])
+
+    def project(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Arc length and signed lateral offset (left +) of points [Q, 2], extrapolated at the ends."""
+        q = np.atleast_2d(np.asarray(xy, dtype=float))  # [Q, 2]
+        rel = q[:, None, :] - self.points[None, :-1, :]  # [Q, S, 2]
+        t = np.einsum("qsd,sd->qs", rel, self.tangent)  # along each segment
+        tc = np.clip(t, 0.0, self.seg_len[None, :])
+        foot = self.points[None, :-1, :] + tc[..., None] * self.tangent[None]
+        best = np.argmin(np.linalg.norm(q[:, None, :] - foot, axis=2), axis=1)  # [Q]
+        # extrapolate along the end segments so that s and the offset stay smooth past the ends
+        tb = t[np.arange(len(q)), best]
+        inner = (best > 0) & (best < len(self.seg_len) - 1)
+        tb = np.where(inner, np.clip(tb, 0.0, self.seg_len[best]), tb)
+        tb = np.where((best == 0) & (len(self.seg_len) > 1), np.minimum(tb, self.seg_len[0]), tb)
+        last = len(self.seg_len) - 1
+        tb = np.where((best == last) & (last > 0), np.maximum(tb, 0.0), tb)
+        tan = self.tangent[best]
+        r = q - self.points[best]
+        lat = tan[:, 0] * r[:, 1] - tan[:, 1] * r[:, 0]
+        return self.s[best] + tb, lat
+
+    def at(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Points [Q, 2] and headings [Q] at arc lengths s (linear extrapolation past the ends)."""
+        s = np.atleast_1d(np.asarray(s, dtype=float))
+        i = np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, len(self.seg_len) - 1)
+        tan = self.tangent[i]
+        pts = self.points[i] + (s - self.s[i])[:, None] * tan
+        return pts, np.arctan2(tan[:, 1], tan[:, 0])
+
+
+def lane_polylines(lanes: np.ndarray) -> list[Polyline | None]:
+    """One Polyline per lane; None where the lane has fewer than 2 finite points."""
+    out: list[Polyline | None] = []
+    for lane in np.asarray(lanes, dtype=float):
+        pts = lane[np.all(np.isfinite(lane), axis=1)]
+        ok = len(pts) >= 2 and np.linalg.norm(pts[-1] - pts[0]) > 1e-3
+        out.append(Polyline(pts) if ok else None)
+    return out
+
+
+def drivable_neighbours(offsets: np.ndarray, widths: np.ndarray, drivable: np.ndarray, target: int) -> list[int]:
+    """Lanes reachable sideways from `target` without a gap: the road the ego may use."""
+    order = [i for i in np.argsort(offsets) if drivable[i] and np.isfinite(offsets[i])]
+    if target not in order:
+        return [target]
+    pos = order.index(target)
+    keep = [target]
+    for step in (-1, 1):
+        j = pos
+        while 0 <= j + step < len(order):
+            a, b = order[j], order[j + step]
+            if abs(offsets[b] - offsets[a]) > 0.5 * (widths[a] + widths[b]) + 0.75:
+                break
+            keep.append(b)
+            j += step
+    return keep
+
+
+def stage_reference(
+    lines: list[Polyline | None],
+    widths: np.ndarray,
+    drivable: np.ndarray,
+    target: int,
+    s_ego: float,
+    progress: np.ndarray,
+) -> np.ndarray:
+    """Per-step reference [N, 6] = (x_ref, y_ref, cos yaw_ref, sin yaw_ref, corridor_lo, corridor_hi).
+
+    `progress` [N] is the expected distance travelled by steps 1..N; the corridor is the
+    lateral extent (right edge < 0 < left edge, relative to the target tangent) of the
+    drivable lanes adjacent to the target lane.
+    """
+    line = lines[target]
+    pts, yaw = line.at(s_ego + progress)  # [N, 2], [N]
+    lo = np.full(len(pts), -0.5 * widths[target])
+    hi = np.full(len(pts), 0.5 * widths[target])
+    offsets = np.full((len(lines), len(pts)), np.nan)  # [L, N]
+    for j, other in enumerate(lines):
+        if other is None or not drivable[j]:
+            continue
+        _, lat = other.project(pts)
+        offsets[j] = -lat  # the target point's offset from lane j, negated = lane j's offset from the target
+    for k in range(len(pts)):
+        for j in drivable_neighbours(offsets[:, k], widths, drivable, target):
+            if j == target:
+                continue
+            lo[k] = min(lo[k], offsets[j, k] - 0.5 * widths[j])
+            hi[k] = max(hi[k], offsets[j, k] + 0.5 * widths[j])
+    return np.column_stack([pts, np.cos(yaw), np.sin(yaw), lo, hi])

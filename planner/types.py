@@ -1,0 +1,119 @@
+"""The planner's data contract: ego state, lane reference, predicted obstacles, the plan, the config.
+
+Arrays are the simulator observation's (see ``sim``): lanes ``[L, P, 2]`` world-frame
+centrelines ordered right-to-left, ``lane_widths`` ``[L]``, ``lane_mask`` ``[L]``.
+Obstacles are the predictor's futures, ``[M, K, T, 2]`` at times ``dt .. T*dt`` after now.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+SOLVERS = ("fatrop", "ipopt", "sqp")
+
+
+@dataclass
+class EgoState:
+    """The ego's pose and speed (x, y in m, yaw in rad CCW from +x, speed in m/s)."""
+
+    x: float
+    y: float
+    yaw: float
+    speed: float
+
+    def as_array(self) -> np.ndarray:
+        """[4] = x, y, yaw, speed."""
+        return np.array([self.x, self.y, self.yaw, self.speed], dtype=float)
+
+
+@dataclass
+class Reference:
+    """Lane centrelines around the ego and the speeds to drive at."""
+
+    lanes: np.ndarray  # [L, P, 2] world, ordered right -> left, along the direction of travel
+    widths: np.ndarray  # [L] m
+    ego_lane: int  # index of the ego's current lane in `lanes`
+    desired_speed: float  # m/s
+    speed_limit: float  # m/s
+    lane_mask: np.ndarray | None = None  # [L] 1 = drivable lane (None = all)
+
+
+@dataclass
+class Obstacles:
+    """Predicted futures of the surrounding vehicles (K samples each)."""
+
+    centers: np.ndarray  # [M, K, T, 2] world, at times dt, 2 dt, ..., T dt after now
+    sizes: np.ndarray  # [M, 2] (length, width) m
+    headings: np.ndarray | None = None  # [M, K, T] rad; None = from the motion (or the lane when still)
+    dt: float = 0.5
+
+    @classmethod
+    def empty(cls, k: int = 1, t: int = 12, dt: float = 0.5) -> Obstacles:
+        """No surrounding vehicles."""
+        return cls(np.zeros((0, k, t, 2)), np.zeros((0, 2)), None, dt)
+
+
+@dataclass
+class Plan:
+    """One MPC result (or a fallback): controls to apply and the predicted ego states."""
+
+    controls: np.ndarray  # [N, 2] (acceleration m/s^2, steering rad) applied over each step
+    states: np.ndarray  # [N+1, 4] (x, y, yaw, v), states[0] = the current state
+    status: str  # "ok" | "solver_failed" | "slack_violation" | "time_budget" | "invalid_state"
+    solve_ms: float  # wall time of the whole plan() call (all candidate lanes)
+    slack: float  # max slack of the chosen solution (0 = every constraint met)
+    fallback: bool  # True when the controls are not a fresh MPC solution
+    target_lane: int  # index into Reference.lanes the plan tracks
+    fallback_mode: str = ""  # "" | "previous" (shifted last plan) | "brake" (hard braking along the lane)
+    cost: float = float("nan")  # objective of the chosen solution
+
+
+@dataclass
+class PlannerConfig:
+    """Every knob of the MPC; defaults suit highway-env / SUMO cars (5 m x 2 m)."""
+
+    horizon: int = 20  # N steps
+    dt: float = 0.2  # s per step
+    solver: str = "ipopt"  # "ipopt" | "fatrop" | "sqp" (sqpmethod + qpsol); ipopt: the most robust here
+    qpsol: str = "osqp"  # QP solver for "sqp"
+    max_obstacles: int = 8  # M slots (padding deactivates unused ones)
+    samples: int = 5  # K samples per obstacle (fewer are repeated, more are an InputError)
+    ego_length: float = 5.0
+    ego_width: float = 2.0
+    wheelbase: float = 5.0  # highway-env bicycle: rear axle to centre = wheelbase / 2
+    ego_discs: int = 3  # covering discs along the ego body
+    margin: float = 0.5  # m kept between the ego's and every obstacle's footprint
+    # constraint slots per step, filled with the (obstacle, sample) pairs nearest the expected ego
+    # path; the solution is then checked against every sample and re-solved with the violators
+    constraint_slots: int = 16
+    # one row per slot: a soft-min over the ego discs (a lower bound of the exact minimum, so >= 0
+    # still clears every disc; conservative by <= log(discs)/beta); 0 = one row per disc
+    softmin_beta: float = 0.0
+    accel_bounds: tuple[float, float] = (-6.0, 3.0)  # m/s^2
+    steer_bound: float = 0.4  # rad
+    jerk_bound: float = 8.0  # m/s^3
+    steer_rate_bound: float = 0.5  # rad/s
+    brake_decel: float = 6.0  # m/s^2 of the braking fallback
+    # cost weights (per step)
+    w_lateral: float = 0.3
+    w_heading: float = 4.0
+    w_speed: float = 0.5
+    w_accel: float = 0.1
+    w_steer: float = 5.0
+    w_jerk: float = 0.05
+    w_steer_rate: float = 20.0
+    w_lat_jerk: float = 0.02
+    w_slack: float = 1e3  # linear (exact) penalty
+    w_slack_sq: float = 1e4
+    slack_tol: float = 0.02  # a solution with larger slack is a violation -> fallback
+    # wall-clock budget of one plan() call; over it -> fallback "time_budget". Off by default: on a
+    # shared machine wall time is not reproducible, so closed-loop results would depend on the load
+    time_budget_ms: float | None = None
+    lane_change: bool = True  # also plan for the adjacent lanes
+    lane_hysteresis: float = 0.15  # a new lane must be this fraction cheaper than the current target
+    lane_switch_cost: float = 2.0  # added to the cost of every lane but the committed target
+    max_iter: int = 60
+    tol: float = 1e-3
+    solver_options: dict = field(default_factory=dict)  # merged into the solver's own options
