@@ -1,0 +1,90 @@
+"""The MLP reference CVAE: per-agent MLPs, no map, no interaction, Beta latent.
+
+A deliberately simple TrajectoryCVAE: each agent is encoded on its own from its past in its
+own frame (origin at the current position, x along the current heading), so it shows what
+the map and agent-aware attention of beta-AgentFormer add, and that the PrefCVAE term is
+model-agnostic. Build it with ``MLPCVAE(nz=2, hidden=128, depth=2)`` or through
+``predictor.checkpoint.build(arch="mlp_cvae", ...)``.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from predictor.data.batch import CATEGORIES, FUTURE_FRAMES, PAST_FRAMES
+from predictor.model.beta import concentrations
+from predictor.model.interface import TrajectoryCVAE
+
+ARCH = "mlp_cvae"
+MODEL_VERSION = 1
+POS_SCALE = 10.0  # m; keeps network inputs and outputs near unit size
+
+
+def _mlp(n_in: int, hidden: int, n_out: int, depth: int) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i in range(depth):
+        layers += [nn.Linear(n_in if i == 0 else hidden, hidden), nn.ReLU()]
+    layers.append(nn.Linear(hidden, n_out))
+    return nn.Sequential(*layers)
+
+
+def to_agent_frame(xy: torch.Tensor, origin: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
+    """World points [B, N, ..., 2] into each agent's frame (origin [B, N, 2], heading [B, N])."""
+    c, s = torch.cos(heading), torch.sin(heading)
+    extra = xy.dim() - origin.dim()
+    for _ in range(extra):
+        origin, c, s = origin.unsqueeze(-2), c.unsqueeze(-1), s.unsqueeze(-1)
+    d = xy - origin
+    return torch.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], dim=-1)
+
+
+def to_world_frame(xy: torch.Tensor, origin: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
+    """Inverse of ``to_agent_frame``."""
+    c, s = torch.cos(heading), torch.sin(heading)
+    extra = xy.dim() - origin.dim()
+    for _ in range(extra):
+        origin, c, s = origin.unsqueeze(-2), c.unsqueeze(-1), s.unsqueeze(-1)
+    x = c * xy[..., 0] - s * xy[..., 1]
+    y = s * xy[..., 0] + c * xy[..., 1]
+    return torch.stack([x, y], dim=-1) + origin
+
+
+class MLPCVAE(TrajectoryCVAE):
+    """Per-agent MLP CVAE with a Beta latent (the reference model)."""
+
+    arch = ARCH
+
+    def __init__(self, nz: int = 2, hidden: int = 128, depth: int = 2):
+        super().__init__()
+        self.nz = nz
+        n_past = PAST_FRAMES * 3 + len(CATEGORIES)  # positions, mask, category one-hot
+        self.encoder = _mlp(n_past, hidden, hidden, depth)
+        self.prior_head = _mlp(hidden, hidden, 2 * nz, 1)
+        self.posterior_head = _mlp(hidden + FUTURE_FRAMES * 3, hidden, 2 * nz, depth)
+        self.decoder = _mlp(hidden + nz, hidden, FUTURE_FRAMES * 2, depth)
+
+    def context(self, batch: dict) -> dict:
+        """Agent-frame encoding h [B, N, H] plus the frame (origin, heading) to map back."""
+        origin = batch["past"][..., -1, :]  # [B, N, 2]
+        heading = batch["heading"][..., -1]  # [B, N]
+        m = batch["past_mask"].float()  # [B, N, 4]
+        past = to_agent_frame(batch["past"], origin, heading) / POS_SCALE * m.unsqueeze(-1)  # [B, N, 4, 2]
+        cat = nn.functional.one_hot(batch["category"].clamp(0, len(CATEGORIES) - 1), len(CATEGORIES)).float()
+        feats = torch.cat([past.flatten(-2), m, cat], dim=-1)  # [B, N, 22]
+        return {"h": self.encoder(feats), "origin": origin, "heading": heading}
+
+    def prior(self, ctx: dict):
+        return concentrations(self.prior_head(ctx["h"]))
+
+    def posterior(self, ctx: dict, fut: torch.Tensor, fut_mask: torch.Tensor):
+        m = fut_mask.float()
+        rel = to_agent_frame(fut, ctx["origin"], ctx["heading"]) / POS_SCALE * m.unsqueeze(-1)  # [B, N, 12, 2]
+        return concentrations(self.posterior_head(torch.cat([ctx["h"], rel.flatten(-2), m], dim=-1)))
+
+    def decode(self, ctx: dict, z: torch.Tensor) -> torch.Tensor:
+        s = z.shape[2]
+        h = ctx["h"].unsqueeze(2).expand(*ctx["h"].shape[:2], s, ctx["h"].shape[-1])  # [B, N, S, H]
+        out = self.decoder(torch.cat([h, z.to(h.dtype)], dim=-1))  # [B, N, S, 24]
+        rel = out.view(*out.shape[:3], FUTURE_FRAMES, 2) * POS_SCALE
+        return to_world_frame(rel, ctx["origin"].unsqueeze(2), ctx["heading"].unsqueeze(2))
