@@ -1,0 +1,172 @@
+"""Checkpoints: atomic writes, safe loading (``weights_only=True``), clear errors.
+
+A checkpoint is a dict (only tensors, numbers, strings, lists, dicts) with
+
+* ``format`` = ``"prefcvae-checkpoint"``, ``format_version``;
+* ``arch`` (``"beta_agentformer"``, ``"mlp_cvae"``), ``model_version``, ``model_cfg``
+  (constructor keyword arguments), ``state_dict``;
+* ``config`` (the resolved training config, ``Config.to_dict()``), ``epoch``, ``metrics``;
+* while training also ``optimizer``, ``scheduler``, ``rng`` (dropped by ``strip``).
+
+``save_checkpoint(path, **state)`` writes it atomically (temp file + ``os.replace``).
+``load_checkpoint(path, device="cpu", arch=None) -> (model, info)`` rebuilds the model in eval
+mode; a missing, corrupted, foreign (not ours), other-architecture or incompatible-version file
+is an ``InputError`` naming the file and what is wrong.
+
+Command line: ``python -m predictor.checkpoint strip IN OUT`` keeps only what inference needs
+(a few MB); ``python -m predictor.checkpoint info FILE`` prints arch, epoch and metrics.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import io
+import os
+import sys
+from pathlib import Path
+
+import torch
+
+from predictor.errors import InputError
+
+FORMAT = "prefcvae-checkpoint"
+FORMAT_VERSION = 1
+TRAINING_ONLY = ("optimizer", "scheduler", "rng", "scaler")
+
+
+def model_version(arch: str) -> int:
+    """The current code's version of an architecture (bumped when old weights stop fitting)."""
+    if arch == "mlp_cvae":
+        from predictor.model import mlp_cvae
+        return mlp_cvae.MODEL_VERSION
+    import predictor.model as pm
+    return int(getattr(pm, "MODEL_VERSION", 1))
+
+
+def build(arch: str, **cfg):
+    """Construct a TrajectoryCVAE by architecture name; bad keyword arguments are an InputError."""
+    from predictor.model import build_model
+
+    try:
+        return build_model(arch, **cfg)
+    except TypeError as exc:
+        raise InputError(f"model config for '{arch}': {exc}") from exc
+
+
+def save_checkpoint(path: str | Path, **state) -> None:
+    """Write ``state`` (plus the format tag) to ``path`` atomically."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    torch.save({"format": FORMAT, "format_version": FORMAT_VERSION, **state}, tmp)
+    os.replace(tmp, path)
+
+
+def model_state(model, config: dict | None = None, **extra) -> dict:
+    """The checkpoint fields describing a model: arch, version, constructor config, weights."""
+    model = getattr(model, "module", model)  # unwrap DDP
+    cfg = dict((config or {}).get("model", {}))
+    arch = cfg.pop("arch", model.arch)
+    if dataclasses.is_dataclass(getattr(model, "cfg", None)):
+        # every constructor field, defaults included: a later change of a default cannot
+        # silently rebuild a different model from these weights
+        cfg = {**dataclasses.asdict(model.cfg), **cfg}
+    return {"arch": arch, "model_version": model_version(arch), "model_cfg": cfg,
+            "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+            "config": config or {}, **extra}
+
+
+def read_checkpoint(path: str | Path, device: str = "cpu") -> dict:
+    """Load and check the raw dict of a checkpoint (no model built)."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: checkpoint not found")
+    try:
+        state = torch.load(path, map_location=device, weights_only=True)
+    except Exception as exc:  # torch raises many types for truncated/foreign pickles
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise InputError(f"{path}: not a readable checkpoint (corrupted or not saved by torch: {msg[:120]})") from exc
+    if not isinstance(state, dict) or state.get("format") != FORMAT:
+        raise InputError(f"{path}: not a prefcvae checkpoint (no '{FORMAT}' format tag)")
+    if state.get("format_version") != FORMAT_VERSION:
+        raise InputError(f"{path}: checkpoint format version {state.get('format_version')} "
+                         f"is not supported (this code reads {FORMAT_VERSION})")
+    for key in ("arch", "model_version", "model_cfg", "state_dict"):
+        if key not in state:
+            raise InputError(f"{path}: checkpoint lacks '{key}'")
+    return state
+
+
+def load_checkpoint(path: str | Path, device: str = "cpu", arch: str | None = None):
+    """Rebuild the model of a checkpoint -> (model in eval mode, info dict without the weights)."""
+    state = read_checkpoint(path, device)
+    found = state["arch"]
+    if arch is not None and found != arch:
+        raise InputError(f"{path}: checkpoint is for architecture '{found}', expected '{arch}'")
+    try:
+        current = model_version(found)
+    except ImportError as exc:
+        raise InputError(f"{path}: architecture '{found}' is not available ({exc})") from exc
+    if state["model_version"] != current:
+        raise InputError(f"{path}: made for {found} model version {state['model_version']}, "
+                         f"this code has version {current} (retrain or use matching code)")
+    try:
+        model = build(found, **state["model_cfg"])
+    except (InputError, ValueError, KeyError) as exc:
+        raise InputError(f"{path}: cannot build architecture '{found}': {exc}") from exc
+    try:
+        model.load_state_dict(state["state_dict"])
+    except RuntimeError as exc:
+        first = str(exc).splitlines()[0]
+        raise InputError(f"{path}: weights do not fit the {found} model ({first[:160]})") from exc
+    model.to(device).eval()
+    info = {k: v for k, v in state.items() if k != "state_dict"}
+    return model, info
+
+
+def strip(src: str | Path, dst: str | Path) -> dict:
+    """Copy a checkpoint without optimizer/scheduler/RNG state (what shipping needs)."""
+    state = read_checkpoint(src)
+    model, _ = load_checkpoint(src)  # the weights must fit the current code before we ship them
+    small = {k: v for k, v in state.items() if k not in TRAINING_ONLY and k not in ("format", "format_version")}
+    if dataclasses.is_dataclass(getattr(model, "cfg", None)):
+        small["model_cfg"] = {**dataclasses.asdict(model.cfg), **state["model_cfg"]}
+    small["state_dict"] = {k: v.contiguous().clone() for k, v in small["state_dict"].items()}
+    save_checkpoint(dst, **small)
+    return small
+
+
+def _info(path: str) -> str:
+    state = read_checkpoint(path)
+    buf = io.StringIO()
+    print(f"{path}: arch={state['arch']} version={state['model_version']} epoch={state.get('epoch')} "
+          f"size={Path(path).stat().st_size / 1e6:.2f} MB", file=buf)
+    for k, v in (state.get("metrics") or {}).items():
+        print(f"  {k}: {v}", file=buf)
+    return buf.getvalue().rstrip()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m predictor.checkpoint", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="cmd", required=True)
+    p = sub.add_parser("strip", help="copy a checkpoint without training state")
+    p.add_argument("src")
+    p.add_argument("dst")
+    p = sub.add_parser("info", help="print arch, epoch, metrics")
+    p.add_argument("path")
+    args = parser.parse_args(argv)
+    try:
+        if args.cmd == "strip":
+            strip(args.src, args.dst)
+            print(_info(args.dst))
+        else:
+            print(_info(args.path))
+    except InputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

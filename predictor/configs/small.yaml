@@ -1,0 +1,38 @@
+# beta-AgentFormer sized for this CPU (model section = predictor.model.agentformer.SMALL).
+preset: small
+model:
+  arch: beta_agentformer
+  d_model: 64
+  n_heads: 4
+  d_ff: 128
+  n_layers: 1
+  dropout: 0.0  # short CPU trainings: dropout costs ~40 % of a step and does not pay off
+  nz: 2
+  prior: learned
+  use_map: true
+  map_patch: 32
+  map_dim: 32
+  map_dropout: 0.3
+  frame: scene
+  residual: previous
+train:
+  epochs: 10
+  batch_size: 16  # windows per step, batched by similar agent counts (BucketBatchSampler)
+  lr: 1.0e-3
+  lr_step: 4
+  lr_gamma: 0.5
+  sample_k: 5
+  kl_min_clip: 2.0
+pref:
+  # The paper's 16 never aligned the latent in a 10-epoch CPU run: at lambda = 16 the summed-squares
+  # reconstruction gradient is ~250x the preference gradient. 8192 aligns it within one epoch.
+  weight: 8192.0
+  use_rate: 0.25
+  eta: 10.0
+  z_range: [0.05, 0.95]
+  dims:
+    - {dim: 0, metric: average_velocity}
+data:
+  map_patch: 32
+  map_extent: 40.0
+  use_map: true
