@@ -54,6 +54,7 @@ class TrainConfig:
     val_every: int = 1  # epochs between validations
     amp: bool = True  # autocast mixed precision on CUDA
     log_every: int = 50  # steps between CSV/TensorBoard rows
+    init: str = ""  # fine-tune: start from this checkpoint's weights (its model section is used)
 
 
 @dataclass

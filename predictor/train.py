@@ -349,6 +349,8 @@ def train(cfg: Config, out: str | Path, resume: bool = False, on_step=None) -> d
         model.load_state_dict(state["state_dict"])
         opt.load_state_dict(state["optimizer"])
         sched.load_state_dict(state["scheduler"])
+    elif t.init:  # fine-tuning: the weights of another run, a fresh optimiser
+        model.load_state_dict(ckpt.load_checkpoint(t.init, arch=cfg.model["arch"])[0].state_dict())
     loss_mod = LossModule(model, cfg)
     if dist:
         loss_mod = nn.parallel.DistributedDataParallel(loss_mod, find_unused_parameters=True)
@@ -442,6 +444,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-windows", type=int, help="train on the first N windows only (tests, smoke runs)")
     p.add_argument("--val-windows", type=int, help="validate on the first N val windows only")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its newest checkpoint")
+    p.add_argument("--init", help="fine-tune: start from this checkpoint's weights (and its model config)")
 
 
 def config_from_args(args) -> Config:
@@ -454,13 +457,19 @@ def config_from_args(args) -> Config:
         "pref": {"use_rate": args.use_rate, "weight": args.pref_weight, "eta": args.eta},
         "data": {"root": str(args.data)},
     }
+    if getattr(args, "init", None):
+        overrides["train"]["init"] = str(args.init)
     saved = Path(args.out) / "config.yaml"
     if args.resume and saved.is_file():
         import yaml
 
         cfg = config_from_dict(yaml.safe_load(saved.read_text()), str(saved))
         return load_config(cfg.preset, saved, overrides)
-    return load_config(args.preset, args.config, overrides)
+    cfg = load_config(args.preset, args.config, overrides)
+    if cfg.train.init:  # the architecture must be the checkpoint's, whatever the preset says
+        init = ckpt.read_checkpoint(cfg.train.init)
+        cfg.model = dict(init["model_cfg"], arch=init["arch"])
+    return cfg
 
 
 def run(args) -> int:

@@ -145,3 +145,18 @@ def test_two_process_ddp_on_cpu(shared_data, tmp_path):
     state = ckpt.read_checkpoint(out / "ckpt" / "epoch_001.pt")
     assert state["global_step"] == 5  # 40 windows / 2 ranks / batch 4
     ckpt.load_checkpoint(out / "best.pt")
+
+
+def test_init_fine_tunes_from_a_checkpoint(shared_data, tmp_path):
+    """--init starts from the checkpoint's weights: with lr = 0 they come out unchanged."""
+    first = tmp_path / "first"
+    train(tiny_config(shared_data, epochs=1, max_windows=16), first)
+    cfg = tiny_config(shared_data, epochs=1, max_windows=16, lr=0.0, seed=5, init=str(first / "best.pt"))
+    second = tmp_path / "second"
+    train(cfg, second)
+    a, b = weights(first / "best.pt"), weights(second / "best.pt")
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    fresh = tiny_config(shared_data, epochs=1, max_windows=16, lr=0.0, seed=5)
+    train(fresh, tmp_path / "fresh")
+    c = weights(tmp_path / "fresh" / "best.pt")
+    assert not all(torch.equal(a[k], c[k]) for k in a)  # without --init: other (seed-5) weights
