@@ -2,13 +2,16 @@
 
 For each solver and M obstacles x K samples (H = 20 steps of 0.2 s), seeded random
 highway scenes (3 lanes, cars ahead and behind at 15-30 m/s, K samples spread in speed
-and some drifting sideways) are planned for a few consecutive steps (warm starts as in
-the loop; one lane, so that a row is one NLP solve). The baseline, measured in the same
+and some drifting sideways; in the ego's lane no car so close ahead or fast behind that
+a collision is unavoidable without a lane change) are planned for a few consecutive
+steps (warm starts as in the loop; one lane, so that a row is one NLP solve, unless
+``--lane-change``). The baseline, measured in the same
 run on the same scenes, is a straightforward Opti formulation solved with IPOPT: no
 expand, no warm start, one constraint per (sample, disc, step).
 
-Rows: solver, M, K, H, median_ms, p95_ms, cpu_median_ms (process time: the machine is
-shared), baseline_median_ms, speedup, failures (plans that fell back).
+Rows: solver, M, K, H, median_ms, p95_ms (wall), cpu_median_ms, cpu_p95_ms (process
+time: on a shared machine wall time is inflated by the load), baseline_median_ms,
+baseline_cpu_median_ms, speedup, cpu_speedup, failures (plans that fell back), plans.
 """
 
 from __future__ import annotations
@@ -38,6 +41,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--baseline-cells", default="all",
                    help="MxK cells that also time the (slow) baseline, e.g. '4x1,8x5'; 'all' = every cell")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=int, default=STEPS_PER_SCENE, help="consecutive plans per scene")
+    p.add_argument("--lane-change", action="store_true",
+                   help="plan for the adjacent lanes too, as in the closed loop (a row is then several NLPs)")
+    p.add_argument("--jit", action="store_true", help="compile the NLP with gcc (PlannerConfig.jit)")
 
 
 def random_scene(rng: np.random.Generator, m: int, k: int):
@@ -47,10 +54,14 @@ def random_scene(rng: np.random.Generator, m: int, k: int):
     ego = np.array([0.0, LANE_W * ego_lane, 0.0, rng.uniform(20.0, 28.0)])
     cars = []
     while len(cars) < m:
-        lane, x = int(rng.integers(0, 3)), rng.uniform(-40.0, 110.0)
-        if abs(x) < 15.0 and lane == ego_lane or any(c[0] == lane and abs(c[1] - x) < 12.0 for c in cars):
+        lane, x, v = int(rng.integers(0, 3)), rng.uniform(-40.0, 110.0), rng.uniform(15.0, 30.0)
+        if any(c[0] == lane and abs(c[1] - x) < 12.0 for c in cars):
             continue
-        cars.append((lane, x, rng.uniform(15.0, 30.0), rng.uniform(-1.0, 1.0)))
+        # realistic in the ego's lane: a car ahead at least ~1.5 s away, a car behind not closing in on the ego
+        # (even its fastest sample), so that a collision is avoidable without a lane change
+        if lane == ego_lane and (-15.0 < x < max(15.0, 1.5 * ego[3]) or x < 0 and v > 0.85 * ego[3]):
+            continue
+        cars.append((lane, x, v, rng.uniform(-1.0, 1.0)))
     spread = np.linspace(-1.0, 1.0, k) if k > 1 else np.zeros(1)
 
     def obstacles(t0: float) -> Obstacles:
@@ -68,7 +79,7 @@ def random_scene(rng: np.random.Generator, m: int, k: int):
 
 
 def naive_baseline(m: int, k: int, cfg: PlannerConfig):
-    """A straightforward Opti problem (no expand, no warm start); returns solve(ego, ref_y, obs) -> ms."""
+    """A straightforward Opti problem (no expand, no warm start); returns solve(ego, ref, obs) -> (wall, CPU) ms."""
     n, dt = cfg.horizon, cfg.dt
     opti = ca.Opti()
     X, U, S = opti.variable(4, n + 1), opti.variable(2, n), opti.variable(n)
@@ -99,34 +110,35 @@ def naive_baseline(m: int, k: int, cfg: PlannerConfig):
     opti.minimize(cost)
     opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "sb": "yes", "max_iter": 200})
 
-    def solve(ego: np.ndarray, ref: Reference, obs: Obstacles) -> float:
+    def solve(ego: np.ndarray, ref: Reference, obs: Obstacles) -> tuple[float, float]:
         grid = resample(obs.centers, obs.dt, dt, n)  # [M, K, N, 2]
         opti.set_value(x0, ego)
         opti.set_value(yref, LANE_W * ref.ego_lane)
         opti.set_value(vref, ref.desired_speed)
         for j, o in enumerate(ob):
             opti.set_value(o, grid[j // k, j % k].T)
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         try:
             opti.solve()
         except RuntimeError:
             pass  # a failed solve still counts its time
-        return 1e3 * (time.perf_counter() - t)
+        return 1e3 * (time.perf_counter() - t), 1e3 * (time.process_time() - c)
 
     return solve
 
 
-def time_cell(solver: str, m: int, k: int, repeats: int, seed: int) -> tuple[list[float], list[float], int]:
+def time_cell(solver: str, m: int, k: int, repeats: int, seed: int, steps: int = STEPS_PER_SCENE,
+              lane_change: bool = False, jit: bool = False) -> tuple[list[float], list[float], int]:
     """Wall and CPU ms of every plan call, and the number of fallbacks, over `repeats` scenes."""
-    cfg = PlannerConfig(solver=solver, max_obstacles=m, samples=k, lane_change=False, time_budget_ms=None,
-                        max_iter=15 if solver == "sqp" else PlannerConfig.max_iter)
+    cfg = PlannerConfig(solver=solver, max_obstacles=m, samples=k, lane_change=lane_change, time_budget_ms=None,
+                        max_iter=15 if solver == "sqp" else PlannerConfig.max_iter, jit=jit)
     planner = MPCPlanner(cfg)
     rng = np.random.default_rng(seed)
     wall, cpu, failures = [], [], 0
     for _ in range(repeats):
         ego, ref, obstacles = random_scene(rng, m, k)
         planner.reset()
-        for step in range(STEPS_PER_SCENE):
+        for step in range(steps):
             c0 = time.process_time()
             plan = planner.plan(EgoState(*ego), ref, obstacles(step * cfg.dt))
             cpu.append(1e3 * (time.process_time() - c0))
@@ -142,7 +154,7 @@ def run(args: argparse.Namespace) -> list[dict]:
     ms = [int(v) for v in args.ms.split(",")]
     ks = [int(v) for v in args.ks.split(",")]
     cells = [(m, k) for m in ms for k in ks]
-    baseline: dict[tuple[int, int], float] = {}
+    baseline: dict[tuple[int, int], tuple[float, float]] = {}  # (wall, CPU) median ms
     wanted = cells if args.baseline_cells == "all" else [
         tuple(int(v) for v in c.split("x")) for c in args.baseline_cells.split(",") if c.strip()]
     for m, k in tqdm(wanted, desc="naive baseline"):
@@ -152,27 +164,31 @@ def run(args: argparse.Namespace) -> list[dict]:
         for _ in range(args.baseline_repeats):
             ego, ref, obstacles = random_scene(rng, m, k)
             times.append(solve(ego, ref, obstacles(0.0)))
-        baseline[m, k] = float(np.median(times))
+        baseline[m, k] = float(np.median([t[0] for t in times])), float(np.median([t[1] for t in times]))
     rows = []
     for solver in solvers:
         for m, k in tqdm(cells, desc=f"mpc {solver}"):
-            wall, cpu, failures = time_cell(solver, m, k, args.repeats, args.seed)
+            wall, cpu, failures = time_cell(solver, m, k, args.repeats, args.seed, args.steps, args.lane_change,
+                                            args.jit)
             med = float(np.median(wall))
             base = baseline.get((m, k))
             rows.append({"solver": solver, "M": m, "K": k, "H": PlannerConfig.horizon,
                          "median_ms": round(med, 2), "p95_ms": round(float(np.percentile(wall, 95)), 2),
                          "cpu_median_ms": round(float(np.median(cpu)), 2),
-                         "baseline_median_ms": None if base is None else round(base, 2),
-                         "speedup": None if base is None else round(base / med, 2), "failures": failures,
-                         "plans": len(wall)})
+                         "cpu_p95_ms": round(float(np.percentile(cpu, 95)), 2),
+                         "baseline_median_ms": None if base is None else round(base[0], 2),
+                         "baseline_cpu_median_ms": None if base is None else round(base[1], 2),
+                         "speedup": None if base is None else round(base[0] / med, 2),
+                         "cpu_speedup": None if base is None else round(base[1] / float(np.median(cpu)), 2),
+                         "failures": failures, "plans": len(wall), "lane_change": args.lane_change})
     print(markdown(rows))
     return rows
 
 
 def markdown(rows: list[dict]) -> str:
     """The rows as a Markdown table (for the README)."""
-    keys = ["solver", "M", "K", "H", "median_ms", "p95_ms", "cpu_median_ms", "baseline_median_ms", "speedup",
-            "failures", "plans"]
+    keys = ["solver", "M", "K", "H", "median_ms", "p95_ms", "cpu_median_ms", "cpu_p95_ms", "baseline_median_ms",
+            "baseline_cpu_median_ms", "speedup", "cpu_speedup", "failures", "plans"]
     lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
     lines += ["| " + " | ".join(str(r[key]) for key in keys) + " |" for r in rows]
     return "\n".join(lines)

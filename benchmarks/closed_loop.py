@@ -1,0 +1,311 @@
+"""`prefcvae bench`: closed-loop safety benchmark, controlled vs random predicted samples.
+
+For every scenario x mode x K the same episode indices (same simulator seeds, so the
+comparison is paired) are driven by the MPC planning against the predictor's futures
+(see :mod:`benchmarks.episode`). Each finished episode is appended to
+``OUT/episodes.jsonl`` at once; ``--resume`` skips those already there. At the end
+``OUT/results.{json,csv,md}`` and the plots are written (:mod:`benchmarks.report`).
+
+Default checkpoint per scenario: :data:`SCENARIO_CHECKPOINTS` (``--checkpoint`` overrides
+all); a missing file falls back to ``nuscenes-prefcvae.pt``, then to any checkpoint in
+``predictor/checkpoints/``, with a warning.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import platform
+import shlex
+import subprocess
+import sys
+import time
+import warnings
+from pathlib import Path
+
+from benchmarks.episode import MODES, EpisodeSpec, episode_seed, load_predictor
+from benchmarks.report import build_results, write_all
+from benchmarks.workers import run_all
+from predictor.errors import InputError
+
+CHECKPOINT_DIR = Path(__file__).resolve().parents[1] / "predictor" / "checkpoints"
+# which model drives each scenario by default: highway speeds are far outside nuScenes
+# (median ~5 m/s), so the simulator-tuned model is preferred everywhere it exists
+SCENARIO_CHECKPOINTS: dict[str, str] = {
+    "highway": "sim-prefcvae.pt",
+    "merge": "sim-prefcvae.pt",
+    "intersection": "sim-prefcvae.pt",
+    "sumo-highway": "sim-prefcvae.pt",
+    "sumo-merge": "sim-prefcvae.pt",
+    "sumo-intersection": "sim-prefcvae.pt",
+}
+FALLBACK_CHECKPOINT = "nuscenes-prefcvae.pt"
+K_SWEEP = (1, 3, 5, 9)
+# sized on this 2-core machine (see the README): full run ~15 min, --quick < 3 min
+PRESETS = {
+    "full": {"episodes": 4, "duration": 10.0, "k_sweep": True, "sweep_scenarios": ("highway",)},
+    "quick": {"episodes": 1, "duration": 3.0, "k_sweep": False, "sweep_scenarios": ()},
+}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", type=Path, default=Path("results/bench"), help="output folder (default results/bench)")
+    p.add_argument("--scenarios", default=None, help="comma list (default: every scenario in sim.SCENARIOS)")
+    p.add_argument("--modes", default=",".join(MODES), help=f"comma list of {', '.join(MODES)} (default all)")
+    p.add_argument("--k", default="5", help="samples per vehicle, comma list allowed (default 5; the first is the headline K)")
+    p.add_argument("--k-sweep", action=argparse.BooleanOptionalAction, default=None,
+                   help=f"also run controlled/random at K in {K_SWEEP} (default: on in the full run, on "
+                        "--sweep-scenarios only)")
+    p.add_argument("--sweep-scenarios", default=None, help="scenarios of the K sweep (default: highway in the full run)")
+    p.add_argument("--episodes", type=int, default=None, help="episodes per (scenario, mode, K)")
+    p.add_argument("--quick", action="store_true", help="a smoke run: 1 short episode per cell (< 3 min)")
+    p.add_argument("--duration", type=float, default=None, help="episode length in s (scenario option)")
+    p.add_argument("--max-steps", type=int, default=None, help="cap on env steps per episode")
+    p.add_argument("--checkpoint", type=Path, default=None, help="predictor checkpoint for every scenario")
+    p.add_argument("--predict-every", type=int, default=5, help="env steps between predictions (5 = 2 Hz, 1 = every step)")
+    p.add_argument("--plan-every", type=int, default=2, choices=(1, 2), help="env steps between MPC solves (0.1 or 0.2 s)")
+    p.add_argument("--predict-agents", type=int, default=8, help="nearest vehicles predicted and constrained (M)")
+    p.add_argument("--speed-factor", type=float, default=1.0, help="desired speed = factor x speed limit")
+    p.add_argument("--sim-option", action="append", default=[], metavar="KEY=VALUE",
+                   help="scenario option for sim.make (JSON value), e.g. density=1.5 or mix='\"aggressive\"'")
+    p.add_argument("--planner-option", action="append", default=[], metavar="KEY=VALUE",
+                   help="PlannerConfig field (JSON value), e.g. solver='\"ipopt\"'")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (0 = in this process)")
+    p.add_argument("--ray-address", default=None, help="run episodes as Ray tasks on this cluster")
+    p.add_argument("--episode-timeout", type=float, default=900.0, help="s before a worker is killed")
+    p.add_argument("--resume", action="store_true", help="skip episodes already finished in OUT/episodes.jsonl")
+    p.add_argument("--seed", type=int, default=0, help="base seed (same command + seed = same numbers)")
+    p.add_argument("--record", action="store_true", help="save one GIF per mode (episode 0 of the first scenario)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _split(text: str, what: str) -> list[str]:
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    if not items:
+        raise InputError(f"{what}: empty list")
+    return list(dict.fromkeys(items))
+
+
+def _options(items: list[str], flag: str) -> dict:
+    """KEY=VALUE pairs, VALUE parsed as JSON when it parses, else kept as a string."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise InputError(f"{flag}: expected KEY=VALUE, got {item!r}")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out
+
+
+def resolve_checkpoint(scenario: str, override: Path | None) -> str:
+    """The checkpoint a scenario's learned modes use (see SCENARIO_CHECKPOINTS)."""
+    if override is not None:
+        if not override.is_file():
+            raise InputError(f"--checkpoint: file not found: {override}")
+        return str(override.resolve())
+    wanted = CHECKPOINT_DIR / SCENARIO_CHECKPOINTS.get(scenario, FALLBACK_CHECKPOINT)
+    if wanted.is_file():
+        return str(wanted)
+    for alt in [CHECKPOINT_DIR / FALLBACK_CHECKPOINT] + sorted(CHECKPOINT_DIR.glob("*.pt")):
+        if alt.is_file():
+            warnings.warn(f"{scenario}: {wanted.name} not found, using {alt.name}", stacklevel=2)
+            return str(alt)
+    raise InputError(f"--checkpoint: no checkpoint in {CHECKPOINT_DIR} for the learned modes "
+                     f"(pass --checkpoint or --modes cv,static)")
+
+
+def _ints(text: str, flag: str) -> list[int]:
+    try:
+        ks = [int(t) for t in _split(text, flag)]
+    except ValueError as exc:
+        raise InputError(f"{flag}: expected integers, got {text!r}") from exc
+    if any(k < 1 for k in ks):
+        raise InputError(f"{flag}: K must be >= 1, got {text!r}")
+    return ks
+
+
+def resolve(args: argparse.Namespace) -> dict:
+    """Validated, fully resolved configuration of the run (what results.json records)."""
+    import sim
+
+    preset = PRESETS["quick" if args.quick else "full"]
+    scenarios = _split(args.scenarios, "--scenarios") if args.scenarios else list(sim.SCENARIOS)
+    for s in scenarios:
+        if s not in sim.SCENARIOS:
+            raise InputError(f"--scenarios: unknown scenario {s!r} (choose from {', '.join(sim.SCENARIOS)})")
+    modes = _split(args.modes, "--modes")
+    for m in modes:
+        if m not in MODES:
+            raise InputError(f"--modes: unknown mode {m!r} (choose from {', '.join(MODES)})")
+    ks = _ints(args.k, "--k")
+    k_sweep = preset["k_sweep"] if args.k_sweep is None else args.k_sweep
+    if args.sweep_scenarios:
+        sweep_sc = _split(args.sweep_scenarios, "--sweep-scenarios")
+        bad = [s for s in sweep_sc if s not in scenarios]
+        if bad:
+            raise InputError(f"--sweep-scenarios: {bad[0]!r} is not among --scenarios")
+    elif args.k_sweep:  # asked for explicitly: sweep every scenario
+        sweep_sc = scenarios
+    else:
+        sweep_sc = [s for s in preset["sweep_scenarios"] if s in scenarios]
+    episodes = preset["episodes"] if args.episodes is None else args.episodes
+    if episodes < 1:
+        raise InputError(f"--episodes: must be >= 1, got {episodes}")
+    for flag, v in (("--predict-every", args.predict_every), ("--predict-agents", args.predict_agents)):
+        if v < 1:
+            raise InputError(f"{flag}: must be >= 1, got {v}")
+    if args.max_steps is not None and args.max_steps < 1:
+        raise InputError(f"--max-steps: must be >= 1, got {args.max_steps}")
+    sim_options = {"duration": preset["duration"] if args.duration is None else args.duration}
+    sim_options.update(_options(args.sim_option, "--sim-option"))
+    learned = any(m in ("controlled", "random", "mode") for m in modes)
+    checkpoints = {s: resolve_checkpoint(s, args.checkpoint) if learned else None for s in scenarios}
+    for path in sorted({c for c in checkpoints.values() if c}):
+        load_predictor(path)  # a bad checkpoint is one InputError now, not an error row per episode
+    return {
+        "scenarios": scenarios, "modes": modes, "k": ks, "primary_k": ks[0],
+        "k_sweep": list(K_SWEEP) if k_sweep else [], "sweep_scenarios": sweep_sc if k_sweep else [],
+        "episodes": episodes, "seed": args.seed, "max_steps": args.max_steps,
+        "predict_every": args.predict_every, "plan_every": args.plan_every,
+        "predict_agents": args.predict_agents, "speed_factor": args.speed_factor,
+        "sim_options": sim_options, "planner_options": _options(args.planner_option, "--planner-option"),
+        "checkpoints": checkpoints, "workers": args.workers, "ray_address": args.ray_address,
+        "quick": bool(args.quick), "record": bool(args.record),
+    }
+
+
+def cells(cfg: dict) -> list[tuple[str, str, int]]:
+    """(scenario, mode, K) cells; K-independent modes run once, at the headline K."""
+    out = []
+    for s in cfg["scenarios"]:
+        for m in cfg["modes"]:
+            ks = cfg["k"] if m in ("controlled", "random") else [cfg["primary_k"]]
+            if m in ("controlled", "random") and s in cfg["sweep_scenarios"]:
+                ks = sorted(set(ks) | set(cfg["k_sweep"]), key=lambda k: (k != cfg["primary_k"], k))
+            out += [(s, m, k) for k in ks]
+    return out
+
+
+def specs(cfg: dict, out: Path) -> list[EpisodeSpec]:
+    """Every episode of the run, interleaved by episode index so partial runs stay paired."""
+    result = []
+    recorded: set[str] = set()
+    for e in range(cfg["episodes"]):
+        for s, m, k in cells(cfg):
+            record = None
+            if cfg["record"] and e == 0 and s == cfg["scenarios"][0] and m not in recorded:
+                recorded.add(m)
+                record = str(out / "gifs" / f"{s}_{m}_k{k}.gif")
+            result.append(EpisodeSpec(
+                scenario=s, mode=m, k=k, episode=e, seed=episode_seed(cfg["seed"], s, e),
+                checkpoint=cfg["checkpoints"][s] if m in ("controlled", "random", "mode") else None,
+                max_steps=cfg["max_steps"], predict_every=cfg["predict_every"], plan_every=cfg["plan_every"],
+                predict_agents=cfg["predict_agents"], speed_factor=cfg["speed_factor"],
+                sim_options=dict(cfg["sim_options"]), planner_options=dict(cfg["planner_options"]), record=record))
+    return result
+
+
+def spec_hash(spec: EpisodeSpec) -> str:
+    """Fingerprint of what determines an episode's outcome (not where or whether it is recorded)."""
+    d = spec.to_dict()
+    d.pop("record")
+    return hashlib.sha1(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def read_jsonl(path: Path) -> list[dict]:
+    """Rows of an episodes.jsonl; a torn last line (killed mid-write) is skipped with a warning."""
+    rows = []
+    if not path.is_file():
+        return rows
+    for n, line in enumerate(path.read_text().splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            warnings.warn(f"{path}:{n}: unreadable row skipped (interrupted write)", stacklevel=2)
+    return rows
+
+
+class JsonlSink:
+    """Appends each row to episodes.jsonl at once (flushed and fsynced)."""
+
+    def __init__(self, path: Path, hashes: dict[str, str]) -> None:
+        self.path, self.hashes, self.rows = path, hashes, []
+        self.fh = open(path, "a")  # noqa: SIM115 - closed in close()
+
+    def __call__(self, row: dict) -> None:
+        row["spec_hash"] = self.hashes[row["key"]]
+        self.fh.write(json.dumps(row, allow_nan=False, default=str) + "\n")
+        self.fh.flush()
+        os.fsync(self.fh.fileno())
+        self.rows.append(row)
+
+    def close(self) -> None:
+        self.fh.close()
+
+
+def _versions() -> dict:
+    """Versions of the parts that decide the numbers."""
+    import importlib.metadata as md
+
+    out = {"python": platform.python_version()}
+    for dist in ("prefcvae", "numpy", "torch", "casadi", "highway-env", "gymnasium", "eclipse-sumo", "libsumo"):
+        try:
+            out[dist] = md.version(dist)
+        except md.PackageNotFoundError:
+            out[dist] = None
+    try:
+        out["git_commit"] = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                                           cwd=Path(__file__).resolve().parents[1], timeout=5).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        out["git_commit"] = None
+    return out
+
+
+def _machine() -> str:
+    return f"{platform.machine()} {platform.processor() or ''} {os.cpu_count()} CPUs, {platform.system()}".replace("  ", " ")
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg = resolve(args)
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    todo = specs(cfg, out)
+    hashes = {s.key: spec_hash(s) for s in todo}
+    jsonl = out / "episodes.jsonl"
+    previous = read_jsonl(jsonl) if args.resume else []
+    if not args.resume and jsonl.exists():
+        os.replace(jsonl, out / "episodes.jsonl.prev")  # a fresh run; the old rows are kept aside
+    done = {r["key"]: r for r in previous if r.get("status") == "ok" and hashes.get(r.get("key")) == r.get("spec_hash")}
+    pending = [s for s in todo if s.key not in done]
+    print(f"prefcvae bench: {len(todo)} episodes ({len(done)} already done), "
+          f"{len(cells(cfg))} cells, workers={cfg['workers']}", file=sys.stderr)
+    if cfg["workers"] <= 0 and not cfg["ray_address"] and os.environ.get("PYTHONHASHSEED") != "0":
+        warnings.warn("--workers 0 without PYTHONHASHSEED=0: numbers may differ (slightly) from worker runs",
+                      stacklevel=2)
+    t0 = time.perf_counter()
+    sink = JsonlSink(jsonl, hashes)
+    try:
+        run_all(pending, sink, workers=cfg["workers"], ray_address=cfg["ray_address"],
+                timeout_s=args.episode_timeout, progress=not args.no_progress)
+    finally:
+        sink.close()
+    wall = time.perf_counter() - t0
+    final = {**{k: r for k, r in done.items()}, **{r["key"]: r for r in sink.rows}}
+    rows = [final[s.key] for s in todo if s.key in final]
+    config = {**cfg, "command": "prefcvae bench " + " ".join(shlex.quote(a) for a in sys.argv[2:])
+              if len(sys.argv) > 1 and sys.argv[1] == "bench" else "prefcvae bench",
+              "out": str(out), "resumed_episodes": len(done), "wall_s": round(wall, 1),
+              "machine": _machine(), "versions": _versions()}
+    results = build_results(config, rows, cfg["scenarios"])
+    write_all(out, results)
+    errors = sum(1 for r in rows if r["status"] != "ok")
+    print(f"prefcvae bench: {len(rows) - errors} episodes ok, {errors} errors, {wall:.0f} s -> {out}/results.md",
+          file=sys.stderr)
+    return 0

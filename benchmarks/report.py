@@ -1,0 +1,242 @@
+"""Aggregate episode rows into the benchmark tables and plots.
+
+``results.json`` = ``{"config", "rows", "paired", "by_style"}``; ``rows`` has one entry per
+(scenario, mode, K) with the fields of :data:`ROW_FIELDS`; ``paired`` one per
+(scenario, K) with ``controlled_minus_random`` and the exact McNemar ``mcnemar_p`` over
+the episode indices both modes finished. ``results.csv`` holds ``rows``; ``results.md``
+the headline table (K = the primary K), the paired table, the K sweep and the
+by-driver-style table. Plots (PNG, Agg): ``collision_rate.png``,
+``safety_vs_progress.png``, ``collision_vs_k.png``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+from collections import defaultdict
+from collections.abc import Iterable
+from pathlib import Path
+
+from benchmarks.stats import mcnemar_exact, mean_interval, paired_counts, percentile, wilson_interval
+
+ROW_FIELDS = [
+    "scenario", "mode", "k", "episodes", "errors", "collisions", "collision_rate",
+    "collision_ci_low", "collision_ci_high", "mean_speed", "mean_speed_ci_low", "mean_speed_ci_high",
+    "progress_m", "progress_m_ci_low", "progress_m_ci_high", "min_ttc_s_p5", "min_ttc_s_median",
+    "min_distance_m", "min_distance_m_ci_low", "min_distance_m_ci_high", "near_miss_rate",
+    "near_miss_events_mean", "offroad_rate", "jerk_rms", "jerk_rms_ci_low", "jerk_rms_ci_high",
+    "solve_ms_median", "solve_ms_p95", "fallback_rate", "predict_ms_median", "predict_ms_p95",
+    "aggressiveness_met", "collision_partner_styles", "checkpoint",
+]
+PAIRED_FIELDS = ["scenario", "k", "pairs", "controlled_collisions", "random_collisions", "controlled_only",
+                 "random_only", "controlled_minus_random", "mcnemar_p"]
+MODE_ORDER = ["controlled", "random", "mode", "cv", "static"]
+
+
+def _num(x: float | None, nd: int = 4) -> float | None:
+    """Round for JSON; None for NaN / inf (JSON has neither)."""
+    if x is None or not math.isfinite(x):
+        return None
+    return round(float(x), nd)
+
+
+def _with_interval(out: dict, name: str, values: list) -> None:
+    m, lo, hi = mean_interval(values)
+    out[name], out[f"{name}_ci_low"], out[f"{name}_ci_high"] = _num(m), _num(lo), _num(hi)
+
+
+def _rate_fields(ok: list[dict]) -> dict:
+    n = len(ok)
+    c = sum(1 for r in ok if r["collision"])
+    lo, hi = wilson_interval(c, n)
+    return {"episodes": n, "collisions": c, "collision_rate": _num(c / n) if n else None,
+            "collision_ci_low": _num(lo), "collision_ci_high": _num(hi)}
+
+
+def _ttc(r: dict) -> float:
+    return math.inf if r.get("min_ttc_s") is None else r["min_ttc_s"]
+
+
+def cell_row(scenario: str, mode: str, k: int, rows: list[dict]) -> dict:
+    """One results row from the episode rows of one (scenario, mode, K)."""
+    ok = [r for r in rows if r["status"] == "ok"]
+    out: dict = {"scenario": scenario, "mode": mode, "k": k}
+    out.update(_rate_fields(ok))
+    out["errors"] = len(rows) - len(ok)
+    _with_interval(out, "mean_speed", [r["mean_speed"] for r in ok])
+    _with_interval(out, "progress_m", [r["progress_m"] for r in ok])
+    out["min_ttc_s_p5"] = _num(percentile([_ttc(r) for r in ok], 5))
+    out["min_ttc_s_median"] = _num(percentile([_ttc(r) for r in ok], 50))
+    _with_interval(out, "min_distance_m", [r["min_distance_m"] for r in ok])
+    n = max(len(ok), 1)
+    out["near_miss_rate"] = _num(sum(r["near_miss"] for r in ok) / n) if ok else None
+    out["near_miss_events_mean"] = _num(mean_interval([r["near_miss_events"] for r in ok])[0])
+    out["offroad_rate"] = _num(sum(r["offroad"] for r in ok) / n) if ok else None
+    _with_interval(out, "jerk_rms", [r["jerk_rms"] for r in ok])
+    solves = [x for r in ok for x in r.get("solve_ms", [])]
+    preds = [x for r in ok for x in r.get("predict_ms", [])]
+    out["solve_ms_median"], out["solve_ms_p95"] = _num(percentile(solves, 50), 2), _num(percentile(solves, 95), 2)
+    plans = sum(r["plans"] for r in ok)
+    out["fallback_rate"] = _num(sum(r["fallbacks"] for r in ok) / plans) if plans else None
+    out["predict_ms_median"], out["predict_ms_p95"] = _num(percentile(preds, 50), 2), _num(percentile(preds, 95), 2)
+    out["aggressiveness_met"] = _num(mean_interval([r.get("aggressiveness_met") for r in ok])[0])
+    partners: dict[str, int] = defaultdict(int)
+    for r in ok:
+        if r["collision"]:
+            partners[r.get("collision_with_style") or "unknown"] += 1
+    out["collision_partner_styles"] = dict(sorted(partners.items()))
+    out["checkpoint"] = next((r.get("checkpoint") for r in rows if r.get("checkpoint")), None)
+    return out
+
+
+def _order(mode: str) -> int:
+    return MODE_ORDER.index(mode) if mode in MODE_ORDER else len(MODE_ORDER)
+
+
+def group(rows: Iterable[dict]) -> dict[tuple, list[dict]]:
+    """Episode rows by (scenario, mode, K), each list sorted by episode index."""
+    cells: dict[tuple, list[dict]] = defaultdict(list)
+    for r in rows:
+        cells[(r["scenario"], r["mode"], int(r["k"]))].append(r)
+    return {key: sorted(v, key=lambda r: r["episode"]) for key, v in cells.items()}
+
+
+def aggregate_rows(cells: dict[tuple, list[dict]], scenario_order: list[str]) -> list[dict]:
+    """results rows, ordered scenario (as given), mode (MODE_ORDER), K."""
+    def sort_key(key):
+        s, m, k = key
+        return (scenario_order.index(s) if s in scenario_order else len(scenario_order), s, _order(m), m, k)
+
+    return [cell_row(*key, cells[key]) for key in sorted(cells, key=sort_key)]
+
+
+def paired_rows(cells: dict[tuple, list[dict]]) -> list[dict]:
+    """controlled - random per (scenario, K) over the episode indices both finished."""
+    out = []
+    for (s, m, k), ctl in cells.items():
+        if m != "controlled" or (s, "random", k) not in cells:
+            continue
+        rnd = {r["episode"]: r for r in cells[(s, "random", k)] if r["status"] == "ok"}
+        pairs = [(r, rnd[r["episode"]]) for r in ctl if r["status"] == "ok" and r["episode"] in rnd]
+        a = [p[0]["collision"] for p in pairs]
+        b = [p[1]["collision"] for p in pairs]
+        only_c, only_r = paired_counts(a, b)
+        n = len(pairs)
+        out.append({"scenario": s, "k": k, "pairs": n, "controlled_collisions": sum(a),
+                    "random_collisions": sum(b), "controlled_only": only_c, "random_only": only_r,
+                    "controlled_minus_random": _num((sum(a) - sum(b)) / n) if n else None,
+                    "mcnemar_p": _num(mcnemar_exact(only_c, only_r))})
+    return sorted(out, key=lambda r: (r["scenario"], r["k"]))
+
+
+def style_rows(cells: dict[tuple, list[dict]]) -> list[dict]:
+    """Collision rate by the dominant driver style met, per (scenario, mode, K) and pooled ("all")."""
+    groups: dict[tuple, list[dict]] = defaultdict(list)
+    for (s, m, k), rows in cells.items():
+        for r in rows:
+            if r["status"] == "ok":
+                style = r.get("dominant_style", "none")
+                groups[(s, m, k, style)].append(r)
+                groups[("all", m, k, style)].append(r)
+    out = []
+    for (s, m, k, style), rows in sorted(groups.items(), key=lambda kv: (kv[0][0] != "all", kv[0][0],
+                                                                          _order(kv[0][1]), kv[0][2], kv[0][3])):
+        row = {"scenario": s, "mode": m, "k": k, "dominant_style": style}
+        row.update(_rate_fields(rows))
+        out.append(row)
+    return out
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _fmt(x, nd=2) -> str:
+    return "–" if x is None else f"{x:.{nd}f}"
+
+
+def _rate(r: dict) -> str:
+    if r["collision_rate"] is None:
+        return "–"
+    return f"{r['collision_rate']:.2f} [{r['collision_ci_low']:.2f}, {r['collision_ci_high']:.2f}]"
+
+
+def markdown(results: dict) -> str:
+    """results.md: headline table at the primary K, paired test, K sweep, driver styles."""
+    cfg, rows = results["config"], results["rows"]
+    k0 = cfg.get("primary_k", 5)
+    buf = io.StringIO()
+    buf.write(f"# Closed-loop benchmark\n\n`{cfg.get('command', 'prefcvae bench')}`  \n")
+    buf.write(f"seed {cfg.get('seed')}, {cfg.get('episodes')} episode(s) per cell, "
+              f"wall time {_fmt(cfg.get('wall_s'), 0)} s, machine: {cfg.get('machine', '?')}\n\n")
+    buf.write(f"## Collision rate per scenario and mode (K = {k0}, Wilson 95 % interval)\n\n")
+    buf.write("| scenario | mode | K | episodes | errors | collision rate [95 % CI] | near-miss | off-road | "
+              "speed m/s | progress m | min TTC p5 s | jerk m/s³ | solve ms med/p95 | fallback | predict ms |\n")
+    buf.write("|" + "---|" * 15 + "\n")
+    for r in rows:
+        if r["k"] != k0 and r["mode"] in ("controlled", "random"):
+            continue
+        buf.write(f"| {r['scenario']} | {r['mode']} | {r['k']} | {r['episodes']} | {r['errors']} | {_rate(r)} | "
+                  f"{_fmt(r['near_miss_rate'])} | {_fmt(r['offroad_rate'])} | {_fmt(r['mean_speed'], 1)} | "
+                  f"{_fmt(r['progress_m'], 0)} | {_fmt(r['min_ttc_s_p5'])} | {_fmt(r['jerk_rms'], 1)} | "
+                  f"{_fmt(r['solve_ms_median'], 1)}/{_fmt(r['solve_ms_p95'], 1)} | {_fmt(r['fallback_rate'])} | "
+                  f"{_fmt(r['predict_ms_median'], 1)} |\n")
+    if results["paired"]:
+        buf.write("\n## Paired: controlled − random (same seeds, exact McNemar)\n\n")
+        buf.write("| scenario | K | pairs | controlled coll. | random coll. | only controlled | only random | "
+                  "controlled − random | McNemar p |\n|" + "---|" * 9 + "\n")
+        for p in results["paired"]:
+            buf.write(f"| {p['scenario']} | {p['k']} | {p['pairs']} | {p['controlled_collisions']} | "
+                      f"{p['random_collisions']} | {p['controlled_only']} | {p['random_only']} | "
+                      f"{_fmt(p['controlled_minus_random'], 3)} | {_fmt(p['mcnemar_p'], 3)} |\n")
+    ks = sorted({r["k"] for r in rows if r["mode"] in ("controlled", "random")})
+    if len(ks) > 1:
+        buf.write("\n## K sweep (collision rate [95 % CI])\n\n| scenario | mode | " +
+                  " | ".join(f"K={k}" for k in ks) + " |\n|" + "---|" * (2 + len(ks)) + "\n")
+        by = {(r["scenario"], r["mode"], r["k"]): r for r in rows}
+        for s in dict.fromkeys(r["scenario"] for r in rows):
+            for m in ("controlled", "random"):
+                cells = [_rate(by[(s, m, k)]) if (s, m, k) in by else "–" for k in ks]
+                if any(c != "–" for c in cells):
+                    buf.write(f"| {s} | {m} | " + " | ".join(cells) + " |\n")
+    pooled = [r for r in results["by_style"] if r["scenario"] == "all"
+              and (r["k"] == k0 or r["mode"] not in ("controlled", "random"))]
+    if pooled:
+        buf.write(f"\n## By driver style met (K = {k0}, all scenarios pooled; the style the ego spent most "
+                  "vehicle-steps within 30 m of)\n\n| mode | K | dominant style | episodes | collision rate [95 % CI] |\n"
+                  "|---|---|---|---|---|\n")
+        for r in pooled:
+            buf.write(f"| {r['mode']} | {r['k']} | {r['dominant_style']} | {r['episodes']} | {_rate(r)} |\n")
+    return buf.getvalue()
+
+
+def csv_text(rows: list[dict]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=ROW_FIELDS, extrasaction="ignore")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: json.dumps(v) if isinstance(v, dict) else ("" if v is None else v) for k, v in r.items()})
+    return buf.getvalue()
+
+
+def build_results(config: dict, episode_rows: list[dict], scenario_order: list[str]) -> dict:
+    """The results.json object from the episode rows of this run."""
+    cells = group(episode_rows)
+    return {"config": config, "rows": aggregate_rows(cells, scenario_order), "paired": paired_rows(cells),
+            "by_style": style_rows(cells)}
+
+
+def write_all(out: Path, results: dict) -> list[Path]:
+    """Write results.json/csv/md and the plots into ``out``; returns the paths written."""
+    from benchmarks.plots import plot_all
+
+    out.mkdir(parents=True, exist_ok=True)
+    _atomic_write(out / "results.json", json.dumps(results, indent=2, allow_nan=False))
+    _atomic_write(out / "results.csv", csv_text(results["rows"]))
+    _atomic_write(out / "results.md", markdown(results))
+    return [out / "results.json", out / "results.csv", out / "results.md"] + plot_all(out, results)

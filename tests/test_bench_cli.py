@@ -1,0 +1,36 @@
+"""`prefcvae bench` / `prefcvae demo`: bad input is one line and exit code 2."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from benchmarks.cli import main
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["bench", "--scenarios", "highway,autobahn"], "unknown scenario 'autobahn'"),
+    (["bench", "--modes", "controlled,psychic"], "unknown mode 'psychic'"),
+    (["bench", "--k", "0"], "--k"),
+    (["bench", "--k", "five"], "--k"),
+    (["bench", "--episodes", "0"], "--episodes"),
+    (["bench", "--sim-option", "density"], "KEY=VALUE"),
+    (["bench", "--checkpoint", "/nonexistent/model.pt"], "file not found"),
+    (["demo", "--scenario", "autobahn", "--mode", "cv", "--out", "x.gif"], "unknown scenario"),
+    (["demo", "--scenario", "highway", "--mode", "psychic", "--out", "x.gif"], "unknown mode"),
+])
+def test_bad_input_exits_2(argv, needle, tmp_path, capsys):
+    if argv[0] == "bench":
+        argv = argv + ["--out", str(tmp_path / "out")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "out" / "episodes.jsonl").exists()
+
+
+def test_console_exit_code_2(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "benchmarks.cli", "bench", "--scenarios", "nope",
+                           "--out", str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "unknown scenario 'nope'" in proc.stderr

@@ -1,0 +1,78 @@
+"""Benchmark statistics against known values, and the aggregation of episode rows."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from benchmarks.report import build_results, csv_text, markdown, write_all
+from benchmarks.stats import mcnemar_exact, mean_interval, paired_counts, percentile, wilson_interval
+
+
+def test_wilson_known_values():
+    lo, hi = wilson_interval(0, 10)
+    assert lo == 0.0 and hi == pytest.approx(0.27753, abs=1e-4)
+    lo, hi = wilson_interval(5, 10)
+    assert lo == pytest.approx(0.23659, abs=1e-4) and hi == pytest.approx(0.76341, abs=1e-4)
+    lo, hi = wilson_interval(10, 10)
+    assert hi == 1.0 and lo == pytest.approx(0.72247, abs=1e-4)
+    assert all(math.isnan(v) for v in wilson_interval(0, 0))
+    with pytest.raises(ValueError):
+        wilson_interval(11, 10)
+
+
+def test_mcnemar_exact_known_tables():
+    # b=1, c=8: 2 * P(X <= 1 | n=9, p=1/2) = 2 * 10 / 512
+    assert mcnemar_exact(1, 8) == pytest.approx(0.0390625)
+    assert mcnemar_exact(8, 1) == pytest.approx(0.0390625)
+    assert mcnemar_exact(0, 5) == pytest.approx(0.0625)
+    assert mcnemar_exact(3, 3) == 1.0
+    assert mcnemar_exact(0, 0) == 1.0
+    # b=2, c=10: 2 * (1 + 12 + 66) / 4096
+    assert mcnemar_exact(2, 10) == pytest.approx(2 * 79 / 4096)
+
+
+def test_paired_counts_and_means():
+    assert paired_counts([1, 1, 0, 0, 1], [1, 0, 1, 0, 0]) == (2, 1)
+    m, lo, hi = mean_interval([1.0, 2.0, 3.0])
+    assert m == 2.0 and lo == pytest.approx(2 - 4.302653 / math.sqrt(3), abs=1e-5) and hi > 2
+    assert percentile([1.0, 2.0, math.inf], 50) == 2.0
+    assert percentile([1.0, 2.0, 3.0, 4.0, 5.0], 50) == 3.0
+
+
+def _row(scenario, mode, k, episode, collision, **kw):
+    row = {"key": f"{scenario}|{mode}|k{k}|e{episode}", "status": "ok", "scenario": scenario, "mode": mode,
+           "k": k, "episode": episode, "collision": collision, "collision_with_style": "aggressive" if collision
+           else None, "offroad": False, "progress_m": 100.0 + episode, "mean_speed": 20.0, "min_ttc_s": None,
+           "min_distance_m": 5.0, "near_miss": collision, "near_miss_events": int(collision), "jerk_rms": 1.0,
+           "plans": 10, "fallbacks": 1, "solve_ms": [10.0] * 10, "predict_ms": [2.0] * 2,
+           "aggressiveness_met": 0.5, "dominant_style": "normal", "checkpoint": None}
+    row.update(kw)
+    return row
+
+
+def test_aggregate_rows_and_paired(tmp_path):
+    ctl = [True, False, False, False, False, False, False, False, False, False]
+    rnd = [True, True, True, True, True, False, False, False, False, False]
+    rows = [_row("highway", "controlled", 5, e, c) for e, c in enumerate(ctl)]
+    rows += [_row("highway", "random", 5, e, c) for e, c in enumerate(rnd)]
+    rows.append({"key": "highway|cv|k5|e0", "status": "error", "scenario": "highway", "mode": "cv", "k": 5,
+                 "episode": 0, "error": "boom"})
+    res = build_results({"primary_k": 5, "seed": 0, "episodes": 10}, rows, ["highway"])
+    by = {(r["mode"], r["k"]): r for r in res["rows"]}
+    r = by[("random", 5)]
+    assert (r["episodes"], r["collisions"], r["collision_rate"]) == (10, 5, 0.5)
+    assert r["collision_ci_low"] == pytest.approx(0.2366, abs=1e-4)
+    assert r["fallback_rate"] == 0.1 and r["solve_ms_median"] == 10.0 and r["min_ttc_s_p5"] is None
+    assert by[("cv", 5)]["episodes"] == 0 and by[("cv", 5)]["errors"] == 1
+    (p,) = res["paired"]
+    assert (p["pairs"], p["controlled_only"], p["random_only"]) == (10, 0, 4)
+    assert p["controlled_minus_random"] == pytest.approx(-0.4)
+    assert p["mcnemar_p"] == pytest.approx(0.125)
+    assert "| highway | random | 5 | 10 | 0 | 0.50 [0.24, 0.76]" in markdown(res)
+    assert csv_text(res["rows"]).splitlines()[0].startswith("scenario,mode,k,episodes")
+    written = write_all(tmp_path, res)
+    assert all(p.stat().st_size > 0 for p in written) and len(written) == 6
+    only_errors = build_results({"primary_k": 5}, [rows[-1]], ["highway"])  # nothing to plot: still written
+    assert len(write_all(tmp_path / "errors", only_errors)) == 6
