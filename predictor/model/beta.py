@@ -38,9 +38,12 @@ def rsample(alpha: torch.Tensor, beta: torch.Tensor, n: int | None = None,
     return z.clamp(EPS, 1.0 - EPS)
 
 
+MODE_EPS = 1e-6  # ELU(x) + 2 rounds to exactly 1 in float32 for x < -17: keep the mode defined (0.5)
+
+
 def mode(alpha: torch.Tensor, beta: torch.Tensor) -> torch.Tensor:
-    """Most likely latent, (alpha - 1) / (alpha + beta - 2); defined because alpha, beta > 1."""
-    return (alpha - 1.0) / (alpha + beta - 2.0)
+    """Most likely latent, (alpha - 1) / (alpha + beta - 2), for alpha, beta > 1 (-> 0.5 at both = 1)."""
+    return (alpha - 1.0 + MODE_EPS) / (alpha + beta - 2.0 + 2.0 * MODE_EPS)
 
 
 def mean(alpha: torch.Tensor, beta: torch.Tensor) -> torch.Tensor:
