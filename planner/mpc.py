@@ -61,6 +61,15 @@ class Candidate:
     cost: float
     slack: float
     status: str  # "ok" | "solver_failed" | "slack_violation"
+    lam_x: np.ndarray | None = None  # bound multipliers (IPOPT's warm start needs them as well as lam_g)
+
+    @property
+    def multipliers(self) -> dict:
+        """The warm-start multipliers as solver arguments."""
+        out = {"lam_g0": self.lam_g}
+        if self.lam_x is not None:
+            out["lam_x0"] = self.lam_x
+        return out
 
 
 def check_config(cfg: PlannerConfig) -> None:
@@ -105,7 +114,8 @@ class MPCPlanner:
 
     def reset(self) -> None:
         """Forget the warm starts, the committed lane and the last plan (new episode)."""
-        self._warm: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._warm: dict[int, tuple[np.ndarray, dict, int]] = {}  # lane -> (x, multipliers, call it was solved)
+        self._calls = 0
         self._n_lanes = -1
         self._target: int | None = None
         self._last: Plan | None = None
@@ -163,7 +173,7 @@ class MPCPlanner:
         return lo, hi
 
     def _initial_guess(self, lane: int, init: np.ndarray, line: Polyline, v_des: float, scene: Scene
-                       ) -> tuple[np.ndarray, np.ndarray | None]:
+                       ) -> tuple[np.ndarray, dict | None]:
         """The lane's last solution shifted by one step, else a dynamically consistent roll-out.
 
         The roll-out steers onto `line` (pure pursuit) and follows the nearest sample ahead
@@ -171,10 +181,11 @@ class MPCPlanner:
         """
         cfg, lay = self.cfg, self.layout
         if lane in self._warm:
-            x, lam = self._warm[lane]
+            x, lam, _ = self._warm[lane]
+            age = self._age(lane)  # > 1 when this lane was not solved on the last calls
             z, w = lay.split(x)
-            z = np.vstack([z[1:], z[-1:]])
-            w = np.vstack([w[1:], w[-1:]])
+            z = np.vstack([z[age:], np.repeat(z[-1:], age, axis=0)])
+            w = np.vstack([w[age:], np.repeat(w[-1:], age, axis=0)])
             z[0, :6] = init
             return lay.join(z, w), lam
         z = np.zeros((lay.n + 1, NZ))
@@ -229,12 +240,17 @@ class MPCPlanner:
         w[:, 2], w[:, 3] = z[1:, 6], z[1:, 7]
         return lay.join(z, w)
 
+    def _age(self, lane: int) -> int:
+        """Calls since `lane` was last solved (its warm start is shifted by that many steps)."""
+        return self._calls - self._warm[lane][2]
+
     def _progress(self, lane: int, v0: float, v_des: float) -> np.ndarray:
         """[N] expected distance travelled at steps 1..N: the warm start's speeds, else a ramp to v_des."""
         cfg = self.cfg
         if lane in self._warm:
             z, _ = self.layout.split(self._warm[lane][0])
-            v = np.concatenate([z[2:, 3], z[-1:, 3]])
+            age = self._age(lane)
+            v = np.concatenate([z[1 + age:, 3], np.repeat(z[-1:, 3], age)])
         else:
             k = np.arange(1, cfg.horizon + 1)
             v = np.clip(v_des, v0 - 3.0 * cfg.dt * k, v0 + 1.5 * cfg.dt * k)
@@ -264,17 +280,17 @@ class MPCPlanner:
             cand.slack = max(cand.slack, worst)
             if worst <= cfg.slack_tol:
                 return cand
-            x0, lam = cand.x, cand.lam_g
+            x0, lam = cand.x, cand.multipliers
         cand.status = "slack_violation"  # a sample outside the slots is still hit
         return cand
 
-    def _call_solver(self, lane: int, x0: np.ndarray, lam: np.ndarray | None, p: np.ndarray,
+    def _call_solver(self, lane: int, x0: np.ndarray, lam: dict | None, p: np.ndarray,
                      lbx: np.ndarray, ubx: np.ndarray) -> Candidate:
         """One NLP solve; a CasADi error is a failed solve, never an exception."""
         cfg, lay = self.cfg, self.layout
         args = dict(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg)
         if lam is not None and cfg.solver == "ipopt":
-            args["lam_g0"] = lam
+            args.update(lam)
         try:
             sol = self.solver(**args)
             stats = self.solver.stats()
@@ -287,7 +303,8 @@ class MPCPlanner:
         slack = float(np.max(z[1:, 6:8])) if finite else np.inf
         ok = bool(stats.get("success", False)) and finite
         status = "ok" if ok and slack <= cfg.slack_tol else ("slack_violation" if ok else "solver_failed")
-        return Candidate(lane, z, x, np.asarray(sol["lam_g"]).ravel(), float(sol["f"]), slack, status)
+        return Candidate(lane, z, x, np.asarray(sol["lam_g"]).ravel(), float(sol["f"]), slack, status,
+                         np.asarray(sol["lam_x"]).ravel())
 
     def _candidate_lanes(self, ref: Reference, lines: list[Polyline | None], drivable: np.ndarray) -> list[int]:
         """The committed target first, then the ego lane and its drivable neighbours."""
@@ -368,14 +385,20 @@ class MPCPlanner:
         scene = self.prepare_obstacles(obstacles, state, lines, path)
         if self._target is not None and (self._target >= len(lines) or not drivable[self._target]):
             self._target = None
+        self._calls += 1
+        self._warm = {lane: w for lane, w in self._warm.items() if self._age(lane) < cfg.horizon}
+        # the other lanes only every lane_recheck_every calls, or whenever the committed one is not feasible
+        recheck = self._target is None or self._calls % max(cfg.lane_recheck_every, 1) == 0
         cands: list[Candidate] = []
         for lane in self._candidate_lanes(reference, lines, drivable):
             if cfg.time_budget_ms is not None and cands and _ms(t0) > cfg.time_budget_ms:
                 break  # no time for more lanes
+            if not recheck and cands and cands[0].lane == self._target and cands[0].status == "ok":
+                break  # the committed lane is still fine
             cands.append(self._solve_lane(lane, init, state, reference, lines, drivable, scene))
         for c in cands:
             if c.status == "ok":
-                self._warm[c.lane] = (c.x, c.lam_g)
+                self._warm[c.lane] = (c.x, c.multipliers, self._calls)
             else:
                 self._warm.pop(c.lane, None)
         best = self._choose(cands)

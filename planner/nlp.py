@@ -211,6 +211,8 @@ def variable_bounds(cfg: PlannerConfig, lay: Layout, v_lo: np.ndarray, v_hi: np.
 def solver_options(cfg: PlannerConfig, eq: list[bool]) -> tuple[str, dict]:
     """The nlpsol plugin name and options for cfg.solver."""
     common = {"expand": True, "print_time": False, "error_on_fail": False}
+    if cfg.jit:
+        common.update(jit=True, compiler="shell", jit_options={"flags": ["-O1"], "verbose": False})
     if cfg.solver == "ipopt":
         opts = {**common, "ipopt": {
             "print_level": 0, "sb": "yes", "tol": cfg.tol, "max_iter": cfg.max_iter,

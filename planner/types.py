@@ -87,10 +87,10 @@ class PlannerConfig:
     margin: float = 0.5  # m kept between the ego's and every obstacle's footprint
     # constraint slots per step, filled with the (obstacle, sample) pairs nearest the expected ego
     # path; the solution is then checked against every sample and re-solved with the violators
-    constraint_slots: int = 16
+    constraint_slots: int = 6  # profiled: 16 slots x 3 discs made IPOPT's KKT solves dominate
     # one row per slot: a soft-min over the ego discs (a lower bound of the exact minimum, so >= 0
     # still clears every disc; conservative by <= log(discs)/beta); 0 = one row per disc
-    softmin_beta: float = 0.0
+    softmin_beta: float = 10.0
     accel_bounds: tuple[float, float] = (-6.0, 3.0)  # m/s^2
     steer_bound: float = 0.4  # rad
     jerk_bound: float = 8.0  # m/s^3
@@ -114,6 +114,12 @@ class PlannerConfig:
     lane_change: bool = True  # also plan for the adjacent lanes
     lane_hysteresis: float = 0.15  # a new lane must be this fraction cheaper than the current target
     lane_switch_cost: float = 2.0  # added to the cost of every lane but the committed target
+    # the adjacent lanes are solved on every n-th call only (and whenever the committed lane is not
+    # feasible): most calls then solve one NLP instead of three; 1 = every lane on every call
+    lane_recheck_every: int = 3
     max_iter: int = 60
     tol: float = 1e-3
+    # compile the NLP's functions with gcc (CasADi jit): ~30 % less solve time, but every new planner
+    # then spends seconds (~30 s on a loaded machine) compiling, so off by default
+    jit: bool = False
     solver_options: dict = field(default_factory=dict)  # merged into the solver's own options

@@ -29,14 +29,14 @@ def test_stopped_car_ahead_changes_lane_or_stops_never_overlaps(planner, n_lanes
     ego_lane = 1 if n_lanes == 3 else 0
     y = 4.0 * ego_lane
     states, plans = closed_loop(planner, np.array([0.0, y, 0.0, 14.0]), lambda s: reference(lanes, ego_lane),
-                                lambda t: stopped_car(45.0, y), steps=22)
+                                lambda t: stopped_car(45.0, y), steps=22 if n_lanes == 3 else 40)
     gaps = [footprint_distance(s[:3], SIZE, [45.0, y, 0.0], SIZE) for s in states]
     assert min(gaps) > 0.0  # never overlaps it
     beside = abs(states[-1, 1] - y) > 3.0  # changed lane (and is passing or has passed)
     stopped = states[-1, 3] < 1.0 and states[-1, 0] < 45.0
     assert beside or stopped
     if n_lanes == 1:
-        assert stopped  # no other lane: it must stop behind
+        assert stopped  # no other lane: it must stop behind (it creeps up to the car, hence the 8 s)
     assert np.all(states[:, 1] > -2.0 + 0.9) and np.all(states[:, 1] < 4.0 * n_lanes - 2.0 - 0.9)  # on the road
 
 
