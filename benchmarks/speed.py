@@ -1,4 +1,4 @@
-"""Speed benchmarks: ``python -m benchmarks.speed predictor|mpc|sim [--json FILE]``.
+"""Speed benchmarks: ``python -m benchmarks.speed predictor|mpc|sim|data [--json FILE]``.
 
 Each target lives in its own module (``benchmarks/speed_<target>.py``) with
 ``add_arguments(parser)`` and ``run(args) -> list[dict]`` (the rows). Every target
@@ -18,6 +18,7 @@ TARGETS = {
     "predictor": "inference latency and training throughput of the predictor",
     "mpc": "MPC solve times per solver, M obstacles x K samples, vs a naive Opti baseline",
     "sim": "environment steps per second per scenario",
+    "data": "DataLoader windows per second over a split (vs bare dataset indexing)",
 }
 
 

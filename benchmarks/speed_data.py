@@ -1,6 +1,6 @@
-"""Data-loading throughput: windows/s of a DataLoader over a split (for a speed benchmark target).
+"""Data-loading throughput: windows/s of a DataLoader over a split.
 
-``python -m predictor.data.throughput --data DIR --split train [--batch 32] [--workers 0]``
+``python -m benchmarks.speed data [--data DIR] [--split train] [--batch 32] [--workers 0]``
 prints one JSON row: construction time (parse + map patches), and the median over
 ``--repeats`` epochs of windows/s for the DataLoader with ``collate_windows`` next to
 the baseline measured in the same run, bare ``dataset[i]`` without collating.
@@ -10,13 +10,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import time
+from pathlib import Path
 
 import torch
 from torch.utils.data import DataLoader
 
 from predictor.data.dataset import TrajectoryDataset, collate_windows
+
+DEFAULT_DATA = Path(os.environ.get("PREFCVAE_DATA", Path(__file__).resolve().parents[2] / "shared" / "data" / "nuscenes_pred"))
 
 
 def loader_throughput(data_root, split: str = "train", *, batch_size: int = 32, num_workers: int = 0,
@@ -43,21 +47,18 @@ def loader_throughput(data_root, split: str = "train", *, batch_size: int = 32, 
             "getitem_windows_per_s_median": round(statistics.median(item_rates), 1)}
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data", required=True)
-    parser.add_argument("--split", default="train")
-    parser.add_argument("--batch", type=int, default=32)
-    parser.add_argument("--workers", type=int, default=0)
-    parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--no-map", action="store_true")
-    args = parser.parse_args(argv)
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--data", default=str(DEFAULT_DATA), help="data root with label/<split>/")
+    p.add_argument("--split", default="train")
+    p.add_argument("--batch", type=int, default=32)
+    p.add_argument("--workers", type=int, default=0)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--no-map", action="store_true")
+
+
+def run(args) -> list[dict]:
     torch.set_num_threads(1)
     row = loader_throughput(args.data, args.split, batch_size=args.batch, num_workers=args.workers,
                             repeats=args.repeats, use_map=not args.no_map)
     print(json.dumps(row))
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+    return [row]
