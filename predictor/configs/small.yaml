@@ -24,9 +24,11 @@ train:
   sample_k: 5
   kl_min_clip: 2.0
 pref:
-  # The paper's 16 never aligned the latent in a 10-epoch CPU run: at lambda = 16 the summed-squares
-  # reconstruction gradient is ~250x the preference gradient. 8192 aligns it within one epoch.
-  weight: 8192.0
+  # The paper's 16 never aligned the latent in a 10-epoch CPU run (the summed-squares
+  # reconstruction gradient is ~250x the preference gradient); 8192 from scratch aligns but runs
+  # away at the high end. The shipped PrefCVAE model fine-tunes the base model at 1024
+  # (README, "Shipped checkpoints"): the default for --init runs.
+  weight: 1024.0
   use_rate: 0.25
   eta: 10.0
   z_range: [0.05, 0.95]
