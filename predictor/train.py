@@ -42,7 +42,7 @@ from predictor import checkpoint as ckpt
 from predictor.config import Config, config_from_dict, load_config, save_config
 from predictor.data.batch import eval_mask
 from predictor.errors import InputError
-from predictor.metrics import SEMANTIC_METRICS
+from predictor.metrics import SEMANTIC_METRICS, violating_pairs
 from predictor.model import beta as beta_latent
 from predictor.prefcvae import preference_from_predictions, sample_pairs
 
@@ -133,7 +133,7 @@ def fast_validation(model, loader, device: str, cfg: Config) -> dict:
         head = batch["heading"][..., -1].unsqueeze(2).expand(*mask.shape, s)
         vel = metric(past, pred[:, :, VAL_K:], head)[mask]  # [A, 9]
         vel_sum += vel.sum(0).cpu()
-        violations += int((vel[:, 1:] < vel[:, :-1]).any(-1).sum())
+        violations += int((violating_pairs(vel.cpu().numpy()) > 0).sum())  # the paper's definition, one place
         n += int(mask.sum())
     model.train()
     if n == 0:
