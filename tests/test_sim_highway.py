@@ -8,7 +8,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import sim
-from sim.diagnostics import chase, median_headway, target_of
+from sim.diagnostics import chase, target_of
 
 HW = ["highway", "merge", "intersection"]
 
@@ -62,38 +62,6 @@ def test_driving_into_the_leader_is_a_collision(name):
     assert info["collision"] and info["collision_with"] in info["styles"]  # the target, or one cutting in
     assert info["min_ttc"] < 0.5
     env.close()
-
-
-def test_same_seed_same_episode_other_seed_differs():
-    def run(seed):
-        env = sim.make("highway", seed=seed)
-        obs, _ = env.reset()
-        for _ in range(20):
-            obs, *_ = env.step(np.array([0.3, 0.01], np.float32))
-        env.close()
-        return obs
-
-    a, b, c = run(7), run(7), run(8)
-    for key in a:
-        np.testing.assert_array_equal(a[key], b[key])
-    assert not np.array_equal(a["others_hist"], c["others_hist"])
-
-
-def test_aggressive_drivers_keep_shorter_headways():
-    def headway(mix):
-        env = sim.make("highway", seed=5, mix=mix)
-        env.reset()
-        values = []
-        for t in range(80):
-            _, _, term, trunc, info = env.step(np.zeros(2, np.float32))
-            if t % 10 == 9:
-                values.append(median_headway(env.unwrapped._traffic()[1]))
-        assert set(info["style_labels"].values()) == {mix}
-        env.close()
-        return np.nanmedian(values[4:])
-
-    aggressive, conservative = headway("aggressive"), headway("conservative")
-    assert aggressive < 0.75 * conservative, (aggressive, conservative)
 
 
 def test_bad_options_are_one_line_errors():

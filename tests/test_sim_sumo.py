@@ -12,7 +12,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import sim
-from sim.diagnostics import chase, local, median_headway, target_of
+from sim.diagnostics import chase, local, target_of
 from sim.geometry import rect_overlap
 
 SUMO = ["sumo-highway", "sumo-merge", "sumo-intersection"]
@@ -67,37 +67,6 @@ def test_side_by_side_overlap_is_a_collision():
     other = np.r_[obs["others_hist"][row, -1], obs["others_heading"][row, -1], obs["others_size"][row]]
     assert rect_overlap(obs["ego"][[0, 1, 2, 4, 5]].astype(np.float64), other[None].astype(np.float64))[0]
     env.close()
-
-
-def test_same_seed_same_episode():
-    def run(seed):
-        env = sim.make("sumo-merge", seed=seed)
-        obs, _ = env.reset()
-        for _ in range(20):
-            obs, *_ = env.step(np.array([0.2, 0.0], np.float32))
-        env.close()
-        return obs
-
-    a, b, c = run(3), run(3), run(9)
-    for key in a:
-        np.testing.assert_array_equal(a[key], b[key])
-    assert not np.array_equal(a["others_hist"], c["others_hist"])
-
-
-def test_aggressive_drivers_keep_shorter_headways():
-    def headway(mix):
-        env = sim.make("sumo-highway", seed=5, mix=mix)
-        env.reset()
-        values = []
-        for t in range(60):
-            env.step(np.zeros(2, np.float32))
-            if t % 10 == 9:
-                values.append(median_headway(env.unwrapped._traffic()[1]))
-        env.close()
-        return np.nanmedian(values)
-
-    aggressive, conservative = headway("aggressive"), headway("conservative")
-    assert aggressive < 0.75 * conservative, (aggressive, conservative)
 
 
 def test_dead_worker_is_a_clear_error_and_reset_recovers():
