@@ -70,6 +70,25 @@ class LaneMap:
         return float(np.min(dist - self.half_width))
 
 
+def source_to_sink_paths(succ: dict) -> list[list]:
+    """Every maximal path through a lane graph ``{node: [successor, ...]}``, from each node without
+    a predecessor, never revisiting a node (so loops end a path)."""
+    has_pred = {j for nxt in succ.values() for j in nxt}
+    paths: list[list] = []
+
+    def walk(path):
+        nxt = [j for j in succ[path[-1]] if j not in path]
+        if not nxt:
+            paths.append(path)
+        for j in nxt:
+            walk(path + [j])
+
+    for k in succ:
+        if k not in has_pred:
+            walk([k])
+    return paths
+
+
 def rect_overlap(ego: np.ndarray, others: np.ndarray) -> np.ndarray:
     """Separating-axis test of the ego rectangle against N others.
 

@@ -19,7 +19,7 @@ import numpy as np
 from highway_env.road.lane import StraightLane
 
 from sim.base import DT, DrivingEnv
-from sim.geometry import Lane
+from sim.geometry import Lane, source_to_sink_paths
 from sim.highway_fast_road import FastRoad
 from sim.styles import driver_params
 
@@ -61,21 +61,8 @@ def network_corridors(network, step: float = 2.0, default_speed: float = 30.0) -
 
     ends = {k: (ln.position(0, 0), ln.position(ln.length, 0)) for k, ln in lanes.items()}
     succ = {k: [j for j in lanes if j[0] == k[1] and np.linalg.norm(ends[j][0] - ends[k][1]) < 1.0] for k in lanes}
-    has_pred = {j for k in lanes for j in succ[k]}
-    paths: list[list[tuple]] = []
-
-    def walk(path):
-        nxt = [j for j in succ[path[-1]] if j not in path]
-        if not nxt:
-            paths.append(path)
-        for j in nxt:
-            walk(path + [j])
-
-    for k in lanes:
-        if k not in has_pred:
-            walk([k])
     out = []
-    for path in paths:
+    for path in source_to_sink_paths(succ):
         first = lanes[path[0]]
         points = np.concatenate([pts(lanes[k]) for k in path])
         out.append(Lane(points, float(first.width_at(0)), float(first.speed_limit or default_speed),

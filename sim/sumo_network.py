@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from sim.errors import SimInputError
-from sim.geometry import Lane
+from sim.geometry import Lane, source_to_sink_paths
 
 NETWORKS = Path(__file__).resolve().parent / "networks"
 SOURCE_OPTIONS = {".nod.xml": "--node-files", ".edg.xml": "--edge-files", ".con.xml": "--connection-files",
@@ -86,33 +86,21 @@ def lane_chains(net_file: Path) -> list[Lane]:
 
     net = sumolib.net.readNet(str(net_file), withInternal=True)
     lanes = {ln.getID(): ln for e in net.getEdges(withInternal=False) for ln in e.getLanes()}
-    succ: dict[str, list[tuple[str, str | None]]] = {k: [] for k in lanes}
+    succ: dict[str, list[str]] = {k: [] for k in lanes}
+    via: dict[tuple[str, str], str | None] = {}  # the junction lane joining two lanes, if any
     for k, ln in lanes.items():
         for con in ln.getOutgoing():
             to = con.getToLane().getID()
-            if to in lanes:
-                succ[k].append((to, con.getViaLaneID() or None))
-    has_pred = {to for k in lanes for to, _ in succ[k]}
-    chains: list[list[tuple[str, str | None]]] = []
-
-    def walk(chain):
-        nxt = [(to, via) for to, via in succ[chain[-1][0]] if all(to != c[0] for c in chain)]
-        if not nxt:
-            chains.append(chain)
-        for step in nxt:
-            walk(chain + [step])
-
-    for k in lanes:
-        if k not in has_pred:
-            walk([(k, None)])
+            if to in lanes and (k, to) not in via:  # SUMO keeps one connection per lane pair
+                succ[k].append(to)
+                via[(k, to)] = con.getViaLaneID() or None
     out = []
-    for chain in chains:
-        points = []
-        for lane_id, via in chain:
-            if via:
-                points.append(np.array(net.getLane(via).getShape()))
+    for chain in source_to_sink_paths(succ):
+        points = [np.array(lanes[chain[0]].getShape())]
+        for prev, lane_id in zip(chain, chain[1:]):
+            if via[(prev, lane_id)]:
+                points.append(np.array(net.getLane(via[(prev, lane_id)]).getShape()))
             points.append(np.array(lanes[lane_id].getShape()))
-        first = lanes[chain[0][0]]
-        out.append(Lane(np.concatenate(points), first.getWidth(), first.getSpeed(),
-                        name="/".join(k for k, _ in chain)))
+        first = lanes[chain[0]]
+        out.append(Lane(np.concatenate(points), first.getWidth(), first.getSpeed(), name="/".join(chain)))
     return out
