@@ -3,15 +3,17 @@
 For each solver and M obstacles x K samples (H = 20 steps of 0.2 s), seeded random
 highway scenes (3 lanes, cars ahead and behind at 15-30 m/s, K samples spread in speed
 and some drifting sideways; in the ego's lane no car so close ahead or fast behind that
-a collision is unavoidable without a lane change) are planned for a few consecutive
-steps (warm starts as in the loop; one lane, so that a row is one NLP solve, unless
-``--lane-change``). The baseline, measured in the same
-run on the same scenes, is a straightforward Opti formulation solved with IPOPT: no
+a collision is unavoidable without a lane change) are each driven for ``--steps``
+consecutive plans (default 10, i.e. 2 s of the loop at 5 Hz: the first plan of a scene
+starts cold, the others warm-start from the previous one as in the loop; one lane, so
+that a row is one NLP solve, unless ``--lane-change``). The baseline, measured in the
+same run on the same scenes, is a straightforward Opti formulation solved with IPOPT: no
 expand, no warm start, one constraint per (sample, disc, step).
 
-Rows: solver, M, K, H, median_ms, p95_ms (wall), cpu_median_ms, cpu_p95_ms (process
-time: on a shared machine wall time is inflated by the load), baseline_median_ms,
-baseline_cpu_median_ms, speedup, cpu_speedup, failures (plans that fell back), plans.
+Rows: solver, M, K, H, median_ms, p95_ms (wall, every plan), cold_median_ms (the first
+plan of each scene), cpu_median_ms, cpu_p95_ms (process time: on a shared machine wall
+time is inflated by the load), baseline_median_ms, baseline_cpu_median_ms, speedup,
+cpu_speedup, failures (plans that fell back), plans.
 """
 
 from __future__ import annotations
@@ -28,13 +30,13 @@ from planner.obstacles import ego_discs, ellipse_axes, resample
 from planner.scenes import straight_road
 
 LANE_W = 4.0
-STEPS_PER_SCENE = 3
+STEPS_PER_SCENE = 10
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """CLI options of the MPC speed benchmark."""
     p.add_argument("--repeats", type=int, default=6, help="scenes per (solver, M, K) cell")
-    p.add_argument("--solvers", default="ipopt,fatrop,sqp", help="comma-separated solvers to time")
+    p.add_argument("--solvers", default="sqp,ipopt,fatrop", help="comma-separated solvers to time")
     p.add_argument("--ms", default="4,8", help="obstacle counts M")
     p.add_argument("--ks", default="1,5,9", help="samples per obstacle K")
     p.add_argument("--baseline-repeats", type=int, default=3, help="scenes for the naive baseline per cell")
@@ -129,9 +131,9 @@ def naive_baseline(m: int, k: int, cfg: PlannerConfig):
 
 def time_cell(solver: str, m: int, k: int, repeats: int, seed: int, steps: int = STEPS_PER_SCENE,
               lane_change: bool = False, jit: bool = False) -> tuple[list[float], list[float], int]:
-    """Wall and CPU ms of every plan call, and the number of fallbacks, over `repeats` scenes."""
+    """Wall and CPU ms of every plan call (scene-major, `steps` per scene) and the number of fallbacks."""
     cfg = PlannerConfig(solver=solver, max_obstacles=m, samples=k, lane_change=lane_change, time_budget_ms=None,
-                        max_iter=15 if solver == "sqp" else PlannerConfig.max_iter, jit=jit)
+                        jit=jit)
     planner = MPCPlanner(cfg)
     rng = np.random.default_rng(seed)
     wall, cpu, failures = [], [], 0
@@ -174,6 +176,7 @@ def run(args: argparse.Namespace) -> list[dict]:
             base = baseline.get((m, k))
             rows.append({"solver": solver, "M": m, "K": k, "H": PlannerConfig.horizon,
                          "median_ms": round(med, 2), "p95_ms": round(float(np.percentile(wall, 95)), 2),
+                         "cold_median_ms": round(float(np.median(wall[::args.steps])), 2),
                          "cpu_median_ms": round(float(np.median(cpu)), 2),
                          "cpu_p95_ms": round(float(np.percentile(cpu, 95)), 2),
                          "baseline_median_ms": None if base is None else round(base[0], 2),
@@ -187,7 +190,7 @@ def run(args: argparse.Namespace) -> list[dict]:
 
 def markdown(rows: list[dict]) -> str:
     """The rows as a Markdown table (for the README)."""
-    keys = ["solver", "M", "K", "H", "median_ms", "p95_ms", "cpu_median_ms", "cpu_p95_ms", "baseline_median_ms",
+    keys = ["solver", "M", "K", "H", "median_ms", "p95_ms", "cold_median_ms", "cpu_median_ms", "cpu_p95_ms", "baseline_median_ms",
             "baseline_cpu_median_ms", "speedup", "cpu_speedup", "failures", "plans"]
     lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
     lines += ["| " + " | ".join(str(r[key]) for key in keys) + " |" for r in rows]

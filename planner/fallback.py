@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import bicycle
@@ -13,19 +15,29 @@ def shifted_controls(prev_controls: np.ndarray) -> np.ndarray:
     return np.vstack([prev_controls[1:], prev_controls[-1:]])
 
 
-def pure_pursuit(state: np.ndarray, line: Polyline | None, wheelbase: float, steer_bound: float) -> float:
-    """Steering angle that points the ego at a look-ahead point on the lane (0 without a lane)."""
+def pure_pursuit(state: np.ndarray, line: Polyline | None, wheelbase: float, steer_bound: float,
+                 s: float | None = None) -> float:
+    """Steering angle that points the ego at a look-ahead point on the lane (0 without a lane).
+
+    ``s``: the state's arc length on the line when the caller tracks it (saves a projection).
+    """
     if line is None:
         return 0.0
-    s, _ = line.project(state[:2])
-    look = max(6.0, 1.0 * state[3])
-    target, _ = line.at(s + look)
-    dx, dy = target[0] - state[:2]
-    alpha = np.arctan2(dy, dx) - state[2]
-    curvature = 2.0 * np.sin(alpha) / max(np.hypot(dx, dy), 1e-3)
+    x, y, yaw, v = (float(c) for c in state[:4])
+    if s is None:
+        s = float(line.project(np.array([x, y]))[0][0])
+    target, _ = line.at(s + max(6.0, v))
+    dx, dy = float(target[0, 0]) - x, float(target[0, 1]) - y
+    curvature = 2.0 * math.sin(math.atan2(dy, dx) - yaw) / max(math.hypot(dx, dy), 1e-3)
     # highway-env's bicycle: yaw rate = v sin(beta) / (wb/2), beta = atan(tan(steer)/2)
-    beta = np.arcsin(np.clip(curvature * 0.5 * wheelbase, -1.0, 1.0))
-    return float(np.clip(np.arctan(2.0 * np.tan(beta)), -steer_bound, steer_bound))
+    beta = math.asin(min(max(curvature * 0.5 * wheelbase, -1.0), 1.0))
+    return min(max(math.atan(2.0 * math.tan(beta)), -steer_bound), steer_bound)
+
+
+def advance_arc(line: Polyline, s: float, before, after) -> float:
+    """Arc length after moving from point ``before`` to ``after`` (first order, along the tangent at s)."""
+    _, (yaw,) = line.at(s)
+    return s + (after[0] - before[0]) * math.cos(yaw) + (after[1] - before[1]) * math.sin(yaw)
 
 
 def brake_plan(state: np.ndarray, line: Polyline | None, n: int, dt: float, wheelbase: float,
@@ -33,10 +45,13 @@ def brake_plan(state: np.ndarray, line: Polyline | None, n: int, dt: float, whee
     """Controls [N, 2] and states [N+1, 4] of braking at `decel` to a stop while following `line`."""
     states = [np.asarray(state, dtype=float)]
     controls = []
+    s_line = None if line is None else float(line.project(states[0][None, :2])[0][0])
     for _ in range(n):
         s = states[-1]
         accel = -min(decel, s[3] / dt) if s[3] > 0 else 0.0  # stop at 0, never reverse
-        u = np.array([accel, pure_pursuit(s, line, wheelbase, steer_bound)])
+        u = np.array([accel, pure_pursuit(s, line, wheelbase, steer_bound, s=s_line)])
         controls.append(u)
         states.append(bicycle.simulate(s, u[None], dt, wheelbase)[-1])
+        if line is not None:
+            s_line = advance_arc(line, s_line, s, states[-1])
     return np.array(controls), np.array(states)

@@ -12,6 +12,7 @@ exceeds ``slack_tol`` or the time budget is spent.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -28,6 +29,7 @@ from .obstacles import (
     fill_slots,
     fit_samples,
     motion_headings,
+    moving_steps,
     resample,
     resample_headings,
     sanitize_obstacles,
@@ -62,6 +64,7 @@ class Candidate:
     slack: float
     status: str  # "ok" | "solver_failed" | "slack_violation"
     lam_x: np.ndarray | None = None  # bound multipliers (IPOPT's warm start needs them as well as lam_g)
+    resumable: bool = False  # an unfinished sqp iterate worth continuing from
 
     @property
     def multipliers(self) -> dict:
@@ -83,8 +86,8 @@ def check_config(cfg: PlannerConfig) -> None:
         raise InputError(f"PlannerConfig.dt: must be > 0, got {cfg.dt}")
 
 
-def check_reference(ref: Reference) -> list[Polyline | None]:
-    """InputError on a malformed Reference; returns one Polyline per lane."""
+def check_reference(ref: Reference, lines: list[Polyline | None] | None = None) -> list[Polyline | None]:
+    """InputError on a malformed Reference; returns one Polyline per lane (``lines``: already built)."""
     lanes = np.asarray(ref.lanes)
     if lanes.ndim != 3 or lanes.shape[-1] != 2 or lanes.shape[0] < 1:
         raise InputError(f"Reference.lanes: expected shape [L, P, 2], got {list(lanes.shape)}")
@@ -96,7 +99,7 @@ def check_reference(ref: Reference) -> list[Polyline | None]:
         raise InputError(f"Reference.ego_lane: {ref.ego_lane} is not a lane index (L = {lanes.shape[0]})")
     if not (np.isfinite(ref.desired_speed) and np.isfinite(ref.speed_limit) and ref.speed_limit >= 0):
         raise InputError(f"Reference: desired_speed {ref.desired_speed} / speed_limit {ref.speed_limit} must be finite")
-    lines = lane_polylines(lanes)
+    lines = lane_polylines(lanes) if lines is None else lines
     if lines[int(ref.ego_lane)] is None:
         raise InputError(f"Reference.lanes[{ref.ego_lane}]: the ego lane needs at least 2 finite, distinct points")
     return lines
@@ -108,7 +111,8 @@ class MPCPlanner:
     def __init__(self, config: PlannerConfig | None = None):
         self.cfg = config or PlannerConfig()
         check_config(self.cfg)
-        self.solver, self.layout, self.lbg, self.ubg = make_solver(self.cfg)
+        self.solvers = make_solver(self.cfg)
+        self.layout, self.lbg, self.ubg = self.solvers.layout, self.solvers.lbg, self.solvers.ubg
         self.disc_offsets, self.disc_radius = ego_discs(self.cfg.ego_length, self.cfg.ego_width, self.cfg.ego_discs)
         self.reset()
 
@@ -119,6 +123,8 @@ class MPCPlanner:
         self._n_lanes = -1
         self._target: int | None = None
         self._last: Plan | None = None
+        self._lanes_key: tuple | None = None  # the lanes the cached polylines were built from
+        self._lines: list[Polyline | None] = []
 
     # ---------------------------------------------------------------- inputs
 
@@ -133,15 +139,20 @@ class MPCPlanner:
         centers = fit_samples(np.asarray(obstacles.centers, dtype=float), k_slots)  # [M0, K, T, 2]
         centers = resample(centers, obstacles.dt, cfg.dt, n)  # [M0, K, N, 2]
         sizes = np.asarray(obstacles.sizes, dtype=float)
-        if obstacles.headings is not None:
-            heads = resample_headings(fit_samples(np.asarray(obstacles.headings, dtype=float), k_slots),
-                                      obstacles.dt, cfg.dt, n)
-        else:
-            heads = motion_headings(centers, self._lane_headings(centers[:, 0, 0], lines))
         t = cfg.dt * np.arange(1, n + 1)
         reach = ego[3] * t + 0.5 * cfg.accel_bounds[1] * t**2 + cfg.ego_length
         idx = select_relevant(centers, sizes, ego[:2], path, reach, m_slots)
-        return Scene(centers[idx], heads[idx], ellipse_axes(sizes[idx], self.disc_radius, cfg.margin).reshape(-1, 2),
+        centers = centers[idx]
+        if obstacles.headings is not None:
+            heads = resample_headings(fit_samples(np.asarray(obstacles.headings, dtype=float)[idx], k_slots),
+                                      obstacles.dt, cfg.dt, n)
+        else:  # from the motion; a car standing still points along its nearest lane
+            still = ~moving_steps(centers).all(axis=(1, 2))
+            lane_yaw = np.zeros(len(centers))
+            if still.any():
+                lane_yaw[still] = self._lane_headings(centers[still, 0, 0], lines)
+            heads = motion_headings(centers, lane_yaw)
+        return Scene(centers, heads, ellipse_axes(sizes[idx], self.disc_radius, cfg.margin).reshape(-1, 2),
                      ego[:2] + PAD_OFFSET)
 
     @staticmethod
@@ -191,32 +202,36 @@ class MPCPlanner:
         z = np.zeros((lay.n + 1, NZ))
         w = np.zeros((lay.n, 4))
         z[0, :6] = init
-        for k in range(lay.n):
-            a_want = np.clip(self._idm(z[k, :4], v_des, scene, k), *cfg.accel_bounds)
-            d_want = fallback.pure_pursuit(z[k, :4], line, cfg.wheelbase, cfg.steer_bound)
-            w[k, 0] = np.clip((a_want - z[k, 4]) / cfg.dt, -cfg.jerk_bound, cfg.jerk_bound)
-            w[k, 1] = np.clip((d_want - z[k, 5]) / cfg.dt, -cfg.steer_rate_bound, cfg.steer_rate_bound)
-            a, d = z[k, 4] + cfg.dt * w[k, 0], z[k, 5] + cfg.dt * w[k, 1]
-            z[k + 1, :4] = bicycle.rk4(z[k, :4], a, d, cfg.dt, cfg.wheelbase)
-            z[k + 1, 4:6] = a, d
+        state, (a, d) = tuple(float(v) for v in init[:4]), (float(init[4]), float(init[5]))
+        s_line = float(line.project(init[None, :2])[0][0])  # then advanced along the local tangent
+        for k in range(lay.n):  # plain floats: this loop runs on every cold start
+            a_want = _clip(self._idm(z[k, :4], v_des, scene, k), *cfg.accel_bounds)
+            d_want = fallback.pure_pursuit(z[k, :4], line, cfg.wheelbase, cfg.steer_bound, s=s_line)
+            jerk = _clip((a_want - a) / cfg.dt, -cfg.jerk_bound, cfg.jerk_bound)
+            rate = _clip((d_want - d) / cfg.dt, -cfg.steer_rate_bound, cfg.steer_rate_bound)
+            a, d = a + cfg.dt * jerk, d + cfg.dt * rate
+            nxt = bicycle.rk4_floats(*state, a, d, cfg.dt, cfg.wheelbase)
+            s_line, state = fallback.advance_arc(line, s_line, state, nxt), nxt
+            w[k, :2] = jerk, rate
+            z[k + 1, :6] = (*state, a, d)
         return lay.join(z, w), None
 
     def _idm(self, state: np.ndarray, v_des: float, scene: Scene, k: int) -> float:
         """Intelligent-driver acceleration behind the nearest obstacle sample ahead at step k."""
-        v, a_max, b = state[3], 1.5, 3.0
+        v, a_max, b = float(state[3]), 1.5, 3.0
         free = a_max * (1.0 - (v / max(v_des, 0.5)) ** 4)
         if scene.centers.shape[0] == 0:
             return free
         c = scene.centers[:, :, k]  # [m, K, 2]
         rel = c - state[:2]
-        cy, sy = np.cos(state[2]), np.sin(state[2])
+        cy, sy = math.cos(state[2]), math.sin(state[2])
         ahead, side = rel[..., 0] * cy + rel[..., 1] * sy, -rel[..., 0] * sy + rel[..., 1] * cy
         blocking = (ahead > 0) & (np.abs(side) < scene.axes[:, None, 1] + 0.5)
         if not blocking.any():
             return free
         gap = ahead - scene.axes[:, None, 0] - 0.5 * self.cfg.ego_length
         g = max(float(gap[blocking].min()), 0.5)
-        want = 2.0 + 1.5 * v + v * v / (2.0 * np.sqrt(a_max * b))
+        want = 2.0 + 1.5 * v + v * v / (2.0 * math.sqrt(a_max * b))
         return free - a_max * (want / g) ** 2
 
     @staticmethod
@@ -286,25 +301,55 @@ class MPCPlanner:
 
     def _call_solver(self, lane: int, x0: np.ndarray, lam: dict | None, p: np.ndarray,
                      lbx: np.ndarray, ubx: np.ndarray) -> Candidate:
-        """One NLP solve; a CasADi error is a failed solve, never an exception."""
+        """Solve the NLP from x0; a CasADi error is a failed solve, never an exception.
+
+        sqp, from a warm start (``lam`` given): ``cfg.sqp_iter`` real-time iterations; an
+        iterate whose dynamics and constraint rows hold to ``cfg.sqp_gap_tol`` is taken as the
+        solution (then checked against every sample like any other), one that does not gets
+        ``cfg.sqp_retry_iter`` more. From scratch: up to ``cfg.sqp_max_iter`` iterations.
+        """
+        s = self.solvers
+        if lam is None or self.cfg.solver != "sqp":
+            return self._solve_once(s.cold, lane, x0, lam, p, lbx, ubx)
+        cand = self._solve_once(s.warm, lane, x0, lam, p, lbx, ubx)
+        if cand.status == "solver_failed" and cand.resumable:
+            cand = self._solve_once(s.retry, lane, cand.x, cand.multipliers, p, lbx, ubx)
+        return cand
+
+    def _solve_once(self, solver, lane: int, x0: np.ndarray, lam: dict | None, p: np.ndarray,
+                    lbx: np.ndarray, ubx: np.ndarray) -> Candidate:
+        """One call of `solver`, its result classified."""
         cfg, lay = self.cfg, self.layout
         args = dict(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg)
-        if lam is not None and cfg.solver == "ipopt":
+        if lam is not None and cfg.solver in ("ipopt", "sqp"):
             args.update(lam)
         try:
-            sol = self.solver(**args)
-            stats = self.solver.stats()
+            sol = solver(**args)
+            stats = solver.stats()
         except RuntimeError:
             return Candidate(lane, np.zeros((lay.n + 1, NZ)), x0, np.zeros(len(self.lbg)), np.inf, np.inf,
                              "solver_failed")
         x = np.asarray(sol["x"]).ravel()
-        z, _ = lay.split(x)
-        finite = np.isfinite(x).all()
-        slack = float(np.max(z[1:, 6:8])) if finite else np.inf
+        finite = bool(np.isfinite(x).all())
         ok = bool(stats.get("success", False)) and finite
+        resumable = False
+        if cfg.solver == "sqp" and not ok and finite and stats.get("return_status") == "Maximum_Iterations_Exceeded":
+            infeasibility = self._infeasibility(x, p)
+            ok = infeasibility <= cfg.sqp_gap_tol
+            resumable = infeasibility < 1.0  # close enough to continue from (now or on the next plan)
+        z, _ = lay.split(x)
+        slack = float(np.max(z[1:, 6:8])) if finite else np.inf
         status = "ok" if ok and slack <= cfg.slack_tol else ("slack_violation" if ok else "solver_failed")
         return Candidate(lane, z, x, np.asarray(sol["lam_g"]).ravel(), float(sol["f"]), slack, status,
-                         np.asarray(sol["lam_x"]).ravel())
+                         np.asarray(sol["lam_x"]).ravel(), resumable)
+
+    def _infeasibility(self, x: np.ndarray, p: np.ndarray) -> float:
+        """Largest violation of the NLP's rows at x (dynamics gaps, initial state, path rows with their slacks)."""
+        g = np.asarray(self.solvers.constraints(x, p)).ravel()
+        eq = self.solvers.eq
+        gap = np.abs(g[eq]).max(initial=0.0)
+        below = np.maximum(self.lbg[~eq] - g[~eq], 0.0).max(initial=0.0)
+        return float(max(gap, below))
 
     def _candidate_lanes(self, ref: Reference, lines: list[Polyline | None], drivable: np.ndarray) -> list[int]:
         """The committed target first, then the ego lane and its drivable neighbours."""
@@ -348,7 +393,6 @@ class MPCPlanner:
         line = lines[ego_lane]
         controls, states = fallback.brake_plan(ego, line, cfg.horizon, cfg.dt, cfg.wheelbase, cfg.brake_decel,
                                                cfg.steer_bound)
-        self._warm.clear()  # the old solutions lead nowhere now
         return self._finish(Plan(controls, states, status, _ms(t0), slack, True, target, "brake"))
 
     def _is_clear(self, states: np.ndarray, scene: Scene) -> bool:
@@ -369,7 +413,12 @@ class MPCPlanner:
         state = ego.as_array()
         if not np.isfinite(state).all():
             raise InputError(f"EgoState: non-finite value in (x, y, yaw, speed) = {state.tolist()}")
-        lines = check_reference(reference)
+        key = (np.asarray(reference.lanes).shape, np.asarray(reference.lanes).tobytes())
+        if key != self._lanes_key:  # the simulator sends the same lanes for many steps: build them once
+            self._lines, self._lanes_key = check_reference(reference), key
+        else:
+            check_reference(reference, self._lines)
+        lines = self._lines
         obstacles = sanitize_obstacles(obstacles) if sanitize else obstacles
         validate_obstacles(obstacles)
         if len(lines) != self._n_lanes:  # a different road: lane indices no longer mean the same lanes
@@ -396,8 +445,8 @@ class MPCPlanner:
             if not recheck and cands and cands[0].lane == self._target and cands[0].status == "ok":
                 break  # the committed lane is still fine
             cands.append(self._solve_lane(lane, init, state, reference, lines, drivable, scene))
-        for c in cands:
-            if c.status == "ok":
+        for c in cands:  # a solution with slack, or an unfinished iterate, is a good start for the next call
+            if c.status in ("ok", "slack_violation") or c.resumable:
                 self._warm[c.lane] = (c.x, c.multipliers, self._calls)
             else:
                 self._warm.pop(c.lane, None)
@@ -422,6 +471,11 @@ class MPCPlanner:
             return np.vstack([s, s[-1:]])
         t = dt * np.arange(1, n + 1)
         return state[:2] + np.outer(t * state[3], [np.cos(state[2]), np.sin(state[2])])
+
+
+def _clip(v: float, lo: float, hi: float) -> float:
+    """min(max(v, lo), hi) for a float (np.clip costs ~5 us per scalar)."""
+    return min(max(float(v), lo), hi)
 
 
 def _ms(t0: float) -> float:

@@ -208,8 +208,8 @@ def variable_bounds(cfg: PlannerConfig, lay: Layout, v_lo: np.ndarray, v_hi: np.
     return lay.join(zlo, wlo), lay.join(zhi, whi)
 
 
-def solver_options(cfg: PlannerConfig, eq: list[bool]) -> tuple[str, dict]:
-    """The nlpsol plugin name and options for cfg.solver."""
+def solver_options(cfg: PlannerConfig, eq: list[bool], lay: Layout, max_iter: int | None = None) -> tuple[str, dict]:
+    """The nlpsol plugin name and options for cfg.solver (``max_iter`` overrides cfg.max_iter)."""
     common = {"expand": True, "print_time": False, "error_on_fail": False}
     if cfg.jit:
         common.update(jit=True, compiler="shell", jit_options={"flags": ["-O1"], "verbose": False})
@@ -225,14 +225,15 @@ def solver_options(cfg: PlannerConfig, eq: list[bool]) -> tuple[str, dict]:
         return "ipopt", _merge(opts, cfg.solver_options)
     if cfg.solver == "fatrop":
         opts = {**common, "structure_detection": "auto", "equality": eq, "debug": False,
-                "fatrop": {"print_level": 0, "tol": cfg.tol, "max_iter": cfg.max_iter, "mu_init": 1e-1}}
+                "fatrop": {"print_level": 0, "tol": cfg.tol,
+                           "max_iter": cfg.max_iter if max_iter is None else max_iter, "mu_init": 1e-1}}
         return "fatrop", _merge(opts, cfg.solver_options)
     if cfg.solver == "sqp":
-        opts = {**common, "qpsol": cfg.qpsol, "max_iter": cfg.max_iter, "tol_pr": cfg.tol, "tol_du": cfg.tol,
-                "print_header": False, "print_iteration": False, "print_status": False,
-                "convexify_strategy": "regularize", "convexify_margin": 1e-6,
-                "qpsol_options": {"print_iter": False, "print_header": False, "error_on_fail": False}
-                if cfg.qpsol == "qrqp" else {"error_on_fail": False, "osqp": {"verbose": False}}}
+        opts = {**common, "qpsol": cfg.qpsol, "max_iter": cfg.sqp_max_iter if max_iter is None else max_iter,
+                # tol_du is absolute, and the slack weights (1e3, 1e4) scale the dual residual: 1 is
+                # tight enough for the plan and saves iterations; feasibility keeps cfg.tol
+                "tol_pr": cfg.tol, "tol_du": 1.0, "print_header": False, "print_iteration": False,
+                "print_status": False, "qpsol_options": _qp_options(cfg, lay)}
         return "sqpmethod", _merge(opts, cfg.solver_options)
     raise ValueError(f"unknown solver {cfg.solver!r}")
 
@@ -245,8 +246,41 @@ def _merge(base: dict, extra: dict) -> dict:
     return out
 
 
-def make_solver(cfg: PlannerConfig):
-    """Build the nlpsol Function once; returns (solver, layout, lbg, ubg)."""
+def _qp_options(cfg: PlannerConfig, lay: Layout) -> dict:
+    """Options of the QP solver inside sqpmethod; HPIPM is told the stage structure (Riccati, O(N))."""
+    if cfg.qpsol == "hpipm":
+        # per stage k: x = z_k, u = w_k; rows = the gap to z_{k+1}, then stage k's own constraints
+        # (the initial-state rows at k = 0, the path rows after)
+        return {"error_on_fail": False, "N": lay.n, "nx": [NZ] * (lay.n + 1), "nu": [NW] * lay.n + [0],
+                "ng": [NINIT] + [lay.n_path] * lay.n, "hpipm": {"mode": "speed"}}
+    if cfg.qpsol == "qrqp":
+        return {"error_on_fail": False, "print_iter": False, "print_header": False}
+    if cfg.qpsol == "osqp":
+        return {"error_on_fail": False, "osqp": {"verbose": False}}
+    return {"error_on_fail": False}
+
+
+@dataclass
+class Solvers:
+    """The NLP's solver functions, built once per planner."""
+
+    warm: ca.Function  # solves from a warm start (sqp: cfg.sqp_iter real-time iterations)
+    retry: ca.Function  # sqp: continues a real-time iterate that is not yet feasible (cfg.sqp_retry_iter)
+    cold: ca.Function  # solves from scratch (sqp: up to cfg.sqp_max_iter iterations)
+    constraints: ca.Function  # g(x, p): an iterate's constraint values, to measure its infeasibility
+    layout: Layout
+    lbg: np.ndarray
+    ubg: np.ndarray
+    eq: np.ndarray  # bool per row of g: an equality (dynamics gap, initial state)
+
+
+def make_solver(cfg: PlannerConfig) -> Solvers:
+    """Build the nlpsol Functions once (one for all three roles unless the solver is sqp)."""
     nlp, lay, lbg, ubg, eq = build_nlp(cfg)
-    plugin, opts = solver_options(cfg, eq)
-    return ca.nlpsol("mpc", plugin, nlp, opts), lay, lbg, ubg
+    plugin, opts = solver_options(cfg, eq, lay)
+    cold = warm = retry = ca.nlpsol("mpc", plugin, nlp, opts)
+    if cfg.solver == "sqp":
+        warm = ca.nlpsol("mpc_rti", plugin, nlp, solver_options(cfg, eq, lay, max_iter=cfg.sqp_iter)[1])
+        retry = ca.nlpsol("mpc_retry", plugin, nlp, solver_options(cfg, eq, lay, max_iter=cfg.sqp_retry_iter)[1])
+    g = ca.Function("g", [nlp["x"], nlp["p"]], [nlp["g"]]).expand()
+    return Solvers(warm, retry, cold, g, lay, lbg, ubg, np.asarray(eq, bool))

@@ -31,13 +31,19 @@ class Polyline:
     def project(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Arc length and signed lateral offset (left +) of points [Q, 2], extrapolated at the ends."""
         q = np.atleast_2d(np.asarray(xy, dtype=float))  # [Q, 2]
-        rel = q[:, None, :] - self.points[None, :-1, :]  # [Q, S, 2]
-        t = np.einsum("qsd,sd->qs", rel, self.tangent)  # along each segment
-        tc = np.clip(t, 0.0, self.seg_len[None, :])
-        foot = self.points[None, :-1, :] + tc[..., None] * self.tangent[None]
-        best = np.argmin(np.linalg.norm(q[:, None, :] - foot, axis=2), axis=1)  # [Q]
+        # only segments that can hold a nearest point: |q - start| - length <= distance to the nearest vertex
+        start = self.points[:-1]
+        d_start = np.hypot(q[:, None, 0] - start[None, :, 0], q[:, None, 1] - start[None, :, 1])  # [Q, S]
+        nearest = np.minimum(d_start.min(axis=1), np.hypot(*(q - self.points[-1]).T))  # [Q]
+        cand = np.flatnonzero((d_start - self.seg_len[None] <= nearest[:, None]).any(axis=0))
+        rel = q[:, None, :] - start[None, cand, :]  # [Q, C, 2]
+        t = np.einsum("qsd,sd->qs", rel, self.tangent[cand])  # along each segment
+        tc = np.clip(t, 0.0, self.seg_len[None, cand])
+        foot = start[None, cand, :] + tc[..., None] * self.tangent[None, cand]
+        pick = np.argmin(np.linalg.norm(q[:, None, :] - foot, axis=2), axis=1)  # [Q] among the candidates
+        best = cand[pick]
         # extrapolate along the end segments so that s and the offset stay smooth past the ends
-        tb = t[np.arange(len(q)), best]
+        tb = t[np.arange(len(q)), pick]
         inner = (best > 0) & (best < len(self.seg_len) - 1)
         tb = np.where(inner, np.clip(tb, 0.0, self.seg_len[best]), tb)
         tb = np.where((best == 0) & (len(self.seg_len) > 1), np.minimum(tb, self.seg_len[0]), tb)
@@ -109,10 +115,14 @@ def stage_reference(
             continue
         _, lat = other.project(pts)
         offsets[j] = -lat  # the target point's offset from lane j, negated = lane j's offset from the target
+    used = np.zeros(offsets.shape, dtype=bool)  # [L, N] lane j is part of the road at step k
     for k in range(len(pts)):
-        for j in drivable_neighbours(offsets[:, k], widths, drivable, target):
-            if j == target:
-                continue
-            lo[k] = min(lo[k], offsets[j, k] - 0.5 * widths[j])
-            hi[k] = max(hi[k], offsets[j, k] + 0.5 * widths[j])
+        if k and np.array_equal(offsets[:, k], offsets[:, k - 1], equal_nan=True):
+            used[:, k] = used[:, k - 1]  # parallel lanes: the same neighbours at every step
+            continue
+        used[drivable_neighbours(offsets[:, k], widths, drivable, target), k] = True
+    used[target] = False
+    half = 0.5 * np.asarray(widths, dtype=float)[:, None]
+    lo = np.minimum(lo, np.where(used, offsets - half, np.inf).min(axis=0))
+    hi = np.maximum(hi, np.where(used, offsets + half, -np.inf).max(axis=0))
     return np.column_stack([pts, np.cos(yaw), np.sin(yaw), lo, hi])

@@ -76,8 +76,8 @@ class PlannerConfig:
 
     horizon: int = 20  # N steps
     dt: float = 0.2  # s per step
-    solver: str = "ipopt"  # "ipopt" | "fatrop" | "sqp" (sqpmethod + qpsol); ipopt: the most robust here
-    qpsol: str = "osqp"  # QP solver for "sqp"
+    solver: str = "sqp"  # "sqp" (sqpmethod + qpsol, real-time iterations) | "ipopt" | "fatrop"
+    qpsol: str = "hpipm"  # QP solver for "sqp": hpipm (told the stage structure), qrqp, osqp, ...
     max_obstacles: int = 8  # M slots (padding deactivates unused ones)
     samples: int = 5  # K samples per obstacle (fewer are repeated, more are an InputError)
     ego_length: float = 5.0
@@ -119,6 +119,14 @@ class PlannerConfig:
     lane_recheck_every: int = 3
     max_iter: int = 60
     tol: float = 1e-3
+    # sqp: SQP iterations per warm-started solve (real-time iterations), for a warm iterate that is
+    # not yet feasible, and per solve from scratch; the last iterate is taken when its dynamics gaps
+    # and constraint rows hold to sqp_gap_tol (its slack and clearance are checked as for any
+    # solution); max_iter does not apply to sqp
+    sqp_iter: int = 1
+    sqp_retry_iter: int = 4
+    sqp_max_iter: int = 20
+    sqp_gap_tol: float = 1e-2
     # compile the NLP's functions with gcc (CasADi jit): ~30 % less solve time, but every new planner
     # then spends seconds (~30 s on a loaded machine) compiling, so off by default
     jit: bool = False

@@ -1,0 +1,105 @@
+"""The default sqp solver's real-time iterations, and the geometry shortcuts the planner takes per call."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner import EgoState, MPCPlanner, PlannerConfig, bicycle
+from planner.reference import Polyline, stage_reference
+from planner.scenes import closed_loop, no_obstacles, reference, straight_road
+from planner.types import Obstacles
+
+
+def _car_ahead(x0: float, v: float, lane_y: float, k: int = 3) -> callable:
+    """A car driving at v in the lane at y = lane_y, K samples spread in speed."""
+    def obstacles(t0: float) -> Obstacles:
+        t = t0 + 0.5 * np.arange(1, 13)
+        c = np.zeros((1, k, 12, 2))
+        for j, f in enumerate(np.linspace(-1.0, 1.0, k)):
+            c[0, j, :, 0] = x0 + v * (1.0 + 0.1 * f) * t
+            c[0, j, :, 1] = lane_y
+        return Obstacles(c, np.array([[5.0, 2.0]]), None, 0.5)
+    return obstacles
+
+
+def test_warm_plans_are_real_time_iterates_that_close_the_dynamics():
+    cfg = PlannerConfig(max_obstacles=2, samples=3, lane_change=False)
+    assert cfg.solver == "sqp" and cfg.sqp_iter < cfg.sqp_max_iter
+    planner = MPCPlanner(cfg)
+    lanes = straight_road()
+    obstacles = _car_ahead(45.0, 18.0, 4.0)
+    states, plans = closed_loop(planner, np.array([0.0, 4.0, 0.0, 22.0]), lambda s: reference(lanes, 1, 25.0),
+                                obstacles, steps=12)
+    assert all(p.status == "ok" and not p.fallback for p in plans)
+    # the last call was warm-started: one real-time iteration, maybe a short retry, never a full solve
+    assert planner.solvers.warm.stats()["iter_count"] <= cfg.sqp_iter
+    for plan, s in zip(plans[1:], states[1:-1]):
+        rolled = bicycle.simulate(s, plan.controls, cfg.dt, cfg.wheelbase, substeps=1)
+        assert np.abs(rolled[:, :2] - plan.states[:, :2]).max() < 0.1  # the plan is what its controls drive
+    gaps = 45.0 + 18.0 * 0.2 * np.arange(len(states)) - states[:, 0]
+    assert gaps.min() > 5.0  # followed the car ahead without touching it
+
+
+def test_rti_acceptance_is_what_keeps_warm_plans_cheap():
+    """With the acceptance off (a tolerance no iterate meets) warm plans need the retry solver."""
+    lanes = straight_road()
+    obstacles = _car_ahead(45.0, 18.0, 4.0)
+    counts = {}
+    for tol in (1e-2, 0.0):
+        planner = MPCPlanner(PlannerConfig(max_obstacles=2, samples=3, lane_change=False, sqp_gap_tol=tol))
+        calls = []
+        orig = planner._solve_once
+        planner._solve_once = lambda solver, *a, _o=orig, _c=calls: (_c.append(solver), _o(solver, *a))[1]
+        closed_loop(planner, np.array([0.0, 4.0, 0.0, 22.0]), lambda s: reference(lanes, 1, 25.0), obstacles, steps=6)
+        counts[tol] = sum(c is planner.solvers.retry for c in calls)
+    assert counts[1e-2] < counts[0.0]
+
+
+def _project_brute(line: Polyline, q: np.ndarray) -> np.ndarray:
+    """Arc length of the nearest point on every segment, by exhaustive search (no pruning)."""
+    out = []
+    for p in q:
+        best, s_best = np.inf, 0.0
+        for i in range(len(line.seg_len)):
+            t = np.clip(np.dot(p - line.points[i], line.tangent[i]), 0.0, line.seg_len[i])
+            d = np.linalg.norm(line.points[i] + t * line.tangent[i] - p)
+            if d < best - 1e-12:
+                best, s_best = d, line.s[i] + t
+        out.append(s_best)
+    return np.array(out)
+
+
+@pytest.mark.parametrize("shape", ["zigzag", "hairpin", "long_segments"])
+def test_pruned_projection_matches_exhaustive_search(shape):
+    rng = np.random.default_rng(0)
+    pts = {"zigzag": np.column_stack([np.arange(0, 60, 3.0), rng.uniform(-2, 2, 20)]),
+           "hairpin": np.array([[0, 0], [50, 0], [55, 2], [50, 4], [0, 4.0]]),
+           "long_segments": np.array([[0, 0], [100, 0], [101, 1], [101, 100.0]])}[shape]
+    line = Polyline(pts)
+    q = rng.uniform(pts.min(0) + 1, pts.max(0) - 1, (300, 2))  # inside, where nothing is extrapolated
+    s, _ = line.project(q)
+    np.testing.assert_allclose(s, _project_brute(line, q), atol=1e-9)
+
+
+def test_corridor_per_step_follows_a_lane_that_turns_away():
+    """The neighbour lanes are recomputed where the lane offsets change (parallel lanes: once)."""
+    xs = np.arange(0.0, 160.0, 5.0)
+    right = np.column_stack([xs, np.where(xs < 50.0, 0.0, -0.5 * (xs - 50.0))])  # an exit ramp
+    ego = np.column_stack([xs, np.full_like(xs, 4.0)])
+    lines = [Polyline(right), Polyline(ego)]
+    ref = stage_reference(lines, np.array([4.0, 4.0]), np.array([True, True]), 1, 0.0, np.linspace(5, 100, 20))
+    x = ref[:, 0]
+    assert np.all(ref[x < 45, 4] == pytest.approx(-6.0))  # corridor reaches the right lane's outer edge
+    assert np.all(ref[x > 60, 4] == pytest.approx(-2.0))  # once the ramp has left: the ego lane only
+    assert np.all(ref[:, 5] == pytest.approx(2.0))
+
+
+def test_a_new_road_between_calls_is_not_planned_on_stale_lanes():
+    planner = MPCPlanner(PlannerConfig(samples=1, max_obstacles=1))
+    lanes = straight_road()
+    state = np.array([0.0, 4.0, 0.0, 20.0])
+    planner.plan(EgoState(*state), reference(lanes, 1, 20.0), no_obstacles())
+    shifted = lanes + np.array([0.0, 2.0])  # same lane count, every centreline 2 m to the left
+    plan = planner.plan(EgoState(*state), reference(shifted, 1, 20.0), no_obstacles())
+    assert plan.states[-1, 1] > 5.0  # heads for y = 6, the shifted lane, not y = 4
