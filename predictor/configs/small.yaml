@@ -13,8 +13,8 @@ model:
   map_patch: 32
   map_dim: 32
   map_dropout: 0.3
-  frame: scene
-  residual: previous
+  frame: agent  # x along each agent's heading: val minADE_5 2.88 m after one epoch (scene frame: 4.50)
+  residual: constant_velocity
 train:
   epochs: 10
   batch_size: 16  # windows per step, batched by similar agent counts (BucketBatchSampler)

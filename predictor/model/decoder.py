@@ -60,27 +60,52 @@ class FutureDecoder(nn.Module):
         base = self.z_fc(z)  # [B, S, N, D]: the parts of the input that do not change per step
         if self.static_fc is not None:
             base = base + self.static_fc(ctx.static).unsqueeze(1)
-        motion = torch.cat([ctx.last_pos, ctx.last_disp], -1).unsqueeze(1).expand(*base.shape[:-1], 4)
         ids = torch.arange(n, device=z.device).repeat(FUTURE_FRAMES)  # agent of each decoder token
         key_bias = (~ctx.agent_mask).float().mul(NEG).repeat(1, FUTURE_FRAMES)[:, None, None, None, :]
         run = _CachedRun(self, ctx, n, s, ids, key_bias) if cached else _UncachedRun(self, ctx, n, s, ids, key_bias)
-        rot = ctx.rot.unsqueeze(1)  # [B, 1, N, 2]
-        start, first_disp = ctx.last_pos.unsqueeze(1), ctx.last_disp.unsqueeze(1)  # [B, 1, N, 2]
+        if self.agent_frame:
+            return self._decode_agent_frame(ctx, base, run)
+        motion = torch.cat([ctx.last_pos, ctx.last_disp], -1).unsqueeze(1).expand(*base.shape[:-1], 4)
+        first_disp = ctx.last_disp.unsqueeze(1)  # [B, 1, N, 2]
         out = []
         for t in range(FUTURE_FRAMES):
-            dyn = motion
-            if self.agent_frame:  # the same motion seen from the agent: where it goes, not where it is
-                local = to_local(torch.stack([motion[..., :2] - start, motion[..., 2:]], -2), rot.unsqueeze(-2))
-                dyn = torch.cat([motion, local.flatten(-2)], -1)
-            x = base + self.dyn_fc(dyn * self.in_scale) + self.t_enc[t]
-            h = run.step(x, t)  # [B, S, N, D]
-            step = self.head(self.ln(h)) * DISP_SCALE
-            if self.agent_frame:
-                step = to_scene(step, rot)
+            x = base + self.dyn_fc(motion * self.in_scale) + self.t_enc[t]
+            step = self.head(self.ln(run.step(x, t))) * DISP_SCALE  # [B, S, N, 2]
             disp = (first_disp if self.cv_residual else motion[..., 2:]) + step
             motion = torch.cat([motion[..., :2] + disp, disp], -1)
             out.append(motion[..., :2])
         return torch.stack(out, dim=2)  # [B, S, 12, N, 2]
+
+    def _decode_agent_frame(self, ctx, base: torch.Tensor, run) -> torch.Tensor:
+        """The agent-frame decoder, run in each agent's frame (x along its heading, origin at its last position).
+
+        Step t's input is dyn_fc of the motion in the scene frame and in the agent frame; both
+        are linear in the agent-frame motion m = (position, displacement), so the input is
+        ``base + c + A m`` with a per-agent c [B, N, D] and A [B, N, D, 4] folded from dyn_fc
+        and the agent's rotation once, instead of rotating the motion every step.
+        """
+        rot = ctx.rot  # [B, N, 2] (cos, sin)
+        w = self.dyn_fc.weight * self.in_scale  # [D, 8]: scene position, displacement, local ones
+        c, sn = rot[..., 0, None, None], rot[..., 1, None, None]  # [B, N, 1, 1]
+
+        def rotated(w2):  # W [D, 2] applied to R v, as a matrix on v: [B, N, D, 2]
+            return torch.stack([w2[:, 0] * c[..., 0] + w2[:, 1] * sn[..., 0],
+                                w2[:, 1] * c[..., 0] - w2[:, 0] * sn[..., 0]], -1)
+
+        a = torch.cat([rotated(w[:, 0:2]) + w[:, 4:6], rotated(w[:, 2:4]) + w[:, 6:8]], -1)  # [B, N, D, 4]
+        const = ctx.last_pos @ w[:, 0:2].T + self.dyn_fc.bias  # [B, N, D]
+        base = base + const.unsqueeze(1)  # [B, S, N, D]
+        first = to_local(ctx.last_disp, rot).unsqueeze(1)  # [B, 1, N, 2]
+        motion = torch.cat([torch.zeros_like(first), first], -1).expand(*base.shape[:-1], 4)  # local (pos, disp)
+        out = []
+        for t in range(FUTURE_FRAMES):
+            x = base + torch.einsum("bnde,bsne->bsnd", a, motion) + self.t_enc[t]
+            step = self.head(self.ln(run.step(x, t))) * DISP_SCALE  # agent frame
+            disp = (first if self.cv_residual else motion[..., 2:]) + step
+            motion = torch.cat([motion[..., :2] + disp, disp], -1)
+            out.append(motion[..., :2])
+        local = torch.stack(out, dim=2)  # [B, S, 12, N, 2]
+        return to_scene(local, rot[:, None, None]) + ctx.last_pos[:, None, None]
 
 
 class _CachedRun:
