@@ -61,12 +61,20 @@ def test_shapes_for_every_mode(mlp, mode, k):
     assert mlp.predict(np.zeros((0, 4, 2)), mode, k).shape == (0, k, 12, 2)
 
 
-def test_controlled_levels_are_ordered_by_speed(mlp):
+@pytest.mark.parametrize("name", ["nuscenes-mlp.pt", "nuscenes-prefcvae.pt", "sim-prefcvae.pt"])
+def test_shipped_prefcvae_checkpoints_are_controllable(name):
+    """The semantic latent of every shipped PrefCVAE model orders its futures by speed, agent by agent."""
+    model = Predictor.from_checkpoint(MLP_CKPT.parent / name)
     hist = straight_history(np.linspace(1, 14, 12), np.linspace(-3, 3, 12))
-    vel = mean_speed(hist, mlp.predict(hist, "controlled", 9))  # [A, 9]
+    vel = mean_speed(hist, model.predict(hist, "controlled", 9))  # [A, 9]
     assert (np.diff(vel.mean(0)) > 0).all()
     assert (np.diff(vel, axis=1) > 0).all(axis=1).mean() >= 0.9
     assert (vel[:, -1] - vel[:, 0]).mean() > 2.0  # m/s: the knob means something
+
+
+def test_controlled_levels_are_ordered_by_speed(mlp):
+    hist = straight_history(np.linspace(1, 14, 12), np.linspace(-3, 3, 12))
+    vel = mean_speed(hist, mlp.predict(hist, "controlled", 9))  # [A, 9]
     # per-agent levels: agent 0 gets them reversed, the others the default grid
     levels = np.tile(np.linspace(0.1, 0.9, 9), (12, 1))
     levels[0] = levels[0][::-1]

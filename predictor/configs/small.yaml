@@ -16,7 +16,7 @@ model:
   frame: agent  # x along each agent's heading: val minADE_5 2.88 m after one epoch (scene frame: 4.50)
   residual: constant_velocity
 train:
-  epochs: 10
+  epochs: 12  # the shipped checkpoints: ~55 min on one thread
   batch_size: 16  # windows per step, batched by similar agent counts (BucketBatchSampler)
   lr: 1.0e-3
   lr_step: 4
@@ -24,10 +24,10 @@ train:
   sample_k: 5
   kl_min_clip: 2.0
 pref:
-  # The paper's 16 never aligned the latent in a 10-epoch CPU run (the summed-squares
-  # reconstruction gradient is ~250x the preference gradient); 8192 from scratch aligns but runs
-  # away at the high end. The shipped PrefCVAE model fine-tunes the base model at 1024
-  # (README, "Shipped checkpoints"): the default for --init runs.
+  # lambda: the summed-squares reconstruction gradient is ~250x the preference gradient at the
+  # paper's 16, which never aligned the latent of the first (scene-frame) small model in 10 CPU
+  # epochs; 1024 with the agent frame reaches an agent-wise VR of ~0.1-0.5 % within a few epochs
+  # at no cost in accuracy (README, "Shipped checkpoints")
   weight: 1024.0
   use_rate: 0.25
   eta: 10.0
