@@ -4,11 +4,12 @@ For each solver and M obstacles x K samples (H = 20 steps of 0.2 s), seeded rand
 highway scenes (3 lanes, cars ahead and behind at 15-30 m/s, K samples spread in speed
 and some drifting sideways; in the ego's lane no car so close ahead or fast behind that
 a collision is unavoidable without a lane change) are each driven for ``--steps``
-consecutive plans (default 10, i.e. 2 s of the loop at 5 Hz: the first plan of a scene
-starts cold, the others warm-start from the previous one as in the loop; one lane, so
-that a row is one NLP solve, unless ``--lane-change``). The baseline, measured in the
-same run on the same scenes, is a straightforward Opti formulation solved with IPOPT: no
-expand, no warm start, one constraint per (sample, disc, step).
+consecutive plans (default 50: one 10 s episode of ``prefcvae bench`` at its 5 Hz planning
+rate; the first plan of a scene starts cold, the others warm-start from the previous one as
+in the loop; one lane, so that a row is one NLP solve, unless ``--lane-change``). The
+baseline, measured in the same run on the same scenes, is a straightforward Opti
+formulation solved with IPOPT: no expand, no warm start, one constraint per (sample, disc,
+step).
 
 Rows: solver, M, K, H, median_ms, p95_ms (wall, every plan), cold_median_ms (the first
 plan of each scene), cpu_median_ms, cpu_p95_ms (process time: on a shared machine wall
@@ -30,7 +31,7 @@ from planner.obstacles import ego_discs, ellipse_axes, resample
 from planner.scenes import straight_road
 
 LANE_W = 4.0
-STEPS_PER_SCENE = 10
+STEPS_PER_SCENE = 50
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
