@@ -26,9 +26,7 @@ def derivative(state, accel, steer, wheelbase: float, lib=np):
 
 
 def rk4(state, accel, steer, dt: float, wheelbase: float, lib=np):
-    """One RK4 step of length dt with controls held."""
-    if lib is np and np.ndim(state) == 1 and np.ndim(accel) == 0 and np.ndim(steer) == 0:
-        return np.array(rk4_floats(*(float(v) for v in state), float(accel), float(steer), dt, wheelbase))
+    """One RK4 step of length dt with controls held (one state in plain floats: ``rk4_floats``)."""
     k1 = derivative(state, accel, steer, wheelbase, lib)
     k2 = derivative(state + 0.5 * dt * k1, accel, steer, wheelbase, lib)
     k3 = derivative(state + 0.5 * dt * k2, accel, steer, wheelbase, lib)

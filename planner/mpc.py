@@ -29,7 +29,6 @@ from .obstacles import (
     fill_slots,
     fit_samples,
     motion_headings,
-    moving_steps,
     resample,
     resample_headings,
     sanitize_obstacles,
@@ -147,11 +146,7 @@ class MPCPlanner:
             heads = resample_headings(fit_samples(np.asarray(obstacles.headings, dtype=float)[idx], k_slots),
                                       obstacles.dt, cfg.dt, n)
         else:  # from the motion; a car standing still points along its nearest lane
-            still = ~moving_steps(centers).all(axis=(1, 2))
-            lane_yaw = np.zeros(len(centers))
-            if still.any():
-                lane_yaw[still] = self._lane_headings(centers[still, 0, 0], lines)
-            heads = motion_headings(centers, lane_yaw)
+            heads = motion_headings(centers, lambda xy: self._lane_headings(xy, lines))
         return Scene(centers, heads, ellipse_axes(sizes[idx], self.disc_radius, cfg.margin).reshape(-1, 2),
                      ego[:2] + PAD_OFFSET)
 
@@ -413,7 +408,8 @@ class MPCPlanner:
         state = ego.as_array()
         if not np.isfinite(state).all():
             raise InputError(f"EgoState: non-finite value in (x, y, yaw, speed) = {state.tolist()}")
-        key = (np.asarray(reference.lanes).shape, np.asarray(reference.lanes).tobytes())
+        lanes = np.asarray(reference.lanes)
+        key = (lanes.shape, lanes.tobytes())
         if key != self._lanes_key:  # the simulator sends the same lanes for many steps: build them once
             self._lines, self._lanes_key = check_reference(reference), key
         else:

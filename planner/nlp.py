@@ -209,13 +209,16 @@ def variable_bounds(cfg: PlannerConfig, lay: Layout, v_lo: np.ndarray, v_hi: np.
 
 
 def solver_options(cfg: PlannerConfig, eq: list[bool], lay: Layout, max_iter: int | None = None) -> tuple[str, dict]:
-    """The nlpsol plugin name and options for cfg.solver (``max_iter`` overrides cfg.max_iter)."""
+    """The nlpsol plugin name and options for cfg.solver (``max_iter`` overrides the config's limit:
+    cfg.sqp_max_iter for sqp, cfg.max_iter for the others)."""
+    if max_iter is None:
+        max_iter = cfg.sqp_max_iter if cfg.solver == "sqp" else cfg.max_iter
     common = {"expand": True, "print_time": False, "error_on_fail": False}
     if cfg.jit:
         common.update(jit=True, compiler="shell", jit_options={"flags": ["-O1"], "verbose": False})
     if cfg.solver == "ipopt":
         opts = {**common, "ipopt": {
-            "print_level": 0, "sb": "yes", "tol": cfg.tol, "max_iter": cfg.max_iter,
+            "print_level": 0, "sb": "yes", "tol": cfg.tol, "max_iter": max_iter,
             "linear_solver": "mumps", "mu_strategy": "adaptive", "acceptable_tol": 1e-1,
             "acceptable_iter": 2, "acceptable_dual_inf_tol": 1e2, "acceptable_constr_viol_tol": 1e-3,
             "warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
@@ -226,10 +229,10 @@ def solver_options(cfg: PlannerConfig, eq: list[bool], lay: Layout, max_iter: in
     if cfg.solver == "fatrop":
         opts = {**common, "structure_detection": "auto", "equality": eq, "debug": False,
                 "fatrop": {"print_level": 0, "tol": cfg.tol,
-                           "max_iter": cfg.max_iter if max_iter is None else max_iter, "mu_init": 1e-1}}
+                           "max_iter": max_iter, "mu_init": 1e-1}}
         return "fatrop", _merge(opts, cfg.solver_options)
     if cfg.solver == "sqp":
-        opts = {**common, "qpsol": cfg.qpsol, "max_iter": cfg.sqp_max_iter if max_iter is None else max_iter,
+        opts = {**common, "qpsol": cfg.qpsol, "max_iter": max_iter,
                 # tol_du is absolute, and the slack weights (1e3, 1e4) scale the dual residual: 1 is
                 # tight enough for the plan and saves iterations; feasibility keeps cfg.tol
                 "tol_pr": cfg.tol, "tol_du": 1.0, "print_header": False, "print_iteration": False,

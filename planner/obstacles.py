@@ -89,23 +89,22 @@ def resample(values: np.ndarray, dt_in: float, dt_out: float, n_out: int) -> np.
     return values[..., i, :] * (1 - w) + values[..., i + 1, :] * w
 
 
-def _steps(centers: np.ndarray) -> np.ndarray:
-    """Displacement [M, K, N, 2] into each step of centres [M, K, N, 2] (step 0 copies step 1)."""
-    d = np.diff(centers, axis=2, prepend=centers[:, :, :1])
+def motion_headings(centers: np.ndarray, still_heading) -> np.ndarray:
+    """Headings [M, K, N] from the motion of centres [M, K, N, 2].
+
+    Where a centre moves less than 5 cm in a step, ``still_heading(points [S, 2]) -> [S]`` gives
+    the heading instead; it is asked only for the obstacles that stand still at some step.
+    """
+    d = np.diff(centers, axis=2, prepend=centers[:, :, :1])  # [M, K, N, 2]
     d[:, :, 0] = d[:, :, 1] if centers.shape[2] > 1 else 0.0
-    return d
-
-
-def moving_steps(centers: np.ndarray) -> np.ndarray:
-    """[M, K, N] True where a centre moves more than 5 cm in the step (its heading is then its motion)."""
-    return np.linalg.norm(_steps(centers), axis=-1) > 0.05
-
-
-def motion_headings(centers: np.ndarray, fallback: np.ndarray) -> np.ndarray:
-    """Headings [M, K, N] from the motion of centres [M, K, N, 2]; `fallback` [M] where nearly still."""
-    d = _steps(centers)
+    moving = np.linalg.norm(d, axis=-1) > 0.05  # m per step
     yaw = np.arctan2(d[..., 1], d[..., 0])
-    return np.where(moving_steps(centers), yaw, fallback[:, None, None])
+    still = ~moving.all(axis=(1, 2))  # [M]
+    if not still.any():
+        return yaw
+    fallback = np.zeros(len(centers))
+    fallback[still] = still_heading(centers[still, 0, 0])
+    return np.where(moving, yaw, fallback[:, None, None])
 
 
 def ellipse_axes(sizes: np.ndarray, disc_radius: float, margin: float) -> np.ndarray:
