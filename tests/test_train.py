@@ -29,20 +29,20 @@ def weights(path):
     return ckpt.read_checkpoint(path)["state_dict"]
 
 
-def test_unknown_keys_name_the_key_and_the_file(tmp_path):
+@pytest.mark.parametrize("text, message", [
+    ("train:\n  epochz: 3\n", r"bad.yaml: unknown key 'train.epochz'"),
+    ("model:\n  d_modle: 32\n", r"bad.yaml: unknown key 'model.d_modle' for preset 'small'"),
+    ("optim:\n  lr: 1\n", r"bad.yaml: unknown key 'optim'"),
+    ("pref:\n  dims: [{dim: 0, metric: jerk}]\n", r"bad.yaml: pref.dims\[0\].metric 'jerk' unknown"),
+])
+def test_unknown_keys_name_the_key_and_the_file(tmp_path, text, message):
     bad = tmp_path / "bad.yaml"
-    bad.write_text("train:\n  epochz: 3\n")
-    with pytest.raises(InputError, match=r"bad.yaml: unknown key 'train.epochz'"):
+    bad.write_text(text)
+    with pytest.raises(InputError, match=message):
         load_config("small", bad)
-    bad.write_text("model:\n  d_modle: 32\n")
-    with pytest.raises(InputError, match=r"bad.yaml: unknown key 'model.d_modle' for preset 'small'"):
-        load_config("small", bad)
-    bad.write_text("optim:\n  lr: 1\n")
-    with pytest.raises(InputError, match=r"bad.yaml: unknown key 'optim'"):
-        load_config("small", bad)
-    bad.write_text("pref:\n  dims: [{dim: 0, metric: jerk}]\n")
-    with pytest.raises(InputError, match=r"bad.yaml: pref.dims\[0\].metric 'jerk' unknown"):
-        load_config("small", bad)
+
+
+def test_unknown_preset_is_named():
     with pytest.raises(InputError, match="unknown preset 'huge'"):
         load_config("huge")
 
