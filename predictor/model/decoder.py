@@ -63,42 +63,49 @@ class FutureDecoder(nn.Module):
         ids = torch.arange(n, device=z.device).repeat(FUTURE_FRAMES)  # agent of each decoder token
         key_bias = (~ctx.agent_mask).float().mul(NEG).repeat(1, FUTURE_FRAMES)[:, None, None, None, :]
         run = _CachedRun(self, ctx, n, s, ids, key_bias) if cached else _UncachedRun(self, ctx, n, s, ids, key_bias)
-        start, first, dyn_input, to_scene_frame = self._frame(ctx)
-        first = first.unsqueeze(1)  # [B, 1, N, 2]
-        motion = torch.cat([start.unsqueeze(1), first], -1).expand(*base.shape[:-1], 4)  # (position, displacement)
+        if self.agent_frame:
+            return self._decode_agent_frame(ctx, base, run)
+        motion = torch.cat([ctx.last_pos, ctx.last_disp], -1).unsqueeze(1).expand(*base.shape[:-1], 4)
+        first_disp = ctx.last_disp.unsqueeze(1)  # [B, 1, N, 2]
         out = []
         for t in range(FUTURE_FRAMES):
-            x = base + dyn_input(motion) + self.t_enc[t]
-            step = self.head(self.ln(run.step(x, t))) * DISP_SCALE  # [B, S, N, 2] in the decoding frame
+            x = base + self.dyn_fc(motion * self.in_scale) + self.t_enc[t]
+            step = self.head(self.ln(run.step(x, t))) * DISP_SCALE  # [B, S, N, 2]
+            disp = (first_disp if self.cv_residual else motion[..., 2:]) + step
+            motion = torch.cat([motion[..., :2] + disp, disp], -1)
+            out.append(motion[..., :2])
+        return torch.stack(out, dim=2)  # [B, S, 12, N, 2]
+
+    def _decode_agent_frame(self, ctx, base: torch.Tensor, run) -> torch.Tensor:
+        """The agent-frame decoder, run in each agent's frame (x along its heading, origin at its last position).
+
+        Step t's input is dyn_fc of the motion in the scene frame and in the agent frame; both
+        are linear in the agent-frame motion m = (position, displacement), so the input is
+        ``base + c + A m`` with a per-agent c [B, N, D] and A [B, N, D, 4] folded from dyn_fc
+        and the agent's rotation once, instead of rotating the motion every step.
+        """
+        rot = ctx.rot  # [B, N, 2] (cos, sin)
+        w = self.dyn_fc.weight * self.in_scale  # [D, 8]: scene position, displacement, local ones
+        c, sn = rot[..., 0, None, None], rot[..., 1, None, None]  # [B, N, 1, 1]
+
+        def rotated(w2):  # W [D, 2] applied to R v, as a matrix on v: [B, N, D, 2]
+            return torch.stack([w2[:, 0] * c[..., 0] + w2[:, 1] * sn[..., 0],
+                                w2[:, 1] * c[..., 0] - w2[:, 0] * sn[..., 0]], -1)
+
+        a = torch.cat([rotated(w[:, 0:2]) + w[:, 4:6], rotated(w[:, 2:4]) + w[:, 6:8]], -1)  # [B, N, D, 4]
+        const = ctx.last_pos @ w[:, 0:2].T + self.dyn_fc.bias  # [B, N, D]
+        base = base + const.unsqueeze(1)  # [B, S, N, D]
+        first = to_local(ctx.last_disp, rot).unsqueeze(1)  # [B, 1, N, 2]
+        motion = torch.cat([torch.zeros_like(first), first], -1).expand(*base.shape[:-1], 4)  # local (pos, disp)
+        out = []
+        for t in range(FUTURE_FRAMES):
+            x = base + torch.einsum("bnde,bsne->bsnd", a, motion) + self.t_enc[t]
+            step = self.head(self.ln(run.step(x, t))) * DISP_SCALE  # agent frame
             disp = (first if self.cv_residual else motion[..., 2:]) + step
             motion = torch.cat([motion[..., :2] + disp, disp], -1)
             out.append(motion[..., :2])
-        return to_scene_frame(torch.stack(out, dim=2))  # [B, S, 12, N, 2]
-
-    def _frame(self, ctx):
-        """The frame the steps are decoded in: the start position and first displacement [B, N, 2],
-        the step input dyn(motion [B, S, N, 4]) -> [B, S, N, D], and the map of the decoded
-        positions [B, S, 12, N, 2] to the scene frame.
-
-        Agent frame (x along the agent's heading, origin at its last position): dyn_fc sees the
-        motion in the scene frame and in the agent frame, both linear in the agent-frame motion
-        m, so the input is ``c + A m`` with a per-agent c [B, N, D] and A [B, N, D, 4] folded
-        from dyn_fc and the agent's rotation once, instead of rotating the motion every step.
-        """
-        if not self.agent_frame:
-            return ctx.last_pos, ctx.last_disp, lambda m: self.dyn_fc(m * self.in_scale), lambda pos: pos
-        rot = ctx.rot  # [B, N, 2] (cos, sin)
-        w = self.dyn_fc.weight * self.in_scale  # [D, 8]: scene position, displacement, local ones
-        c, sn = rot[..., 0, None], rot[..., 1, None]  # [B, N, 1]
-
-        def rotated(w2):  # W [D, 2] applied to R v, as a matrix on v: [B, N, D, 2]
-            return torch.stack([w2[:, 0] * c + w2[:, 1] * sn, w2[:, 1] * c - w2[:, 0] * sn], -1)
-
-        a = torch.cat([rotated(w[:, 0:2]) + w[:, 4:6], rotated(w[:, 2:4]) + w[:, 6:8]], -1)  # [B, N, D, 4]
-        const = (ctx.last_pos @ w[:, 0:2].T + self.dyn_fc.bias).unsqueeze(1)  # [B, 1, N, D]
-        return (torch.zeros_like(ctx.last_pos), to_local(ctx.last_disp, rot),
-                lambda m: const + torch.einsum("bnde,bsne->bsnd", a, m),
-                lambda pos: to_scene(pos, rot[:, None, None]) + ctx.last_pos[:, None, None])
+        local = torch.stack(out, dim=2)  # [B, S, 12, N, 2]
+        return to_scene(local, rot[:, None, None]) + ctx.last_pos[:, None, None]
 
 
 class _CachedRun:
