@@ -88,8 +88,8 @@ def test_short_real_training_lowers_the_loss(shared_data, tmp_path):
     assert sorted(p.name for p in (run / "ckpt").iterdir()) == ["epoch_002.pt", "epoch_003.pt"]
     assert (run / "config.yaml").is_file() and any((run / "tb").iterdir())
     model, info = ckpt.load_checkpoint(run / "best.pt", arch="beta_agentformer")
-    assert "optimizer" not in info and info["metrics"]["minADE_5"] == pytest.approx(
-        min(float(r["minADE_5"]) for r in csv.DictReader((run / "log.csv").open()) if r["split"] == "val"))
+    logged = min(float(r["minADE_5"]) for r in csv.DictReader((run / "log.csv").open()) if r["split"] == "val")
+    assert "optimizer" not in info and info["metrics"]["minADE_5"] == pytest.approx(logged, abs=1e-5)  # CSV rounding
     assert metrics["n_agents"] > 0 and metrics["minADE_5"] < 20
 
 

@@ -37,7 +37,7 @@ from torch.nn import functional as F
 from predictor.data.batch import CATEGORIES, FRAME_DT, FUTURE_FRAMES, PAST_FRAMES
 from predictor.errors import InputError
 from predictor.model import beta as beta_latent
-from predictor.model.attention import NEG, CrossLayer, EncoderLayer, sinusoid
+from predictor.model.attention import NEG, CrossLayer, EncoderLayer, same_agent, sinusoid
 from predictor.model.decoder import DISP_SCALE, POS_SCALE, FutureDecoder
 from predictor.model.frames import heading_rotation, to_local
 from predictor.model.interface import TrajectoryCVAE
@@ -117,7 +117,7 @@ class AgentFormerContext:
     tokens: torch.Tensor  # [B, 4N, D] encoded past tokens, time-major
     key_pad: torch.Tensor  # [B, 4N] bool, True = a padded agent or an unobserved frame
     mem_same: torch.Tensor  # [N, 4N] bool, agent n vs the agent of each context token
-    mem_bias: torch.Tensor  # [B, 1, 1, 1, 4N] additive key mask for the decoder's cross-attention
+    mem_bias: torch.Tensor  # [B, 4N] additive key mask (0 or NEG) of the cross-attention to ``tokens``
     pooled: torch.Tensor  # [B, N, D] per-agent mean of its valid context tokens
     static: torch.Tensor  # [B, N, A] per-agent static features (size, category, map)
     origin: torch.Tensor  # [B, 2] world position of the scene frame's origin
@@ -125,7 +125,7 @@ class AgentFormerContext:
     last_disp: torch.Tensor  # [B, N, 2] last observed displacement per 0.5 s step
     rot: torch.Tensor  # [B, N, 2] (cos, sin) of the heading at the last observed frame
     agent_mask: torch.Tensor  # [B, N] bool
-    dec_mem_kv: list  # per decoder layer: cross-attention keys of ``tokens`` [B, 1, H, 4N, dh]
+    dec_mem: list  # per decoder layer: its cross-attention's ``fold`` of ``tokens``
 
 
 def _masked_mean(x: torch.Tensor, valid: torch.Tensor, dim: int) -> torch.Tensor:
@@ -164,6 +164,8 @@ class BetaAgentFormer(TrajectoryCVAE):
         self.q_net = nn.Sequential(nn.Linear(2 * c.d_model, c.d_model), nn.GELU(), nn.Linear(c.d_model, 2 * c.nz))
         self.p_net = (nn.Sequential(nn.Linear(c.d_model, c.d_model), nn.GELU(), nn.Linear(c.d_model, 2 * c.nz))
                       if c.prior == "learned" else None)
+        t_enc = sinusoid(torch.arange(PAST_FRAMES + FUTURE_FRAMES), c.d_model)  # past, then future frames
+        self.register_buffer("t_enc", t_enc, persistent=False)
         self.decoder = FutureDecoder(c.d_model, c.n_heads, c.d_ff, c.n_layers, c.dropout, c.nz, static_dim,
                                      agent_frame=c.frame == "agent", cv_residual=c.residual == "constant_velocity")
 
@@ -211,20 +213,18 @@ class BetaAgentFormer(TrajectoryCVAE):
         dyn = torch.cat(parts, -1) * valid[..., None]
         static = self._static(batch, agent_mask)  # [B, N, A]
         feat = torch.cat([dyn, static[:, :, None].expand(-1, -1, PAST_FRAMES, -1)], -1)
-        t_enc = sinusoid(torch.arange(PAST_FRAMES, device=past.device), self.cfg.d_model)  # [4, D]
-        x = _time_major(self.ctx_fc(feat) + t_enc)  # [B, 4N, D]
+        x = _time_major(self.ctx_fc(feat) + self.t_enc[:PAST_FRAMES])  # [B, 4N, D]
         key_pad = ~_time_major(valid)  # [B, 4N]
-        ids = torch.arange(n, device=past.device).repeat(PAST_FRAMES)  # agent of each token
-        same = ids[:, None] == ids[None, :]  # [4N, 4N]
-        bias = key_pad.float().mul(NEG)[:, None, None, :]  # [B, 1, 1, 4N]
+        same = same_agent(n, PAST_FRAMES, past.device)  # [4N, 4N]
+        bias = key_pad.float().mul(NEG)  # [B, 4N]
         for layer in self.ctx_layers:
             x = layer(x, same, bias)
         tokens = self.ctx_ln(x)
         pooled = _masked_mean(tokens.view(b, PAST_FRAMES, n, -1), valid.transpose(1, 2), dim=1)  # [B, N, D]
         return AgentFormerContext(
-            tokens=tokens, key_pad=key_pad, mem_same=same[:n], mem_bias=bias[:, None], pooled=pooled,
+            tokens=tokens, key_pad=key_pad, mem_same=same[:n], mem_bias=bias, pooled=pooled,
             static=static, origin=origin, last_pos=last_pos, last_disp=last_disp, rot=rot,
-            agent_mask=agent_mask, dec_mem_kv=self.decoder.memory_keys(tokens))
+            agent_mask=agent_mask, dec_mem=self.decoder.memory(tokens, bias, same[:n]))
 
     @staticmethod
     def _last_motion(pos, valid, vel):
@@ -259,16 +259,12 @@ class BetaAgentFormer(TrajectoryCVAE):
             local = to_local(pos - ctx.last_pos[:, :, None], r) * valid[..., None]
             parts += [local / POS_SCALE, to_local(vel, r) / VEL_SCALE]
         feat = torch.cat([*parts, ctx.static[:, :, None].expand(-1, -1, FUTURE_FRAMES, -1)], -1)
-        t_enc = sinusoid(torch.arange(PAST_FRAMES, PAST_FRAMES + FUTURE_FRAMES, device=fut.device),
-                         self.cfg.d_model)
-        x = _time_major(self.fut_fc(feat) + t_enc)  # [B, 12N, D]
-        ids = torch.arange(n, device=fut.device).repeat(FUTURE_FRAMES)
-        same = ids[:, None] == ids[None, :]  # [12N, 12N]
-        bias = (~_time_major(valid)).float().mul(NEG)[:, None, None, :]  # [B, 1, 1, 12N]
-        mem_same = ctx.mem_same[ids]  # [12N, 4N]
-        mem_bias = ctx.mem_bias[:, 0]  # [B, 1, 1, 4N]
+        x = _time_major(self.fut_fc(feat) + self.t_enc[PAST_FRAMES:])  # [B, 12N, D]
+        same = same_agent(n, FUTURE_FRAMES, fut.device)  # [12N, 12N]
+        bias = (~_time_major(valid)).float().mul(NEG)[:, None, None, None, :]  # [B, S=1, H, Lq, 12N]
+        x = x.unsqueeze(2)  # [B, 12N, 1, D]: one "sample"
         for layer in self.fut_layers:
-            x = layer(x, same, bias, ctx.tokens, mem_same, mem_bias)
+            x = layer(x, same, bias, ctx.tokens, ctx.mem_same, ctx.mem_bias)
         x = self.fut_ln(x).view(b, FUTURE_FRAMES, n, -1)
         pooled = _masked_mean(x, valid.transpose(1, 2), dim=1)  # [B, N, D]
         return beta_latent.concentrations(self.q_net(torch.cat([pooled, ctx.pooled], -1)))
@@ -280,5 +276,4 @@ class BetaAgentFormer(TrajectoryCVAE):
             raise InputError(f"decode: z must be [B, N, S, {self.nz}] with B, N = "
                              f"{tuple(ctx.agent_mask.shape)}, got {tuple(z.shape)}")
         cached = self.cfg.kv_cache if use_cache is None else use_cache
-        pos = self.decoder(ctx, z, cached=cached)  # [B, S, 12, N, 2] scene frame
-        return pos.permute(0, 3, 1, 2, 4) + ctx.origin[:, None, None, None]
+        return self.decoder(ctx, z, cached=cached) + ctx.origin[:, None, None, None]  # [B, N, S, 12, 2]

@@ -3,14 +3,19 @@
 Tokens are laid out time-major (token ``t * N + n`` is agent n at step t). Step t takes, for
 every agent and sample, the previous position and displacement (step 0: the last observed
 ones), the agent's latent z and its static features, and predicts the next displacement as
-a correction to the previous one (an untrained decoder is a constant-velocity model). The
-self-attention sees all agents at steps <= t (causal in time, agent-aware), the
-cross-attention sees the context tokens.
+a correction to the previous one, or to the last observed one (``cv_residual``): an untrained
+decoder is a constant-velocity model. The self-attention sees all agents at steps <= t (causal
+in time, agent-aware), the cross-attention sees the context tokens.
 
-Samples S are a batch dim: decoder tensors are [B, S, L, D] and the context keys [B, 1, H,
-L, dh] broadcast over S, so no sample or agent is ever looped over; only the 12 steps are.
-``cached=True`` keeps each layer's self-attention keys of earlier steps and the context
-projections; ``cached=False`` re-runs the whole growing sequence every step (the
+The motion is decoded in the scene frame or in each agent's own frame (``agent_frame``: x
+along its last heading, origin at its last position; the input then also holds the motion in
+the scene frame). Either way the input of a step is linear in the decoded motion ``m`` =
+(position, displacement): ``c + A m`` with a per-agent c and A folded once per call from the
+input layer and the agent's rotation.
+
+Samples S are a batch dim: decoder tensors are [B, S, L, D], so no sample or agent is ever
+looped over; only the 12 steps are. ``cached=True`` keeps each layer's self-attention keys of
+earlier steps; ``cached=False`` re-runs the whole growing sequence every step (the
 straightforward baseline of ``benchmarks/speed_predictor.py``). Both give the same output.
 """
 
@@ -18,9 +23,10 @@ from __future__ import annotations
 
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 from predictor.data.batch import FUTURE_FRAMES, PAST_FRAMES
-from predictor.model.attention import NEG, CrossLayer, sinusoid
+from predictor.model.attention import NEG, CrossLayer, same_agent, sinusoid
 from predictor.model.frames import to_local, to_scene
 
 POS_SCALE = 10.0  # m: scene-frame positions enter the networks divided by this
@@ -48,124 +54,117 @@ class FutureDecoder(nn.Module):
         scale = [1 / POS_SCALE] * 2 + [1 / DISP_SCALE] * 2
         self.register_buffer("in_scale", torch.tensor(scale * (n_dyn // 4)), persistent=False)
 
-    def memory_keys(self, tokens: torch.Tensor) -> list:
-        """Cross-attention keys of the context tokens [B, Lc, D], per layer (broadcast over S)."""
-        mem = tokens.unsqueeze(1)  # [B, 1, Lc, D]
-        return [layer.cross_att.keys(mem) for layer in self.layers]
+    def memory(self, tokens: torch.Tensor, key_bias: torch.Tensor, same: torch.Tensor) -> list:
+        """Each layer's folded cross-attention keys of the context tokens [B, Lc, D] (mask
+        [B, Lc]; ``same`` [N, Lc]: each agent's own tokens)."""
+        return [layer.cross_att.fold(tokens, key_bias, same) for layer in self.layers]
+
+    def _input_map(self, ctx):
+        """(A [B * N, 4, D], c [B, N, D], m0 [B * N, 1, 4]): step input ``c + m A`` of the decoded motion m."""
+        w = self.dyn_fc.weight * self.in_scale  # [D, n_dyn]
+        b, n = ctx.agent_mask.shape
+        if not self.agent_frame:  # the motion is in the scene frame: A is the input layer
+            m0 = torch.cat([ctx.last_pos, ctx.last_disp], -1)
+            return w.T.expand(b * n, 4, -1), self.dyn_fc.bias.expand(b, n, -1), m0.view(b * n, 1, 4)
+        # Scene-frame vectors are R v for agent-frame ones v: fold R into the scene-frame columns.
+        c, s = ctx.rot[..., 0, None, None], ctx.rot[..., 1, None, None]  # [B, N, 1, 1]
+
+        def rotated(w2):  # W [D, 2] applied to R v, as rows [2, D] per agent: [B, N, 2, D]
+            return torch.stack([w2[:, 0] * c[..., 0] + w2[:, 1] * s[..., 0],
+                                w2[:, 1] * c[..., 0] - w2[:, 0] * s[..., 0]], -2)
+
+        a = torch.cat([rotated(w[:, 0:2]) + w[:, 4:6].T, rotated(w[:, 2:4]) + w[:, 6:8].T], -2)
+        const = ctx.last_pos @ w[:, 0:2].T + self.dyn_fc.bias  # the origin of the agent frame
+        m0 = torch.cat([torch.zeros_like(ctx.last_disp), to_local(ctx.last_disp, ctx.rot)], -1)
+        return a.view(b * n, 4, -1), const, m0.view(b * n, 1, 4)
 
     def forward(self, ctx, z: torch.Tensor, cached: bool = True) -> torch.Tensor:
-        """ctx: AgentFormerContext; z [B, N, S, nz] -> scene-frame positions [B, S, 12, N, 2]."""
-        n, s = ctx.agent_mask.shape[1], z.shape[2]
-        z = z.transpose(1, 2)  # [B, S, N, nz]
-        base = self.z_fc(z)  # [B, S, N, D]: the parts of the input that do not change per step
-        if self.static_fc is not None:
-            base = base + self.static_fc(ctx.static).unsqueeze(1)
-        ids = torch.arange(n, device=z.device).repeat(FUTURE_FRAMES)  # agent of each decoder token
-        key_bias = (~ctx.agent_mask).float().mul(NEG).repeat(1, FUTURE_FRAMES)[:, None, None, None, :]
-        run = _CachedRun(self, ctx, n, s, ids, key_bias) if cached else _UncachedRun(self, ctx, n, s, ids, key_bias)
-        if self.agent_frame:
-            return self._decode_agent_frame(ctx, base, run)
-        motion = torch.cat([ctx.last_pos, ctx.last_disp], -1).unsqueeze(1).expand(*base.shape[:-1], 4)
-        first_disp = ctx.last_disp.unsqueeze(1)  # [B, 1, N, 2]
-        out = []
-        for t in range(FUTURE_FRAMES):
-            x = base + self.dyn_fc(motion * self.in_scale) + self.t_enc[t]
-            step = self.head(self.ln(run.step(x, t))) * DISP_SCALE  # [B, S, N, 2]
-            disp = (first_disp if self.cv_residual else motion[..., 2:]) + step
-            motion = torch.cat([motion[..., :2] + disp, disp], -1)
-            out.append(motion[..., :2])
-        return torch.stack(out, dim=2)  # [B, S, 12, N, 2]
+        """ctx: AgentFormerContext; z [B, N, S, nz] -> scene-frame positions [B, N, S, 12, 2].
 
-    def _decode_agent_frame(self, ctx, base: torch.Tensor, run) -> torch.Tensor:
-        """The agent-frame decoder, run in each agent's frame (x along its heading, origin at its last position).
-
-        Step t's input is dyn_fc of the motion in the scene frame and in the agent frame; both
-        are linear in the agent-frame motion m = (position, displacement), so the input is
-        ``base + c + A m`` with a per-agent c [B, N, D] and A [B, N, D, 4] folded from dyn_fc
-        and the agent's rotation once, instead of rotating the motion every step.
+        Decoder tokens are [B, N, S, D] per step (agent-major, so that the motion's input ``m A``
+        is one batched product over the B * N agents).
         """
-        rot = ctx.rot  # [B, N, 2] (cos, sin)
-        w = self.dyn_fc.weight * self.in_scale  # [D, 8]: scene position, displacement, local ones
-        c, sn = rot[..., 0, None, None], rot[..., 1, None, None]  # [B, N, 1, 1]
-
-        def rotated(w2):  # W [D, 2] applied to R v, as a matrix on v: [B, N, D, 2]
-            return torch.stack([w2[:, 0] * c[..., 0] + w2[:, 1] * sn[..., 0],
-                                w2[:, 1] * c[..., 0] - w2[:, 0] * sn[..., 0]], -1)
-
-        a = torch.cat([rotated(w[:, 0:2]) + w[:, 4:6], rotated(w[:, 2:4]) + w[:, 6:8]], -1)  # [B, N, D, 4]
-        const = ctx.last_pos @ w[:, 0:2].T + self.dyn_fc.bias  # [B, N, D]
-        base = base + const.unsqueeze(1)  # [B, S, N, D]
-        first = to_local(ctx.last_disp, rot).unsqueeze(1)  # [B, 1, N, 2]
-        motion = torch.cat([torch.zeros_like(first), first], -1).expand(*base.shape[:-1], 4)  # local (pos, disp)
+        b, n, s = z.shape[:3]
+        base = self.z_fc(z)  # [B, N, S, D]: the parts of the input that do not change per step
+        if self.static_fc is not None:
+            base = base + self.static_fc(ctx.static).unsqueeze(2)
+        a, const, m0 = self._input_map(ctx)
+        inputs = (base + const.unsqueeze(2)).unsqueeze(0) + self.t_enc[:, None, None, None]  # [12, B, N, S, D]
+        inputs = inputs.view(FUTURE_FRAMES, b * n, s, -1)
+        same = same_agent(n, FUTURE_FRAMES, z.device)  # [12N, 12N] over the decoder's tokens
+        pad = ~ctx.agent_mask
+        key_bias = pad.float().mul(NEG).repeat(1, FUTURE_FRAMES)[:, None, None, None, :] if pad.any() else None
+        run = (_CachedRun if cached else _UncachedRun)(self, ctx, n, s, same, key_bias)
+        ln, w_head, b_head = (self.ln.weight, self.ln.bias), self.head.weight * DISP_SCALE, self.head.bias * DISP_SCALE
+        d = ln[0].shape[0]
+        motion = m0.expand(-1, s, -1)  # [B * N, S, 4]: position, displacement
+        pos, disp = motion[..., :2], motion[..., 2:]
+        first = disp
         out = []
-        for t in range(FUTURE_FRAMES):
-            x = base + torch.einsum("bnde,bsne->bsnd", a, motion) + self.t_enc[t]
-            step = self.head(self.ln(run.step(x, t))) * DISP_SCALE  # agent frame
-            disp = (first if self.cv_residual else motion[..., 2:]) + step
-            motion = torch.cat([motion[..., :2] + disp, disp], -1)
-            out.append(motion[..., :2])
-        local = torch.stack(out, dim=2)  # [B, S, 12, N, 2]
-        return to_scene(local, rot[:, None, None]) + ctx.last_pos[:, None, None]
+        for t, x_t in enumerate(inputs.unbind(0)):
+            y = run.step(torch.baddbmm(x_t, motion, a), t)  # [B * N, S, D]
+            step = F.linear(torch.layer_norm(y, (d,), *ln), w_head, b_head)
+            disp = (first if self.cv_residual else disp) + step
+            pos = pos + disp
+            motion = torch.cat([pos, disp], -1)
+            out.append(pos)
+        pos = torch.stack(out, dim=2).view(b, n, s, FUTURE_FRAMES, 2)  # in the decoding frame
+        if self.agent_frame:
+            pos = to_scene(pos, ctx.rot[:, :, None, None]) + ctx.last_pos[:, :, None, None]
+        return pos
 
 
 class _CachedRun:
     """One decoding pass that runs only the new step's N tokens, over cached keys of steps < t.
 
     With autograd on, the cache grows by concatenation (in-place writes would break the
-    backward pass); without it, each step writes into preallocated buffers.
+    backward pass); without it, each step writes into a preallocated buffer.
     """
 
-    def __init__(self, dec, ctx, n, s, ids, key_bias):
+    def __init__(self, dec, ctx, n, s, same, key_bias):
         self.dec, self.n, self.key_bias = dec, n, key_bias
-        self.same = ids[:n, None] == ids[None, :]  # [N, 12N]
-        self.mem_same = ctx.mem_same.repeat(s, 1)  # [S * N, Lc]: samples folded into the queries
-        self.mem_kv, self.mem_bias = ctx.dec_mem_kv, ctx.mem_bias
+        self.same = same[:n]  # [N, 12N]: the new tokens against all
+        self.mem, self.dims = ctx.dec_mem, (ctx.agent_mask.shape[0], n, s)
         self.cache: list = [None] * len(dec.layers)
+        self.weights = [layer.weights() for layer in dec.layers]
         self.inplace = not torch.is_grad_enabled()
 
-    def _append(self, i, k, v, t):
-        """Add step t's keys k [2, B, S, H, N, dh] and values v [B, S, H, N, dh] to layer i's cache."""
+    def _append(self, i, kv, t):
+        """Add step t's keys and values kv [3, B, S, H, N, dh] to layer i's cache; return all so far."""
         if not self.inplace:
-            if t:
-                k = torch.cat([self.cache[i][0], k], dim=-2)
-                v = torch.cat([self.cache[i][1], v], dim=-2)
-            self.cache[i] = (k, v)
-            return k, v
+            self.cache[i] = kv if t == 0 else torch.cat([self.cache[i], kv], dim=-2)
+            return self.cache[i]
         if t == 0:
-            total = self.n * FUTURE_FRAMES
-            self.cache[i] = (k.new_empty(*k.shape[:-2], total, k.shape[-1]),
-                             v.new_empty(*v.shape[:-2], total, v.shape[-1]))
-        kb, vb = self.cache[i]
-        lo, hi = self.n * t, self.n * (t + 1)
-        kb[..., lo:hi, :] = k
-        vb[..., lo:hi, :] = v
-        return kb[..., :hi, :], vb[..., :hi, :]
+            self.cache[i] = kv.new_empty(*kv.shape[:-2], self.n * FUTURE_FRAMES, kv.shape[-1])
+        hi = self.n * (t + 1)
+        self.cache[i][..., hi - self.n:hi, :] = kv
+        return self.cache[i][..., :hi, :]
 
     def step(self, x, t):
         length = self.n * (t + 1)
+        same = self.same[:, :length]
+        bias = None if self.key_bias is None else self.key_bias[..., :length]
         for i, layer in enumerate(self.dec.layers):
-            k, v = self._append(i, *layer.self_keys(x), t)  # [2, B, S, H, L, dh], [B, S, H, L, dh]
-            x = layer.step(x, (k, v), self.same[:, :length], self.key_bias[..., :length],
-                           self.mem_kv[i], self.mem_same, self.mem_bias)
+            x = layer.step(x, self.dims, lambda kv, i=i: self._append(i, kv, t), same, bias, self.mem[i],
+                           self.weights[i])
         return x
 
 
 class _UncachedRun:
     """One decoding pass that re-runs all steps <= t through every layer, context keys included."""
 
-    def __init__(self, dec, ctx, n, s, ids, key_bias):
-        self.dec, self.ctx, self.n, self.s, self.ids, self.key_bias = dec, ctx, n, s, ids, key_bias
+    def __init__(self, dec, ctx, n, s, same, key_bias):
+        self.dec, self.ctx, self.n, self.s, self.same, self.key_bias = dec, ctx, n, s, same, key_bias
         self.inputs: list = []
 
     def step(self, x, t):
-        self.inputs.append(x)
-        seq = torch.cat(self.inputs, dim=-2)  # [B, S, N(t+1), D]
-        length = seq.shape[-2]
+        self.inputs.append(x.view(-1, self.n, *x.shape[1:]))  # [B, N, S, D]
+        seq = torch.cat(self.inputs, dim=1)  # [B, N(t+1), S, D], time-major tokens
+        length = seq.shape[1]
         tid = torch.arange(length, device=x.device) // self.n
-        causal = (tid[None, :] > tid[:, None]).float() * NEG  # [L, L]: no peeking at later steps
-        self_same = self.ids[:length, None] == self.ids[None, :length]
-        mem_same = self.ctx.mem_same[self.ids[:length]].repeat(self.s, 1)  # [S * L, Lc]
-        mem = self.ctx.tokens.unsqueeze(1)  # [B, 1, Lc, D]
+        bias = (tid[None, :] > tid[:, None]).float() * NEG  # [L, L]: no peeking at later steps
+        if self.key_bias is not None:
+            bias = self.key_bias[..., :length] + bias
         for layer in self.dec.layers:
-            seq = layer(seq, self_same, self.key_bias[..., :length] + causal, mem, mem_same, self.ctx.mem_bias)
-        return seq[..., -self.n:, :]
+            seq = layer(seq, self.same[:length, :length], bias, self.ctx.tokens, self.ctx.mem_same, self.ctx.mem_bias)
+        return seq[:, -self.n:].reshape(x.shape)
