@@ -105,7 +105,7 @@ PAPER = dict(d_model=256, n_heads=8, d_ff=512, n_layers=2, dropout=0.1, nz=2, pr
 # The agent frame and the CV residual are there because the first small model (scene frame,
 # "previous" residual) learned slowly: 2.81 m val minADE_5 after 8 epochs, no better than the
 # per-agent MLP reference, which works in the agent frame.
-SMALL = dict(d_model=64, n_heads=4, d_ff=128, n_layers=1, dropout=0.0, nz=2, prior="learned",
+SMALL = dict(d_model=64, n_heads=2, d_ff=128, n_layers=1, dropout=0.0, nz=2, prior="learned",
              use_map=True, map_patch=32, map_dim=32, map_dropout=0.3, frame="agent",
              residual="constant_velocity")
 

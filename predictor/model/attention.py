@@ -130,8 +130,8 @@ def _self_attention_block(x, dims, keys, same, bias, weights):
     b, length, s = dims
     h, dh, drop, g, c, wp, bp, wo, bo = weights
     p = F.linear(torch.layer_norm(x, (h * dh,), g, c), wp, bp)
-    q, kv = p.view(b, length, s, 5, h, dh).permute(3, 0, 2, 4, 1, 5).split((2, 3))  # [., B, S, H, L, dh]
-    kv = keys(kv)
+    p = p.view(b, length, s, 5, h, dh).permute(3, 0, 2, 4, 1, 5)  # [5, B, S, H, L, dh]
+    q, kv = p[:2], keys(p[2:])
     y = _attend(q, kv[:2], kv[2], same, bias).permute(0, 3, 1, 2, 4).reshape(x.shape)
     return x + _dropout(F.linear(y, wo, bo), drop)
 
