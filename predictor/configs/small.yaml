@@ -3,7 +3,7 @@ preset: small
 model:
   arch: beta_agentformer
   d_model: 64
-  n_heads: 2  # dh = 32; 4 heads of 16 cost ~1 ms more per prediction (8 agents, K = 9) at the same size
+  n_heads: 2  # dh = 32; 4 heads of 16 cost ~1.5 ms more per prediction (8 agents, K = 9) at the same size
   d_ff: 128
   n_layers: 1
   dropout: 0.0  # short CPU trainings: dropout costs ~40 % of a step and does not pay off
