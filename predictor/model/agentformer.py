@@ -115,9 +115,8 @@ class AgentFormerContext:
     """What ``context`` computes once per batch and every other call reuses."""
 
     tokens: torch.Tensor  # [B, 4N, D] encoded past tokens, time-major
-    key_pad: torch.Tensor  # [B, 4N] bool, True = a padded agent or an unobserved frame
     mem_same: torch.Tensor  # [N, 4N] bool, agent n vs the agent of each context token
-    mem_bias: torch.Tensor  # [B, 4N] additive key mask (0 or NEG) of the cross-attention to ``tokens``
+    mem_bias: torch.Tensor  # [B, 4N] key mask: NEG for a padded agent or an unobserved frame, else 0
     pooled: torch.Tensor  # [B, N, D] per-agent mean of its valid context tokens
     static: torch.Tensor  # [B, N, A] per-agent static features (size, category, map)
     origin: torch.Tensor  # [B, 2] world position of the scene frame's origin
@@ -214,15 +213,14 @@ class BetaAgentFormer(TrajectoryCVAE):
         static = self._static(batch, agent_mask)  # [B, N, A]
         feat = torch.cat([dyn, static[:, :, None].expand(-1, -1, PAST_FRAMES, -1)], -1)
         x = _time_major(self.ctx_fc(feat) + self.t_enc[:PAST_FRAMES])  # [B, 4N, D]
-        key_pad = ~_time_major(valid)  # [B, 4N]
         same = same_agent(n, PAST_FRAMES, past.device)  # [4N, 4N]
-        bias = key_pad.float().mul(NEG)  # [B, 4N]
+        bias = (~_time_major(valid)).float().mul(NEG)  # [B, 4N]
         for layer in self.ctx_layers:
             x = layer(x, same, bias)
         tokens = self.ctx_ln(x)
         pooled = _masked_mean(tokens.view(b, PAST_FRAMES, n, -1), valid.transpose(1, 2), dim=1)  # [B, N, D]
         return AgentFormerContext(
-            tokens=tokens, key_pad=key_pad, mem_same=same[:n], mem_bias=bias, pooled=pooled,
+            tokens=tokens, mem_same=same[:n], mem_bias=bias, pooled=pooled,
             static=static, origin=origin, last_pos=last_pos, last_disp=last_disp, rot=rot,
             agent_mask=agent_mask, dec_mem=self.decoder.memory(tokens, bias, same[:n]))
 

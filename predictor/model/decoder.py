@@ -13,8 +13,9 @@ the scene frame). Either way the input of a step is linear in the decoded motion
 (position, displacement): ``c + A m`` with a per-agent c and A folded once per call from the
 input layer and the agent's rotation.
 
-Samples S are a batch dim: decoder tensors are [B, S, L, D], so no sample or agent is ever
-looped over; only the 12 steps are. ``cached=True`` keeps each layer's self-attention keys of
+Samples S are a batch dim: a step's tokens are [B * N, S, D] (agent-major, so that the motion
+input is one batched product over the agents), so no sample or agent is ever looped over; only
+the 12 steps are. ``cached=True`` keeps each layer's self-attention keys of
 earlier steps; ``cached=False`` re-runs the whole growing sequence every step (the
 straightforward baseline of ``benchmarks/speed_predictor.py``). Both give the same output.
 """
