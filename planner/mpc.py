@@ -343,8 +343,9 @@ class MPCPlanner:
         g = np.asarray(self.solvers.constraints(x, p)).ravel()
         eq = self.solvers.eq
         gap = np.abs(g[eq]).max(initial=0.0)
-        below = np.maximum(self.lbg[~eq] - g[~eq], 0.0).max(initial=0.0)
-        return float(max(gap, below))
+        ineq = ~eq
+        outside = np.maximum(np.maximum(self.lbg[ineq] - g[ineq], g[ineq] - self.ubg[ineq]), 0.0).max(initial=0.0)
+        return float(max(gap, outside))
 
     def _candidate_lanes(self, ref: Reference, lines: list[Polyline | None], drivable: np.ndarray) -> list[int]:
         """The committed target first, then the ego lane and its drivable neighbours."""
