@@ -12,8 +12,7 @@ import argparse
 import importlib
 import sys
 
-from predictor.errors import InputError
-from sim.errors import SimInputError
+from common.errors import InputError
 
 # name -> (owner module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -68,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(importlib.import_module(args.module).run(args) or 0)
-    except (InputError, SimInputError) as exc:
+    except InputError as exc:
         print(f"prefcvae {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -28,7 +28,7 @@ from pathlib import Path
 from benchmarks.episode import MODES, EpisodeSpec, episode_seed, load_predictor
 from benchmarks.report import build_results, write_all
 from benchmarks.workers import run_all
-from predictor.errors import InputError
+from common.errors import InputError
 
 CHECKPOINT_DIR = Path(__file__).resolve().parents[1] / "predictor" / "checkpoints"
 # which model drives each scenario by default: highway speeds are far outside nuScenes

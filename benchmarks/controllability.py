@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from predictor.errors import InputError
+from common.errors import InputError
 from predictor.evaluate import write_json
 
 REPO = Path(__file__).resolve().parents[1]

@@ -23,7 +23,7 @@ import numpy as np  # noqa: E402
 from matplotlib.patches import Polygon  # noqa: E402
 
 from benchmarks.episode import MODES, SIM_DT, EpisodeSpec  # noqa: E402
-from predictor.errors import InputError  # noqa: E402
+from common.errors import InputError  # noqa: E402
 
 VIEW_BEHIND, VIEW_AHEAD, VIEW_SIDE = 30.0, 70.0, 25.0  # m shown around the ego
 MODE_COLOUR = {"random": "tab:orange", "mode": "tab:green", "cv": "tab:gray", "static": "tab:brown"}

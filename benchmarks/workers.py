@@ -26,7 +26,7 @@ from multiprocessing.connection import wait
 from tqdm import tqdm
 
 from benchmarks.episode import EpisodeSpec, error_row, run_episode
-from predictor.errors import InputError
+from common.errors import InputError
 
 MAX_ATTEMPTS = 2  # one retry
 HASH_SEED = "0"

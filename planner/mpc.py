@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from predictor.errors import InputError
+from common.errors import InputError
 
 from . import bicycle, fallback
 from .nlp import NZ, make_solver, variable_bounds

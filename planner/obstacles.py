@@ -20,7 +20,7 @@ import warnings
 
 import numpy as np
 
-from predictor.errors import InputError
+from common.errors import InputError
 
 from .types import Obstacles
 

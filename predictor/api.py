@@ -30,9 +30,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from common.errors import InputError
 from predictor.data.batch import FRAME_DT, FUTURE_FRAMES, PAST_FRAMES
 from predictor.data.windows import finite_difference_velocity
-from predictor.errors import InputError
 from predictor.model import beta as beta_latent
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "nuscenes-prefcvae.pt"

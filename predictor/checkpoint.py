@@ -28,7 +28,7 @@ from pathlib import Path
 
 import torch
 
-from predictor.errors import InputError
+from common.errors import InputError
 
 FORMAT = "prefcvae-checkpoint"
 FORMAT_VERSION = 1

@@ -21,7 +21,7 @@ from typing import Any
 
 import yaml
 
-from predictor.errors import InputError
+from common.errors import InputError
 from predictor.metrics import SEMANTIC_METRICS
 from predictor.prefcvae import PrefConfig, SemanticDim
 

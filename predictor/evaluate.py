@@ -42,8 +42,8 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from common.errors import InputError
 from predictor.data.batch import eval_mask
-from predictor.errors import InputError
 from predictor.metrics import (
     SEMANTIC_METRICS,
     TRAVERSAL_LEVELS,

@@ -38,10 +38,10 @@ from torch import nn
 from torch.utils.data import DataLoader, Sampler, Subset
 from tqdm import tqdm
 
+from common.errors import InputError
 from predictor import checkpoint as ckpt
 from predictor.config import Config, config_from_dict, load_config, save_config
 from predictor.data.batch import eval_mask
-from predictor.errors import InputError
 from predictor.metrics import SEMANTIC_METRICS, violating_pairs
 from predictor.model import beta as beta_latent
 from predictor.prefcvae import preference_from_predictions, sample_pairs

@@ -15,7 +15,7 @@ sumo-intersection   SUMO priority junction at 50 km/h, ego straight S -> N, 25 s
 Common options (see ``sim.base.BASE_CONFIG``): ``mix`` (population mix {label: weight},
 a label, or one aggressiveness for everyone), ``density`` (traffic multiplier), ``duration``,
 ``warmup``, ``ego_speed``, ``max_vehicles`` (V), ``n_lanes`` (L), ``lane_points`` (P).
-Unknown options raise :class:`SimInputError`.
+Unknown options raise :class:`InputError`.
 Observation, action, reward and info are described in :mod:`sim.observation` and
 :mod:`sim.base`; driver styles in :mod:`sim.styles`. ``sim`` imports nothing from
 ``predictor``, ``planner`` or ``benchmarks``.
@@ -27,7 +27,7 @@ import importlib
 
 import gymnasium as gym
 
-from sim.errors import SimInputError  # noqa: F401 - re-exported
+from common.errors import InputError  # noqa: F401 - re-exported
 
 # name -> (gymnasium id, "module:Class")
 _REGISTRY = {
@@ -45,7 +45,7 @@ GYM_IDS: dict[str, str] = {name: gym_id for name, (gym_id, _) in _REGISTRY.items
 def env_class(name: str) -> type:
     """The env class of a scenario name."""
     if name not in _REGISTRY:
-        raise SimInputError(f"unknown scenario {name!r} (expected one of {', '.join(SCENARIOS)})")
+        raise InputError(f"unknown scenario {name!r} (expected one of {', '.join(SCENARIOS)})")
     module, cls = _REGISTRY[name][1].split(":")
     return getattr(importlib.import_module(module), cls)
 

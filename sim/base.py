@@ -27,12 +27,11 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from sim.errors import SimInputError
+from common.errors import InputError
+from common.timegrid import SIM_DT
 from sim.geometry import Lane, LaneMap, rect_overlap, time_to_collision
 from sim.observation import History, lanes_observation, observation_space, others_observation
 from sim.styles import StylePopulation, parse_mix, style_label
-
-DT = 0.1
 
 BASE_CONFIG: dict[str, Any] = {
     "duration": 40.0,  # s, truncation
@@ -65,11 +64,11 @@ class DrivingEnv(gym.Env):
         config = {**BASE_CONFIG, **self.scenario_config}
         unknown = set(options) - set(config)
         if unknown:
-            raise SimInputError(f"{self.name}: unknown option(s) {sorted(unknown)}; known: {sorted(config)}")
+            raise InputError(f"{self.name}: unknown option(s) {sorted(unknown)}; known: {sorted(config)}")
         config.update(options)
         parse_mix(config["mix"])  # validate early: a bad mix is a user error, not a crash mid-episode
         if float(config["density"]) <= 0:
-            raise SimInputError(f"{self.name}: density must be > 0, got {config['density']}")
+            raise InputError(f"{self.name}: density must be > 0, got {config['density']}")
         self.config = config
         self.render_mode = render_mode
         self.observation_space = observation_space(config["max_vehicles"], config["n_lanes"], config["lane_points"])
@@ -130,7 +129,7 @@ class DrivingEnv(gym.Env):
         before = self._ego()
         self._advance(float(a[0]), float(a[1]))
         self._record()
-        self.time += DT
+        self.time += SIM_DT
         ego = self._ego()
         ids, states = self._traffic()
         collision_with = self._collision(ego, ids, states)
@@ -141,7 +140,7 @@ class DrivingEnv(gym.Env):
         self.progress += step_progress
         cfg = self.config
         limit = max(float(obs["speed_limit"][0]), 1.0)
-        reward = (step_progress / (limit * DT) - cfg["collision_penalty"] * (collision_with is not None)
+        reward = (step_progress / (limit * SIM_DT) - cfg["collision_penalty"] * (collision_with is not None)
                   - cfg["offroad_penalty"] * offroad
                   - cfg["comfort_weight"] * ((a[0] / 3.0) ** 2 + (a[1] / 0.3) ** 2))
         terminated = collision_with is not None or offroad
@@ -169,7 +168,7 @@ class DrivingEnv(gym.Env):
 
         self._record()
         speed = float(self._ego()[3])
-        for _ in range(int(round(self.config["warmup"] / DT))):
+        for _ in range(int(round(self.config["warmup"] / SIM_DT))):
             obs, _ = self._observe()
             self._advance(*(float(v) for v in lane_follow_action(obs, desired_speed=speed)))
             self._record()

@@ -18,7 +18,8 @@ import os
 import numpy as np
 from highway_env.road.lane import StraightLane
 
-from sim.base import DT, DrivingEnv
+from common.timegrid import SIM_DT
+from sim.base import DrivingEnv
 from sim.geometry import Lane, source_to_sink_paths
 from sim.highway_fast_road import FastRoad
 from sim.styles import driver_params
@@ -85,7 +86,7 @@ class HighwayEnvScenario(DrivingEnv):
                 "action": {"type": "ContinuousAction", "acceleration_range": self.config["accel_range"],
                            "steering_range": self.config["steer_range"]},
                 "observation": {"type": "Kinematics"},
-                "simulation_frequency": int(round(1 / DT)), "policy_frequency": int(round(1 / DT)),
+                "simulation_frequency": int(round(1 / SIM_DT)), "policy_frequency": int(round(1 / SIM_DT)),
                 "other_vehicles_type": "highway_env.vehicle.behavior.IDMVehicle",
                 "duration": 10_000, "offscreen_rendering": True,
             }
@@ -133,10 +134,10 @@ class HighwayEnvScenario(DrivingEnv):
 
     def _advance(self, accel: float, steer: float) -> None:
         ego = self.ego_vehicle
-        accel = max(accel, -ego.speed / DT)  # no reversing
+        accel = max(accel, -ego.speed / SIM_DT)  # no reversing
         ego.act({"acceleration": accel, "steering": steer})
         self.road.act()
-        self.road.step(DT)
+        self.road.step(SIM_DT)
         self._after_road_step()
         self._adopt_new_vehicles()
 

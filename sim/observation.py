@@ -25,16 +25,15 @@ from collections import deque
 import numpy as np
 from gymnasium import spaces
 
+from common.timegrid import PAST_FRAMES, STEPS_PER_FRAME
 from sim.geometry import Lane
 
-HIST_FRAMES = 4
-STEPS_PER_FRAME = 5  # 10 Hz steps per 2 Hz frame
 LANE_BEHIND, LANE_AHEAD = 30.0, 120.0
 
 
 def observation_space(max_vehicles: int, n_lanes: int, lane_points: int) -> spaces.Dict:
     """The Dict space of the contract."""
-    V, L, P, T = max_vehicles, n_lanes, lane_points, HIST_FRAMES
+    V, L, P, T = max_vehicles, n_lanes, lane_points, PAST_FRAMES
     f = dict(low=-np.inf, high=np.inf, dtype=np.float32)
     return spaces.Dict({
         "ego": spaces.Box(shape=(6,), **f),
@@ -56,7 +55,7 @@ class History:
     """The last 16 snapshots (10 Hz) of every vehicle: id -> [x, y, yaw, speed, length, width]."""
 
     def __init__(self):
-        self.snaps: deque[dict[int, np.ndarray]] = deque(maxlen=(HIST_FRAMES - 1) * STEPS_PER_FRAME + 1)
+        self.snaps: deque[dict[int, np.ndarray]] = deque(maxlen=(PAST_FRAMES - 1) * STEPS_PER_FRAME + 1)
 
     def clear(self) -> None:
         self.snaps.clear()
@@ -68,7 +67,7 @@ class History:
         """The 4 snapshots at t-1.5 .. t s, oldest first (None where the buffer is too short)."""
         n = len(self.snaps)
         out = []
-        for k in range(HIST_FRAMES - 1, -1, -1):
+        for k in range(PAST_FRAMES - 1, -1, -1):
             back = k * STEPS_PER_FRAME
             out.append(self.snaps[n - 1 - back] if back < n else None)
         return out
@@ -76,7 +75,7 @@ class History:
 
 def others_observation(ego: np.ndarray, history: History, max_vehicles: int) -> dict[str, np.ndarray]:
     """The others_* entries: the nearest vehicles present now, with their 2 Hz tracks."""
-    V, T = max_vehicles, HIST_FRAMES
+    V, T = max_vehicles, PAST_FRAMES
     obs = {
         "others_hist": np.zeros((V, T, 2), np.float32), "others_heading": np.zeros((V, T), np.float32),
         "others_speed": np.zeros((V, T), np.float32), "others_size": np.zeros((V, 2), np.float32),

@@ -27,8 +27,8 @@ from PIL import Image, ImageDraw
 from tqdm import tqdm
 
 import sim
+from common.errors import InputError
 from sim.diagnostics import lane_follow_action
-from sim.errors import SimInputError
 from sim.styles import style_label
 
 BACKENDS = {"highway": ("highway", "merge", "intersection"),
@@ -54,7 +54,7 @@ def _splits(n: int, fractions, seed: int) -> list[str]:
     """A split name per episode: shuffled, with each non-zero split getting >= 1 episode when n >= 3."""
     f = np.asarray(fractions, np.float64)
     if (f < 0).any() or f.sum() <= 0:
-        raise SimInputError(f"--split: fractions must be >= 0 and not all zero, got {list(fractions)}")
+        raise InputError(f"--split: fractions must be >= 0 and not all zero, got {list(fractions)}")
     f = f / f.sum()
     counts = np.floor(f * n).astype(int)
     if n >= 3:
@@ -165,10 +165,10 @@ def run(args) -> int:
     scenarios = args.scenarios or list(BACKENDS[args.backend])
     for name in scenarios:
         if name not in BACKENDS[args.backend]:
-            raise SimInputError(f"--scenarios: {name!r} is not a {args.backend} scenario "
+            raise InputError(f"--scenarios: {name!r} is not a {args.backend} scenario "
                                 f"(expected {', '.join(BACKENDS[args.backend])})")
     if args.episodes < 1:
-        raise SimInputError(f"--episodes: must be >= 1, got {args.episodes}")
+        raise InputError(f"--episodes: must be >= 1, got {args.episodes}")
     splits = _splits(args.episodes, args.split, args.seed)
     done = 0
     for i in tqdm(range(args.episodes), desc=f"recording {args.backend}", unit="episode"):

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.errors import SimInputError
+from common.errors import InputError
 
 LABELS = ("conservative", "normal", "aggressive")
 LABEL_CENTRE = {"conservative": 1 / 6, "normal": 1 / 2, "aggressive": 5 / 6}
@@ -64,11 +64,11 @@ def parse_style(value: float | str) -> float:
     """An aggressiveness from a number in [0, 1] or a label."""
     if isinstance(value, str):
         if value not in LABEL_CENTRE:
-            raise SimInputError(f"style: unknown label {value!r} (expected one of {', '.join(LABELS)})")
+            raise InputError(f"style: unknown label {value!r} (expected one of {', '.join(LABELS)})")
         return LABEL_CENTRE[value]
     a = float(value)
     if not 0.0 <= a <= 1.0:
-        raise SimInputError(f"style: aggressiveness {a} outside [0, 1]")
+        raise InputError(f"style: aggressiveness {a} outside [0, 1]")
     return a
 
 
@@ -80,10 +80,10 @@ def parse_mix(mix: dict | str | float | None) -> dict[str, float]:
         return {style_label(parse_style(mix)): 1.0, "_fixed": parse_style(mix)}
     bad = set(mix) - set(LABELS)
     if bad:
-        raise SimInputError(f"mix: unknown label(s) {sorted(bad)} (expected {', '.join(LABELS)})")
+        raise InputError(f"mix: unknown label(s) {sorted(bad)} (expected {', '.join(LABELS)})")
     total = float(sum(mix.values()))
     if total <= 0 or any(v < 0 for v in mix.values()):
-        raise SimInputError(f"mix: weights must be >= 0 and not all zero, got {mix}")
+        raise InputError(f"mix: weights must be >= 0 and not all zero, got {mix}")
     return {k: float(mix.get(k, 0.0)) / total for k in LABELS}
 
 

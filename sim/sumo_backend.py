@@ -28,7 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.base import DT, DrivingEnv
+from common.timegrid import SIM_DT
+from sim.base import DrivingEnv
 from sim.geometry import Lane, bicycle_step
 from sim.styles import driver_params
 from sim.sumo_network import binary, build_network, cache_dir, lane_chains, sumo_home
@@ -128,7 +129,7 @@ class SumoScenario(DrivingEnv):
 
     def _sumo_args(self, seed: int) -> list[str]:
         return [binary("sumo"), "-n", str(self.net_file), "-r", str(self._routes_file()),
-                "--step-length", str(DT), "--seed", str(seed % (2**31 - 1)), "--begin", "0",
+                "--step-length", str(SIM_DT), "--seed", str(seed % (2**31 - 1)), "--begin", "0",
                 "--collision.action", "warn", "--collision.check-junctions", "true",
                 "--collision.mingap-factor", "0", "--time-to-teleport", "-1",
                 "--no-step-log", "true", "--no-warnings", "true", "--duration-log.disable", "true"]
@@ -165,8 +166,8 @@ class SumoScenario(DrivingEnv):
 
     def _prerun(self) -> None:
         """Run the traffic alone for ``prerun`` s in one request; styles go out in departure order."""
-        steps = int(round(self.prerun / DT))
-        budget = int(steps * DT * sum(f[2] for f in self.flows(float(self.config["density"]))) / 3600) + 20
+        steps = int(round(self.prerun / SIM_DT))
+        budget = int(steps * SIM_DT * sum(f[2] for f in self.flows(float(self.config["density"]))) / 3600) + 20
         draws = [self.population.draw() for _ in range(budget)]  # fixed count: the stream stays seeded
         params = [dataclasses.asdict(driver_params(a)) for a in draws]
         snap = self.worker.request("run", {"steps": steps, "styles": params}, timeout=120)
@@ -217,7 +218,7 @@ class SumoScenario(DrivingEnv):
         self.ego_in_sumo = snap["ego_in_sumo"]
 
     def _advance(self, accel: float, steer: float) -> None:
-        self._ego_state = bicycle_step(self._ego_state, accel, steer, 5.0, DT)
+        self._ego_state = bicycle_step(self._ego_state, accel, steer, 5.0, SIM_DT)
         self._exchange(tuple(float(v) for v in self._ego_state))
 
     def _ego(self) -> np.ndarray:

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.errors import SimInputError
+from common.errors import InputError
 from sim.geometry import Lane, source_to_sink_paths
 
 NETWORKS = Path(__file__).resolve().parent / "networks"
@@ -35,7 +35,7 @@ def binary(name: str) -> str:
     """Path of a SUMO binary from the wheel."""
     path = sumo_home() / "bin" / name
     if not path.exists():
-        raise SimInputError(f"SUMO binary {name!r} not found at {path} (is eclipse-sumo installed?)")
+        raise InputError(f"SUMO binary {name!r} not found at {path} (is eclipse-sumo installed?)")
     return str(path)
 
 
@@ -47,7 +47,7 @@ def _sources(name: str) -> list[Path]:
     folder = NETWORKS / name
     files = sorted(p for p in folder.glob("*.xml") if any(p.name.endswith(s) for s in SOURCE_OPTIONS))
     if not files:
-        raise SimInputError(f"no SUMO network sources in {folder}")
+        raise InputError(f"no SUMO network sources in {folder}")
     return files
 
 
@@ -75,7 +75,7 @@ def build_network(name: str) -> Path:
     if done.returncode != 0:
         os.unlink(tmp)
         first = (done.stderr.strip().splitlines() or ["netconvert failed"])[0]
-        raise SimInputError(f"{NETWORKS / name}: netconvert: {first}")
+        raise InputError(f"{NETWORKS / name}: netconvert: {first}")
     os.replace(tmp, out)
     return out
 

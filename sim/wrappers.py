@@ -13,7 +13,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from sim.errors import SimInputError
+from common.errors import InputError
 
 
 def observed_tracks(obs: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -31,9 +31,9 @@ class PredictionWrapper(gym.Wrapper):
     def __init__(self, env: gym.Env, predictor, mode: str = "controlled", k: int = 5, every: int = 1):
         super().__init__(env)
         if not hasattr(predictor, "predict"):
-            raise SimInputError("PredictionWrapper: predictor has no predict() method")
+            raise InputError("PredictionWrapper: predictor has no predict() method")
         if int(k) < 1 or int(every) < 1:
-            raise SimInputError(f"PredictionWrapper: k and every must be >= 1, got k={k}, every={every}")
+            raise InputError(f"PredictionWrapper: k and every must be >= 1, got k={k}, every={every}")
         self.predictor, self.mode, self.k, self.every = predictor, mode, int(k), int(every)
         self._count, self._last = 0, None
 

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import torch
 
+from common.errors import InputError
 from predictor import api
 from predictor.api import Predictor
-from predictor.errors import InputError
 
 MLP_CKPT = Path(api.__file__).resolve().parent / "checkpoints" / "nuscenes-mlp.pt"
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import pytest
 import torch
 
+from common.errors import InputError
 from predictor import checkpoint as ckpt
 from predictor.config import load_config
-from predictor.errors import InputError
 from predictor.model.mlp_cvae import MLPCVAE
 
 

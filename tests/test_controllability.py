@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from benchmarks import controllability as ctl
-from predictor.errors import InputError
+from common.errors import InputError
 
 
 def test_paper_grids():

@@ -7,9 +7,9 @@ import re
 import numpy as np
 import pytest
 
+from common.errors import InputError
+from common.labels import NonFiniteRowWarning
 from predictor.data import TrajectoryDataset, make_table, read_label_file, splits, write_label_file
-from predictor.data.labels import NonFiniteRowWarning
-from predictor.errors import InputError
 
 GOOD = "{f}.0 {a}.0 Car -1 -1 -1 -1 -1 -1 -1 2.0 1.5 4.5 {x} 0.5 7.0 0.1 0.0\n"
 

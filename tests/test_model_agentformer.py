@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
+from common.errors import InputError
 from predictor.data.batch import CATEGORIES, FUTURE_FRAMES, TENSOR_KEYS
-from predictor.errors import InputError
 from predictor.model import MODEL_VERSION, beta, build_model
 from predictor.model.agentformer import PAPER, SMALL, AgentFormerConfig, BetaAgentFormer
 from predictor.model.example_batch import example_batch

@@ -54,7 +54,7 @@ def test_styles_are_monotone_and_labelled():
     assert all(2 / 3 <= a <= 1 for a in draws)
     a, b = StylePopulation(None, 3), StylePopulation(None, 3)
     assert [a.draw() for _ in range(10)] == [b.draw() for _ in range(10)]
-    with pytest.raises(sim.SimInputError):
+    with pytest.raises(sim.InputError):
         parse_style(1.5)
 
 

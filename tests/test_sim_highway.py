@@ -65,9 +65,9 @@ def test_driving_into_the_leader_is_a_collision(name):
 
 
 def test_bad_options_are_one_line_errors():
-    with pytest.raises(sim.SimInputError, match="unknown option"):
+    with pytest.raises(sim.InputError, match="unknown option"):
         sim.make("highway", lanes=3)
-    with pytest.raises(sim.SimInputError, match="mix"):
+    with pytest.raises(sim.InputError, match="mix"):
         sim.make("highway", mix={"reckless": 1.0})
-    with pytest.raises(sim.SimInputError, match="unknown scenario"):
+    with pytest.raises(sim.InputError, match="unknown scenario"):
         sim.make("autobahn")

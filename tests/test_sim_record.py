@@ -10,7 +10,7 @@ from PIL import Image
 
 from benchmarks.cli import main
 
-labels = pytest.importorskip("predictor.data.labels")
+labels = pytest.importorskip("common.labels")
 
 
 def _check_root(root, n):

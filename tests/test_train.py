@@ -10,10 +10,10 @@ import sys
 import pytest
 import torch
 
+from common.errors import InputError
 from predictor import checkpoint as ckpt
 from predictor.config import load_config
 from predictor.data import scene_files
-from predictor.errors import InputError
 from predictor.train import BucketBatchSampler, train
 
 

@@ -1,8 +1,8 @@
 """Trajectory data: label files, map rasters, prediction windows, the Dataset and its batches."""
 
+from common.labels import LabelTable, make_table, read_label_file, write_label_file
 from predictor.data.batch import CATEGORIES, FRAME_DT, FUTURE_FRAMES, PAST_FRAMES, TENSOR_KEYS, eval_mask
 from predictor.data.dataset import TrajectoryDataset, collate_windows, load_scene, scene_files, splits
-from predictor.data.labels import LabelTable, make_table, read_label_file, write_label_file
 from predictor.data.maps import CHANNELS, MAP_DIR, MapRaster, map_patches, read_map, write_map
 from predictor.data.windows import SceneTracks, build_window, finite_difference_velocity
 

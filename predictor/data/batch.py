@@ -33,9 +33,7 @@ An agent is *evaluated* (minADE/FDE, violation rates) when
 
 from __future__ import annotations
 
-PAST_FRAMES = 4
-FUTURE_FRAMES = 12
-FRAME_DT = 0.5  # s, 2 Hz
+from common.timegrid import FRAME_DT, FUTURE_FRAMES, PAST_FRAMES  # noqa: F401 - the window layout
 
 CATEGORIES = ("Car", "Truck", "Bus", "Emergency", "Construction", "Trailer", "Motorcycle", "Bicycle",
               "Pedestrian", "Other")

@@ -22,8 +22,9 @@ import torch
 from torch.utils.data import Dataset
 from tqdm import tqdm
 
+from common.errors import InputError
+from common.labels import read_label_file
 from predictor.data.batch import TENSOR_KEYS
-from predictor.data.labels import read_label_file
 from predictor.data.maps import (
     DEFAULT_AHEAD,
     DEFAULT_EXTENT,
@@ -34,7 +35,6 @@ from predictor.data.maps import (
     read_map,
 )
 from predictor.data.windows import SceneTracks, build_window, window_agents
-from predictor.errors import InputError
 
 LABEL_DIR = "label"
 KNOWN_SPLITS = ("train", "val", "test")

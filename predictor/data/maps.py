@@ -34,7 +34,7 @@ import torch
 import torch.nn.functional as F
 from PIL import Image
 
-from predictor.errors import InputError
+from common.errors import InputError
 
 MAP_DIR = "map_0.1"
 CHANNELS = ("drivable", "road_divider", "lane_divider")

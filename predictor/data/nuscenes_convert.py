@@ -40,9 +40,9 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from predictor.data.labels import make_table, write_label_file
+from common.errors import InputError
+from common.labels import make_table, write_label_file
 from predictor.data.maps import MapRaster, write_map
-from predictor.errors import InputError
 
 VERSIONS = ("v1.0-trainval", "v1.0-mini")
 SPLIT_KEYS = {"v1.0-trainval": {"train": "train", "val": "train_val", "test": "val"},

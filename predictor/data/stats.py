@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from common.errors import InputError
 from predictor.data.dataset import TrajectoryDataset, splits
-from predictor.errors import InputError
 
 PERCENTILES = (10, 50, 90, 99)
 

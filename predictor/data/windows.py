@@ -28,8 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from common.labels import LabelTable
 from predictor.data.batch import CATEGORIES, FRAME_DT, FUTURE_FRAMES, PAST_FRAMES
-from predictor.data.labels import LabelTable
 
 _CATEGORY_INDEX = {name: i for i, name in enumerate(CATEGORIES)}
 OTHER = CATEGORIES.index("Other")

@@ -8,7 +8,7 @@ stored in checkpoints; bump it when a change makes old weights unloadable.
 
 from __future__ import annotations
 
-from predictor.errors import InputError
+from common.errors import InputError
 from predictor.model.interface import TrajectoryCVAE
 
 MODEL_VERSION = 1

@@ -34,8 +34,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from common.errors import InputError
 from predictor.data.batch import CATEGORIES, FRAME_DT, FUTURE_FRAMES, PAST_FRAMES
-from predictor.errors import InputError
 from predictor.model import beta as beta_latent
 from predictor.model.attention import NEG, CrossLayer, EncoderLayer, same_agent, sinusoid
 from predictor.model.decoder import DISP_SCALE, POS_SCALE, FutureDecoder

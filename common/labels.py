@@ -37,7 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
-from predictor.errors import InputError
+from common import atomic
+from common.errors import InputError
 
 N_COLUMNS = 18
 COL_FRAME, COL_AGENT, COL_CLASS = 0, 1, 2
@@ -190,10 +191,7 @@ def write_label_file(path: str | os.PathLike, table: LabelTable) -> None:
     order = np.lexsort((table.agent, table.frame))
     lines = [_format_row(int(table.frame[i]), int(table.agent[i]), str(table.category[i]), table.size[i],
                          table.xyz[i], float(table.yaw[i]), bool(table.challenge[i])) for i in order]
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text("".join(line + "\n" for line in lines))
-    os.replace(tmp, path)
+    atomic.write_text(path, "".join(line + "\n" for line in lines))
 
 
 def make_table(frame, agent, category, size, xyz, yaw, challenge) -> LabelTable:

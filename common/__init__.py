@@ -1,0 +1,9 @@
+"""The small bottom package: what every part of the project must agree on.
+
+``errors`` (the one error type), ``timegrid`` (the 10 Hz sim / 2 Hz prediction / 5 Hz plan
+grid), ``modes`` (the prediction modes), ``kinematics`` (the vehicle model, IDM, pure
+pursuit), ``geometry`` (vehicle boxes), ``atomic`` (crash-safe writes) and ``labels`` (the
+AgentFormer-style label format). It imports nothing of the project: ``predictor``,
+``planner`` and ``sim`` import only this package (and their own libraries), and
+``benchmarks`` sits on top of all of them.
+"""
