@@ -12,7 +12,7 @@ import argparse
 import importlib
 import sys
 
-from common.errors import InputError
+from common.cli import Parser, run_command
 
 # name -> (owner module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -29,22 +29,15 @@ DATA_COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse with a one-line error (and exit code 2) instead of usage + error."""
-
-    def error(self, message: str):  # noqa: D401 - argparse API
-        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
-
-
 def _build(argv: list[str]) -> argparse.ArgumentParser:
-    parser = _Parser(prog="prefcvae", description=__doc__.splitlines()[0] + " Controllable trajectory "
+    parser = Parser(prog="prefcvae", description=__doc__.splitlines()[0] + " Controllable trajectory "
                      "prediction (beta-AgentFormer + PrefCVAE), CasADi MPC, highway-env and SUMO.")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     sub.required = True
     wanted = argv[0] if argv else None
 
     data = sub.add_parser("data", help="trajectory data: statistics, nuScenes conversion, simulator recording")
-    data_sub = data.add_subparsers(dest="data_command", metavar="DATA_COMMAND", parser_class=_Parser)
+    data_sub = data.add_subparsers(dest="data_command", metavar="DATA_COMMAND", parser_class=Parser)
     data_sub.required = True
     data_wanted = argv[1] if wanted == "data" and len(argv) > 1 else None
     for name, (module, help_) in DATA_COMMANDS.items():
@@ -65,14 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = _build(argv)
     args = parser.parse_args(argv)
-    try:
-        return int(importlib.import_module(args.module).run(args) or 0)
-    except InputError as exc:
-        print(f"prefcvae {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"prefcvae {args.command}: interrupted", file=sys.stderr)
-        return 130
+    return run_command(f"prefcvae {args.command}", importlib.import_module(args.module).run, args)
 
 
 if __name__ == "__main__":
