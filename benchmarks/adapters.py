@@ -20,8 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-PRED_DT = 0.5  # s between predicted frames (2 Hz, as the predictor was trained)
-PRED_T = 12  # predicted frames (6 s)
+from common.timegrid import FRAME_DT, FUTURE_FRAMES
 
 
 @dataclass
@@ -69,7 +68,7 @@ def neighbours(obs: dict, max_agents: int | None = None) -> Neighbours:
 
 def constant_velocity_tracks(nb: Neighbours, k: int) -> np.ndarray:
     """Constant-velocity futures from the current speed and heading: [A, k, 12, 2]."""
-    t = PRED_DT * np.arange(1, PRED_T + 1)  # [12]
+    t = FRAME_DT * np.arange(1, FUTURE_FRAMES + 1)  # [12]
     vel = nb.speeds[:, None] * np.stack([np.cos(nb.headings), np.sin(nb.headings)], -1)  # [A, 2]
     tracks = nb.positions[:, None, :] + t[None, :, None] * vel[:, None, :]  # [A, 12, 2]
     return np.repeat(tracks[:, None], k, axis=1)
@@ -86,10 +85,10 @@ def shift_tracks(tracks: np.ndarray, origins: np.ndarray, delay: float) -> np.nd
         return tracks
     a, k = tracks.shape[:2]
     full = np.concatenate([np.broadcast_to(origins[:, None, None, :], (a, k, 1, 2)), tracks], axis=2)
-    times = PRED_DT * np.arange(PRED_T + 1)  # [13] including the origin
-    want = delay + PRED_DT * np.arange(1, PRED_T + 1)  # [12]
-    seg = np.clip(np.floor(want / PRED_DT).astype(int), 0, PRED_T - 1)  # segment index per wanted time
-    frac = (want - times[seg]) / PRED_DT  # > 1 past the horizon: linear extrapolation
+    times = FRAME_DT * np.arange(FUTURE_FRAMES + 1)  # [13] including the origin
+    want = delay + FRAME_DT * np.arange(1, FUTURE_FRAMES + 1)  # [12]
+    seg = np.clip(np.floor(want / FRAME_DT).astype(int), 0, FUTURE_FRAMES - 1)  # segment index per wanted time
+    frac = (want - times[seg]) / FRAME_DT  # > 1 past the horizon: linear extrapolation
     p0, p1 = full[:, :, seg], full[:, :, seg + 1]  # [A, K, 12, 2]
     return p0 + frac[None, None, :, None] * (p1 - p0)
 
@@ -133,4 +132,4 @@ def obstacles(tracks: np.ndarray, nb: Neighbours):
 
     heads = track_headings(tracks, nb.positions, nb.headings)
     return Obstacles(centers=np.asarray(tracks, dtype=np.float64), sizes=nb.sizes.copy(),
-                     headings=heads, dt=PRED_DT)
+                     headings=heads, dt=FRAME_DT)

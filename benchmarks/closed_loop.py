@@ -25,10 +25,13 @@ import time
 import warnings
 from pathlib import Path
 
-from benchmarks.episode import MODES, EpisodeSpec, episode_seed, load_predictor
+from benchmarks.agents import load_factory
+from benchmarks.episode import EpisodeSpec, episode_seed
+from benchmarks.mpc_agent import AgentCaches
 from benchmarks.report import build_results, write_all
 from benchmarks.workers import run_all
 from common.errors import InputError
+from common.modes import NAMES, Mode
 
 CHECKPOINT_DIR = Path(__file__).resolve().parents[1] / "predictor" / "checkpoints"
 # which model drives each scenario by default: highway speeds are far outside nuScenes
@@ -53,7 +56,10 @@ PRESETS = {
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=Path("results/bench"), help="output folder (default results/bench)")
     p.add_argument("--scenarios", default=None, help="comma list (default: every scenario in sim.SCENARIOS)")
-    p.add_argument("--modes", default=",".join(MODES), help=f"comma list of {', '.join(MODES)} (default all)")
+    p.add_argument("--modes", default=None, help=f"comma list of {', '.join(NAMES)} (default all; none with --agent)")
+    p.add_argument("--agent", default=None, metavar="MODULE:FACTORY",
+                   help="also run your own agent: FACTORY(spec) returns an object with reset(seed, info) and "
+                        "act(obs, info) -> action (see benchmarks.agents)")
     p.add_argument("--k", default="5", help="samples per vehicle, comma list allowed (default 5; the first is the headline K)")
     p.add_argument("--k-sweep", action=argparse.BooleanOptionalAction, default=None,
                    help=f"also run controlled/random at K in {K_SWEEP} (default: on in the full run, on "
@@ -138,10 +144,12 @@ def resolve(args: argparse.Namespace) -> dict:
     for s in scenarios:
         if s not in sim.SCENARIOS:
             raise InputError(f"--scenarios: unknown scenario {s!r} (choose from {', '.join(sim.SCENARIOS)})")
-    modes = _split(args.modes, "--modes")
-    for m in modes:
-        if m not in MODES:
-            raise InputError(f"--modes: unknown mode {m!r} (choose from {', '.join(MODES)})")
+    if args.modes is None:
+        modes = [] if args.agent else list(NAMES)
+    else:
+        modes = [Mode.parse(m, "--modes").value for m in _split(args.modes, "--modes")]
+    if args.agent:
+        load_factory(args.agent)  # a bad --agent is one InputError now, not an error row per episode
     ks = _ints(args.k, "--k")
     k_sweep = preset["k_sweep"] if args.k_sweep is None else args.k_sweep
     if args.sweep_scenarios:
@@ -163,12 +171,13 @@ def resolve(args: argparse.Namespace) -> dict:
         raise InputError(f"--max-steps: must be >= 1, got {args.max_steps}")
     sim_options = {"duration": preset["duration"] if args.duration is None else args.duration}
     sim_options.update(_options(args.sim_option, "--sim-option"))
-    learned = any(m in ("controlled", "random", "mode") for m in modes)
+    learned = any(Mode(m).needs_model for m in modes)
     checkpoints = {s: resolve_checkpoint(s, args.checkpoint) if learned else None for s in scenarios}
+    caches = AgentCaches()
     for path in sorted({c for c in checkpoints.values() if c}):
-        load_predictor(path)  # a bad checkpoint is one InputError now, not an error row per episode
+        caches.predictor(path)  # a bad checkpoint is one InputError now, not an error row per episode
     return {
-        "scenarios": scenarios, "modes": modes, "k": ks, "primary_k": ks[0],
+        "scenarios": scenarios, "modes": modes, "agent": args.agent, "k": ks, "primary_k": ks[0],
         "k_sweep": list(K_SWEEP) if k_sweep else [], "sweep_scenarios": sweep_sc if k_sweep else [],
         "episodes": episodes, "seed": args.seed, "max_steps": args.max_steps,
         "predict_every": args.predict_every, "plan_every": args.plan_every,
@@ -180,14 +189,18 @@ def resolve(args: argparse.Namespace) -> dict:
 
 
 def cells(cfg: dict) -> list[tuple[str, str, int]]:
-    """(scenario, mode, K) cells; K-independent modes run once, at the headline K."""
+    """(scenario, mode, K) cells; K-independent modes run once, at the headline K; a user's agent
+    (its ``module:factory`` as the mode label) once per scenario at the headline K."""
     out = []
     for s in cfg["scenarios"]:
         for m in cfg["modes"]:
-            ks = cfg["k"] if m in ("controlled", "random") else [cfg["primary_k"]]
-            if m in ("controlled", "random") and s in cfg["sweep_scenarios"]:
+            sampled = Mode(m).sampled
+            ks = cfg["k"] if sampled else [cfg["primary_k"]]
+            if sampled and s in cfg["sweep_scenarios"]:
                 ks = sorted(set(ks) | set(cfg["k_sweep"]), key=lambda k: (k != cfg["primary_k"], k))
             out += [(s, m, k) for k in ks]
+        if cfg.get("agent"):
+            out.append((s, cfg["agent"], cfg["primary_k"]))
     return out
 
 
@@ -203,10 +216,11 @@ def specs(cfg: dict, out: Path) -> list[EpisodeSpec]:
                 record = str(out / "gifs" / f"{s}_{m}_k{k}.gif")
             result.append(EpisodeSpec(
                 scenario=s, mode=m, k=k, episode=e, seed=episode_seed(cfg["seed"], s, e),
-                checkpoint=cfg["checkpoints"][s] if m in ("controlled", "random", "mode") else None,
+                checkpoint=cfg["checkpoints"][s] if m == cfg.get("agent") or Mode(m).needs_model else None,
                 max_steps=cfg["max_steps"], predict_every=cfg["predict_every"], plan_every=cfg["plan_every"],
                 predict_agents=cfg["predict_agents"], speed_factor=cfg["speed_factor"],
-                sim_options=dict(cfg["sim_options"]), planner_options=dict(cfg["planner_options"]), record=record))
+                sim_options=dict(cfg["sim_options"]), planner_options=dict(cfg["planner_options"]), record=record,
+                agent=m if m == cfg.get("agent") else None))
     return result
 
 

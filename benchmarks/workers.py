@@ -26,6 +26,7 @@ from multiprocessing.connection import wait
 from tqdm import tqdm
 
 from benchmarks.episode import EpisodeSpec, error_row, run_episode
+from benchmarks.mpc_agent import AgentCaches
 from common.errors import InputError
 
 MAX_ATTEMPTS = 2  # one retry
@@ -43,12 +44,13 @@ def _worker_main(conn) -> None:
     import torch
 
     torch.set_num_threads(1)  # one core per worker; the machine is shared
+    caches = AgentCaches()  # predictors and planners live as long as the worker
     while True:
         msg = conn.recv()
         if msg is None:
             break
         try:
-            conn.send(("ok", run_episode(msg)))
+            conn.send(("ok", run_episode(msg, caches)))
         except BaseException:  # noqa: BLE001 - report everything, the parent decides
             conn.send(("error", traceback.format_exc()))
 
@@ -94,10 +96,11 @@ def _fail(task: _Task, message: str, queue: deque, on_row: Callable[[dict], None
 
 
 def _run_inline(specs: Sequence[EpisodeSpec], on_row, bar) -> None:
+    caches = AgentCaches()
     for spec in specs:
         for attempt in range(1, MAX_ATTEMPTS + 1):
             try:
-                row = run_episode(spec.to_dict())
+                row = run_episode(spec.to_dict(), caches)
             except Exception:  # noqa: BLE001
                 if attempt == MAX_ATTEMPTS:
                     on_row(error_row(spec, traceback.format_exc(), attempt))
@@ -156,7 +159,7 @@ def _ray_episode(spec_dict: dict) -> dict:
     import torch
 
     torch.set_num_threads(1)
-    return run_episode(spec_dict)
+    return run_episode(spec_dict)  # a Ray task builds its own predictor and planner
 
 
 def _run_ray(specs: Sequence[EpisodeSpec], address: str, on_row, bar) -> None:

@@ -46,7 +46,7 @@ class Mode(str, Enum):
         try:
             return cls(name)
         except ValueError:
-            raise InputError(f"{what}: unknown mode {name!r} (modes: {', '.join(NAMES)})") from None
+            raise InputError(f"{what}: unknown mode {name!r} (choose from {', '.join(NAMES)})") from None
 
     @property
     def needs_model(self) -> bool:

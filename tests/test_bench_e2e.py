@@ -14,7 +14,7 @@ import pytest
 
 from benchmarks.cli import main
 from benchmarks.closed_loop import read_jsonl
-from benchmarks.episode import MODES
+from common.modes import NAMES as MODES
 
 pytestmark = pytest.mark.slow
 

@@ -1,0 +1,74 @@
+"""The closed loop itself: ``rollout(env, agent)`` drives one episode and returns its :class:`EpisodeLog`.
+
+    obs, info = env.reset(seed)  ->  agent.reset(seed, info)
+    repeat:  action = agent.act(obs, info);  observers(...);  obs, info = env.step(action);  log.observe
+    until terminated, truncated or max_steps
+
+Any agent with ``reset`` / ``act`` (:mod:`benchmarks.agents`) runs through it; the metrics
+(:mod:`benchmarks.metrics`) are functions of the log it returns. An *observer* is a callable
+``observer(step, obs, info, action, agent)`` called after every ``act`` (the GIF recorder
+of :mod:`benchmarks.demo` is one); the loop knows nothing of what observers do.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable
+
+import numpy as np
+
+from benchmarks import adapters
+
+MET_RADIUS = 30.0  # m: a vehicle closer than this at some step counts as "met"
+
+Observer = Callable[[int, dict, dict, np.ndarray, object], None]
+
+
+class EpisodeLog:
+    """What one episode leaves behind: per-step measurements, the last info, the agent's own stats."""
+
+    def __init__(self, first_info: dict) -> None:
+        self.speeds: list[float] = []
+        self.ttc: list[float] = []
+        self.dist: list[float] = []
+        self.exposure: dict[int, int] = {}  # vehicle id -> steps within MET_RADIUS
+        self.styles: dict[int, float] = {}
+        self.labels: dict[int, str] = {}
+        self.last: dict = dict(first_info)  # info of the last step (of the reset before any step)
+        self.steps = 0
+        self.terminated = False
+        self.agent_stats: dict = {}
+
+    def observe(self, obs: dict, info: dict) -> None:
+        """Log the state after one env.step."""
+        self.steps += 1
+        self.last = dict(info)
+        self.speeds.append(float(obs["ego"][3]))
+        self.ttc.append(float(info.get("min_ttc", math.inf)))
+        self.dist.append(float(info.get("min_distance", math.inf)))
+        nb = adapters.neighbours(obs)
+        for vid, d in zip(nb.ids.tolist(), nb.distances.tolist()):
+            if d < MET_RADIUS:
+                self.exposure[vid] = self.exposure.get(vid, 0) + 1
+        self.styles.update({int(k): float(v) for k, v in (info.get("styles") or {}).items()})
+        self.labels.update({int(k): str(v) for k, v in (info.get("style_labels") or {}).items()})
+
+
+def rollout(env, agent, seed: int, max_steps: int | None = None, observers: Iterable[Observer] = ()) -> EpisodeLog:
+    """Drive one episode of ``env`` with ``agent`` from ``env.reset(seed=seed)``; returns its log."""
+    observers = list(observers)
+    obs, info = env.reset(seed=seed)
+    agent.reset(seed, info)
+    log = EpisodeLog(info)
+    while max_steps is None or log.steps < max_steps:
+        action = np.asarray(agent.act(obs, info), dtype=np.float32)
+        for observer in observers:
+            observer(log.steps, obs, info, action, agent)
+        obs, _, terminated, truncated, info = env.step(action)
+        log.observe(obs, info)
+        if terminated or truncated:
+            log.terminated = bool(terminated)
+            break
+    stats = getattr(agent, "episode_stats", None)
+    log.agent_stats = dict(stats()) if callable(stats) else {}
+    return log
