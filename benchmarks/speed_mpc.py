@@ -28,7 +28,7 @@ from tqdm import tqdm
 
 from planner import EgoState, MPCPlanner, Obstacles, PlannerConfig, Reference
 from planner.obstacles import ego_discs, ellipse_axes, resample
-from planner.scenes import straight_road
+from planner.testing import straight_road
 
 LANE_W = 4.0
 STEPS_PER_SCENE = 50

@@ -4,7 +4,7 @@
     plan = MPCPlanner(PlannerConfig(solver="fatrop")).plan(ego, reference, obstacles)
     accel, steer = plan.controls[0]
 
-Bad input: ``plan`` raises ``predictor.errors.InputError`` (one line naming the field) on
+Bad input: ``plan`` raises ``common.errors.InputError`` (one line naming the field) on
 NaN/inf or wrong-shaped arrays; ``plan(..., sanitize=True)`` or ``sanitize_obstacles``
 drop bad obstacles with a warning instead (loop use). Solver trouble never raises: the
 Plan says ``fallback=True`` and why in ``status``.

@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 
-from . import bicycle
+from common.kinematics import pure_pursuit_steer, simulate
+
 from .reference import Polyline
 
 
@@ -19,7 +20,9 @@ def pure_pursuit(state: np.ndarray, line: Polyline | None, wheelbase: float, ste
                  s: float | None = None) -> float:
     """Steering angle that points the ego at a look-ahead point on the lane (0 without a lane).
 
-    ``s``: the state's arc length on the line when the caller tracks it (saves a projection).
+    The point lies max(6 m, v * 1 s) ahead of the ego's arc length on the line; the steering is
+    :func:`common.kinematics.pure_pursuit_steer`'s. ``s``: the state's arc length on the line
+    when the caller tracks it (saves a projection).
     """
     if line is None:
         return 0.0
@@ -27,11 +30,7 @@ def pure_pursuit(state: np.ndarray, line: Polyline | None, wheelbase: float, ste
     if s is None:
         s = float(line.project(np.array([x, y]))[0][0])
     target, _ = line.at(s + max(6.0, v))
-    dx, dy = float(target[0, 0]) - x, float(target[0, 1]) - y
-    curvature = 2.0 * math.sin(math.atan2(dy, dx) - yaw) / max(math.hypot(dx, dy), 1e-3)
-    # highway-env's bicycle: yaw rate = v sin(beta) / (wb/2), beta = atan(tan(steer)/2)
-    beta = math.asin(min(max(curvature * 0.5 * wheelbase, -1.0), 1.0))
-    return min(max(math.atan(2.0 * math.tan(beta)), -steer_bound), steer_bound)
+    return pure_pursuit_steer((x, y, yaw), target[0], wheelbase, steer_bound)
 
 
 def advance_arc(line: Polyline, s: float, before, after) -> float:
@@ -51,7 +50,7 @@ def brake_plan(state: np.ndarray, line: Polyline | None, n: int, dt: float, whee
         accel = -min(decel, s[3] / dt) if s[3] > 0 else 0.0  # stop at 0, never reverse
         u = np.array([accel, pure_pursuit(s, line, wheelbase, steer_bound, s=s_line)])
         controls.append(u)
-        states.append(bicycle.simulate(s, u[None], dt, wheelbase)[-1])
+        states.append(simulate(s, u[None], dt, wheelbase)[-1])
         if line is not None:
             s_line = advance_arc(line, s_line, s, states[-1])
     return np.array(controls), np.array(states)

@@ -1,26 +1,35 @@
 """The MPC ego planner: ``MPCPlanner(PlannerConfig(...)).plan(ego, reference, obstacles) -> Plan``.
 
-Each call (1) checks the inputs (``InputError`` on bad ones, see ``planner.obstacles``),
-(2) resamples the predicted obstacles onto the MPC grid and fills the M slots with the
-nearest ones that can come near, (3) solves the one pre-built NLP for the committed
-target lane and the lanes beside the ego's (warm-started per lane from its last solution
-shifted by one step), (4) keeps the cheapest feasible one with hysteresis, and (5) falls
-back -- never raising -- to the previous plan shifted (if still clear of the latest
-predictions) or to hard braking along the lane when no solution is feasible, the slack
-exceeds ``slack_tol`` or the time budget is spent.
+Each call runs these stages (the methods of the same names):
+
+1. ``_check_inputs``: ``InputError`` on a bad ego state, reference or obstacles (see
+   ``planner.obstacles``); the lane polylines are built once per road (``_lane_lines``).
+2. ``_forget_other_road``: a road with another lane count drops the warm starts and the
+   committed lane.
+3. ``prepare_obstacles``: the predicted obstacles resampled onto the MPC grid, the M nearest
+   that can come near kept (a :class:`planner.solve.Scene`).
+4. ``_drop_undrivable_target`` / ``_age_warm_starts``: a committed lane that is not drivable
+   now is forgotten, warm starts a whole horizon old expire.
+5. ``_solve_lanes``: the one pre-built NLP solved for the committed target lane and the lanes
+   beside the ego's, warm-started per lane from its last solution shifted by one step
+   (``_store_warm_starts`` keeps the new ones).
+6. ``_select_or_fall_back``: the cheapest feasible lane with hysteresis, or -- never raising --
+   the previous plan shifted (if still clear of the latest predictions) or hard braking along
+   the lane when no solution is feasible, the slack exceeds ``slack_tol`` or the time budget
+   is spent.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
 
 import numpy as np
 
 from common.errors import InputError
+from common.kinematics import IDM_ACCEL, IDM_DECEL, IDM_GAP, IDM_HEADWAY, idm_accel, rk4_floats, simulate
 
-from . import bicycle, fallback
+from . import fallback
 from .nlp import NZ, make_solver, variable_bounds
 from .obstacles import (
     clearance,
@@ -35,73 +44,11 @@ from .obstacles import (
     select_relevant,
     validate_obstacles,
 )
-from .reference import Polyline, lane_polylines, stage_reference
-from .types import SOLVERS, EgoState, Obstacles, Plan, PlannerConfig, Reference
+from .reference import Polyline, check_reference, nearest_lane_headings, stage_reference
+from .solve import Candidate, NLPRunner, Scene, feasible_slacks
+from .types import EgoState, Obstacles, Plan, PlannerConfig, Reference, check_config
 
 PAD_OFFSET = 500.0  # m: unused obstacle slots sit this far away (and are switched off)
-
-
-@dataclass
-class Scene:
-    """The selected obstacles on the MPC grid (m <= M of them, every sample)."""
-
-    centers: np.ndarray  # [m, K, N, 2]
-    headings: np.ndarray  # [m, K, N]
-    axes: np.ndarray  # [m, 2] ellipse semi-axes the ego disc centres must stay out of
-    far: np.ndarray  # [2] where unused constraint slots sit
-
-
-@dataclass
-class Candidate:
-    """One lane's solution."""
-
-    lane: int
-    z: np.ndarray  # [N+1, NZ]
-    x: np.ndarray  # raw variable vector (for the warm start)
-    lam_g: np.ndarray
-    cost: float
-    slack: float
-    status: str  # "ok" | "solver_failed" | "slack_violation"
-    lam_x: np.ndarray | None = None  # bound multipliers (IPOPT's warm start needs them as well as lam_g)
-    resumable: bool = False  # an unfinished sqp iterate worth continuing from
-
-    @property
-    def multipliers(self) -> dict:
-        """The warm-start multipliers as solver arguments."""
-        out = {"lam_g0": self.lam_g}
-        if self.lam_x is not None:
-            out["lam_x0"] = self.lam_x
-        return out
-
-
-def check_config(cfg: PlannerConfig) -> None:
-    """InputError on impossible settings (one line naming the field)."""
-    if cfg.solver not in SOLVERS:
-        raise InputError(f"PlannerConfig.solver: expected one of {', '.join(SOLVERS)}, got {cfg.solver!r}")
-    for name in ("horizon", "max_obstacles", "samples", "ego_discs"):
-        if int(getattr(cfg, name)) < 1:
-            raise InputError(f"PlannerConfig.{name}: must be >= 1, got {getattr(cfg, name)}")
-    if not cfg.dt > 0:
-        raise InputError(f"PlannerConfig.dt: must be > 0, got {cfg.dt}")
-
-
-def check_reference(ref: Reference, lines: list[Polyline | None] | None = None) -> list[Polyline | None]:
-    """InputError on a malformed Reference; returns one Polyline per lane (``lines``: already built)."""
-    lanes = np.asarray(ref.lanes)
-    if lanes.ndim != 3 or lanes.shape[-1] != 2 or lanes.shape[0] < 1:
-        raise InputError(f"Reference.lanes: expected shape [L, P, 2], got {list(lanes.shape)}")
-    if np.shape(ref.widths) != (lanes.shape[0],):
-        raise InputError(f"Reference.widths: expected shape [{lanes.shape[0]}], got {list(np.shape(ref.widths))}")
-    if ref.lane_mask is not None and np.shape(ref.lane_mask) != (lanes.shape[0],):
-        raise InputError(f"Reference.lane_mask: expected shape [{lanes.shape[0]}], got {list(np.shape(ref.lane_mask))}")
-    if not 0 <= int(ref.ego_lane) < lanes.shape[0]:
-        raise InputError(f"Reference.ego_lane: {ref.ego_lane} is not a lane index (L = {lanes.shape[0]})")
-    if not (np.isfinite(ref.desired_speed) and np.isfinite(ref.speed_limit) and ref.speed_limit >= 0):
-        raise InputError(f"Reference: desired_speed {ref.desired_speed} / speed_limit {ref.speed_limit} must be finite")
-    lines = lane_polylines(lanes) if lines is None else lines
-    if lines[int(ref.ego_lane)] is None:
-        raise InputError(f"Reference.lanes[{ref.ego_lane}]: the ego lane needs at least 2 finite, distinct points")
-    return lines
 
 
 class MPCPlanner:
@@ -112,6 +59,7 @@ class MPCPlanner:
         check_config(self.cfg)
         self.solvers = make_solver(self.cfg)
         self.layout, self.lbg, self.ubg = self.solvers.layout, self.solvers.lbg, self.solvers.ubg
+        self.nlp = NLPRunner(self.cfg, self.solvers)
         self.disc_offsets, self.disc_radius = ego_discs(self.cfg.ego_length, self.cfg.ego_width, self.cfg.ego_discs)
         self.reset()
 
@@ -124,6 +72,101 @@ class MPCPlanner:
         self._last: Plan | None = None
         self._lanes_key: tuple | None = None  # the lanes the cached polylines were built from
         self._lines: list[Polyline | None] = []
+
+    # ---------------------------------------------------------------- API
+
+    def plan(self, ego: EgoState, reference: Reference, obstacles: Obstacles, sanitize: bool = False) -> Plan:
+        """Plan from `ego`; InputError on bad input (`sanitize=True`: drop bad obstacles with a warning)."""
+        t0 = time.perf_counter()
+        state, lines, obstacles = self._check_inputs(ego, reference, obstacles, sanitize)
+        self._forget_other_road(len(lines))
+        drivable = _drivable(reference, len(lines))
+        scene = self.prepare_obstacles(obstacles, state, lines, self._expected_path(state))  # InputError: K too big
+        self._drop_undrivable_target(drivable)
+        self._age_warm_starts()
+        cands = self._solve_lanes(t0, state, reference, lines, drivable, scene)
+        self._store_warm_starts(cands)
+        return self._select_or_fall_back(t0, cands, state, int(reference.ego_lane), lines, scene)
+
+    def _check_inputs(self, ego: EgoState, reference: Reference, obstacles: Obstacles, sanitize: bool
+                      ) -> tuple[np.ndarray, list[Polyline | None], Obstacles]:
+        """The ego state [4], the lane polylines and the (sanitized) obstacles; InputError on bad ones."""
+        state = ego.as_array()
+        if not np.isfinite(state).all():
+            raise InputError(f"EgoState: non-finite value in (x, y, yaw, speed) = {state.tolist()}")
+        lines = self._lane_lines(reference)
+        obstacles = sanitize_obstacles(obstacles) if sanitize else obstacles
+        validate_obstacles(obstacles)
+        return state, lines, obstacles
+
+    def _lane_lines(self, reference: Reference) -> list[Polyline | None]:
+        """The checked reference's polylines, rebuilt only when the lanes change (the simulator sends the
+        same lanes for many steps)."""
+        lanes = np.asarray(reference.lanes)
+        key = (lanes.shape, lanes.tobytes())
+        if key != self._lanes_key:
+            self._lines, self._lanes_key = check_reference(reference), key
+        else:
+            check_reference(reference, self._lines)
+        return self._lines
+
+    def _forget_other_road(self, n_lanes: int) -> None:
+        """A road with another lane count: lane indices no longer mean the same lanes (warm starts, target)."""
+        if n_lanes != self._n_lanes:
+            self._warm.clear()
+            self._target, self._n_lanes = None, n_lanes
+
+    def _drop_undrivable_target(self, drivable: np.ndarray) -> None:
+        """Forget the committed lane when it is gone or not drivable now."""
+        if self._target is not None and (self._target >= len(drivable) or not drivable[self._target]):
+            self._target = None
+
+    def _age_warm_starts(self) -> None:
+        """Count this call; warm starts a whole horizon old have nothing left to shift."""
+        self._calls += 1
+        self._warm = {lane: w for lane, w in self._warm.items() if self._age(lane) < self.cfg.horizon}
+
+    def _solve_lanes(self, t0: float, state: np.ndarray, reference: Reference, lines: list[Polyline | None],
+                     drivable: np.ndarray, scene: Scene) -> list[Candidate]:
+        """One candidate per lane, committed target first; the other lanes only every
+        ``lane_recheck_every`` calls or whenever the committed one is not feasible."""
+        cfg = self.cfg
+        last_u = self._last.controls[0] if self._last is not None else np.zeros(2)
+        init = np.concatenate([state, [np.clip(last_u[0], *cfg.accel_bounds),
+                                       np.clip(last_u[1], -cfg.steer_bound, cfg.steer_bound)]])
+        recheck = self._target is None or self._calls % max(cfg.lane_recheck_every, 1) == 0
+        cands: list[Candidate] = []
+        for lane in self._candidate_lanes(reference, lines, drivable):
+            if cfg.time_budget_ms is not None and cands and _ms(t0) > cfg.time_budget_ms:
+                break  # no time for more lanes
+            if not recheck and cands and cands[0].lane == self._target and cands[0].status == "ok":
+                break  # the committed lane is still fine
+            cands.append(self._solve_lane(lane, init, state, reference, lines, drivable, scene))
+        return cands
+
+    def _store_warm_starts(self, cands: list[Candidate]) -> None:
+        """A solution with slack, or an unfinished iterate, is a good start for the next call; a failure is not."""
+        for c in cands:
+            if c.status in ("ok", "slack_violation") or c.resumable:
+                self._warm[c.lane] = (c.x, c.multipliers, self._calls)
+            else:
+                self._warm.pop(c.lane, None)
+
+    def _select_or_fall_back(self, t0: float, cands: list[Candidate], state: np.ndarray, ego_lane: int,
+                             lines: list[Polyline | None], scene: Scene) -> Plan:
+        """The chosen candidate as the plan (and the committed lane), else a fallback saying why."""
+        cfg = self.cfg
+        best = self._choose(cands)
+        slack = best.slack if best is not None else min((c.slack for c in cands), default=np.inf)
+        if cfg.time_budget_ms is not None and _ms(t0) > cfg.time_budget_ms:
+            return self._fallback("time_budget", state, scene, lines, ego_lane, t0, slack)
+        if best is None:
+            worst = "slack_violation" if any(c.status == "slack_violation" for c in cands) else "solver_failed"
+            return self._fallback(worst, state, scene, lines, ego_lane, t0, slack)
+        self._target = best.lane
+        controls = best.z[1:, 4:6].copy()  # the control applied over step k is (a, steer) of z_{k+1}
+        return self._finish(Plan(controls=controls, states=best.z[:, :4].copy(), status="ok", solve_ms=_ms(t0),
+                                 slack=max(best.slack, 0.0), fallback=False, target_lane=best.lane, cost=best.cost))
 
     # ---------------------------------------------------------------- inputs
 
@@ -146,23 +189,9 @@ class MPCPlanner:
             heads = resample_headings(fit_samples(np.asarray(obstacles.headings, dtype=float)[idx], k_slots),
                                       obstacles.dt, cfg.dt, n)
         else:  # from the motion; a car standing still points along its nearest lane
-            heads = motion_headings(centers, lambda xy: self._lane_headings(xy, lines))
+            heads = motion_headings(centers, lambda xy: nearest_lane_headings(xy, lines))
         return Scene(centers, heads, ellipse_axes(sizes[idx], self.disc_radius, cfg.margin).reshape(-1, 2),
                      ego[:2] + PAD_OFFSET)
-
-    @staticmethod
-    def _lane_headings(xy: np.ndarray, lines: list[Polyline | None]) -> np.ndarray:
-        """Heading [M] of the nearest lane at each point: the direction of a car standing still."""
-        out = np.zeros(len(xy))
-        best = np.full(len(xy), np.inf)
-        for line in lines:
-            if line is None:
-                continue
-            s, lat = line.project(xy)
-            _, yaw = line.at(s)
-            closer = np.abs(lat) < best
-            out[closer], best[closer] = yaw[closer], np.abs(lat)[closer]
-        return out
 
     # ---------------------------------------------------------------- solving
 
@@ -205,50 +234,41 @@ class MPCPlanner:
             jerk = _clip((a_want - a) / cfg.dt, -cfg.jerk_bound, cfg.jerk_bound)
             rate = _clip((d_want - d) / cfg.dt, -cfg.steer_rate_bound, cfg.steer_rate_bound)
             a, d = a + cfg.dt * jerk, d + cfg.dt * rate
-            nxt = bicycle.rk4_floats(*state, a, d, cfg.dt, cfg.wheelbase)
+            nxt = rk4_floats(*state, a, d, cfg.dt, cfg.wheelbase)
             s_line, state = fallback.advance_arc(line, s_line, state, nxt), nxt
             w[k, :2] = jerk, rate
             z[k + 1, :6] = (*state, a, d)
         return lay.join(z, w), None
 
     def _idm(self, state: np.ndarray, v_des: float, scene: Scene, k: int) -> float:
-        """Intelligent-driver acceleration behind the nearest obstacle sample ahead at step k."""
-        v, a_max, b = float(state[3]), 1.5, 3.0
-        free = a_max * (1.0 - (v / max(v_des, 0.5)) ** 4)
-        if scene.centers.shape[0] == 0:
+        """Intelligent-driver acceleration behind the nearest obstacle sample ahead at step k (taken as standing).
+
+        The free-road term is :func:`common.kinematics.idm_accel`'s. The leader term is IDM's
+        with closing speed = v, but its desired gap is *not* clipped at 0 as ``idm_accel``
+        clips it: the cold roll-out is not clipped at v = 0 either, and at speeds in about
+        (-4.5, -1.9) m/s the desired gap is negative, where ``idm_accel(v, v_desired, gap,
+        closing=v)`` would give other guesses and so other plans.
+        """
+        v, v_desired = float(state[3]), max(v_des, 0.5)
+        free = idm_accel(v, v_desired)
+        gap = self._gap_ahead(state, scene, k)
+        if gap is None:
             return free
-        c = scene.centers[:, :, k]  # [m, K, 2]
-        rel = c - state[:2]
+        wanted = IDM_GAP + IDM_HEADWAY * v + v * v / (2.0 * math.sqrt(IDM_ACCEL * IDM_DECEL))
+        return free - IDM_ACCEL * (wanted / gap) ** 2
+
+    def _gap_ahead(self, state: np.ndarray, scene: Scene, k: int) -> float | None:
+        """Bumper gap (>= 0.5 m) to the nearest sample at step k ahead in the ego's path; None when none blocks."""
+        if scene.centers.shape[0] == 0:
+            return None
+        rel = scene.centers[:, :, k] - state[:2]  # [m, K, 2]
         cy, sy = math.cos(state[2]), math.sin(state[2])
         ahead, side = rel[..., 0] * cy + rel[..., 1] * sy, -rel[..., 0] * sy + rel[..., 1] * cy
         blocking = (ahead > 0) & (np.abs(side) < scene.axes[:, None, 1] + 0.5)
         if not blocking.any():
-            return free
+            return None
         gap = ahead - scene.axes[:, None, 0] - 0.5 * self.cfg.ego_length
-        g = max(float(gap[blocking].min()), 0.5)
-        want = 2.0 + 1.5 * v + v * v / (2.0 * math.sqrt(a_max * b))
-        return free - a_max * (want / g) ** 2
-
-    @staticmethod
-    def _feasible_slacks(x0: np.ndarray, lay, slots: np.ndarray, ref_k: np.ndarray, offsets: np.ndarray,
-                         half_width: float) -> np.ndarray:
-        """Set the guess's slacks to its own violations, so that the solver starts feasible."""
-        z, w = lay.split(x0)
-        st = z[1:]
-        cy, sy = np.cos(st[:, 2]), np.sin(st[:, 2])
-        px = st[:, 0, None] + offsets[None] * cy[:, None]  # [N, n]
-        py = st[:, 1, None] + offsets[None] * sy[:, None]
-        dx = px[:, None] - slots[..., 0, None]  # [N, C, n]
-        dy = py[:, None] - slots[..., 1, None]
-        u = (slots[..., 2, None] * dx + slots[..., 3, None] * dy) / slots[..., 4, None]
-        v = (-slots[..., 3, None] * dx + slots[..., 2, None] * dy) / slots[..., 5, None]
-        h = np.where(slots[..., 6, None] > 0, u**2 + v**2 - 1.0, 1.0).min(axis=(1, 2))  # [N]
-        e = -ref_k[:, 3] * (st[:, 0] - ref_k[:, 0]) + ref_k[:, 2] * (st[:, 1] - ref_k[:, 1])
-        road = np.maximum(ref_k[:, 4] + half_width - e, e - ref_k[:, 5] + half_width)
-        z[1:, 6] = np.maximum(z[1:, 6], np.maximum(-h, 0.0) + 1e-3)
-        z[1:, 7] = np.maximum(z[1:, 7], np.maximum(road, 0.0) + 1e-3)
-        w[:, 2], w[:, 3] = z[1:, 6], z[1:, 7]
-        return lay.join(z, w)
+        return max(float(gap[blocking].min()), 0.5)
 
     def _age(self, lane: int) -> int:
         """Calls since `lane` was last solved (its warm start is shifted by that many steps)."""
@@ -281,8 +301,8 @@ class MPCPlanner:
             slots = fill_slots(lay.split(x0)[0][1:], scene.centers, scene.headings, scene.axes,
                                self.disc_offsets, lay.c, scene.far)
             p = lay.pack(init, v_des, ref_k, slots)
-            x0 = self._feasible_slacks(x0, lay, slots, ref_k, self.disc_offsets, 0.5 * cfg.ego_width)
-            cand = self._call_solver(lane, x0, lam, p, lbx, ubx)
+            x0 = feasible_slacks(x0, lay, slots, ref_k, self.disc_offsets, 0.5 * cfg.ego_width)
+            cand = self.nlp.solve(lane, x0, lam, p, lbx, ubx)
             if cand.status != "ok":
                 return cand
             worst = -float(np.min(clearance(cand.z[1:], scene.centers, scene.headings, scene.axes,
@@ -293,59 +313,6 @@ class MPCPlanner:
             x0, lam = cand.x, cand.multipliers
         cand.status = "slack_violation"  # a sample outside the slots is still hit
         return cand
-
-    def _call_solver(self, lane: int, x0: np.ndarray, lam: dict | None, p: np.ndarray,
-                     lbx: np.ndarray, ubx: np.ndarray) -> Candidate:
-        """Solve the NLP from x0; a CasADi error is a failed solve, never an exception.
-
-        sqp, from a warm start (``lam`` given): ``cfg.sqp_iter`` real-time iterations; an
-        iterate whose dynamics and constraint rows hold to ``cfg.sqp_gap_tol`` is taken as the
-        solution (then checked against every sample like any other), one that does not gets
-        ``cfg.sqp_retry_iter`` more. From scratch: up to ``cfg.sqp_max_iter`` iterations.
-        """
-        s = self.solvers
-        if lam is None or self.cfg.solver != "sqp":
-            return self._solve_once(s.cold, lane, x0, lam, p, lbx, ubx)
-        cand = self._solve_once(s.warm, lane, x0, lam, p, lbx, ubx)
-        if cand.status == "solver_failed" and cand.resumable:
-            cand = self._solve_once(s.retry, lane, cand.x, cand.multipliers, p, lbx, ubx)
-        return cand
-
-    def _solve_once(self, solver, lane: int, x0: np.ndarray, lam: dict | None, p: np.ndarray,
-                    lbx: np.ndarray, ubx: np.ndarray) -> Candidate:
-        """One call of `solver`, its result classified."""
-        cfg, lay = self.cfg, self.layout
-        args = dict(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg)
-        if lam is not None and cfg.solver in ("ipopt", "sqp"):
-            args.update(lam)
-        try:
-            sol = solver(**args)
-            stats = solver.stats()
-        except RuntimeError:
-            return Candidate(lane, np.zeros((lay.n + 1, NZ)), x0, np.zeros(len(self.lbg)), np.inf, np.inf,
-                             "solver_failed")
-        x = np.asarray(sol["x"]).ravel()
-        finite = bool(np.isfinite(x).all())
-        ok = bool(stats.get("success", False)) and finite
-        resumable = False
-        if cfg.solver == "sqp" and not ok and finite and stats.get("return_status") == "Maximum_Iterations_Exceeded":
-            infeasibility = self._infeasibility(x, p)
-            ok = infeasibility <= cfg.sqp_gap_tol
-            resumable = infeasibility < 1.0  # close enough to continue from (now or on the next plan)
-        z, _ = lay.split(x)
-        slack = float(np.max(z[1:, 6:8])) if finite else np.inf
-        status = "ok" if ok and slack <= cfg.slack_tol else ("slack_violation" if ok else "solver_failed")
-        return Candidate(lane, z, x, np.asarray(sol["lam_g"]).ravel(), float(sol["f"]), slack, status,
-                         np.asarray(sol["lam_x"]).ravel(), resumable)
-
-    def _infeasibility(self, x: np.ndarray, p: np.ndarray) -> float:
-        """Largest violation of the NLP's rows at x (dynamics gaps, initial state, path rows with their slacks)."""
-        g = np.asarray(self.solvers.constraints(x, p)).ravel()
-        eq = self.solvers.eq
-        gap = np.abs(g[eq]).max(initial=0.0)
-        ineq = ~eq
-        outside = np.maximum(np.maximum(self.lbg[ineq] - g[ineq], g[ineq] - self.ubg[ineq]), 0.0).max(initial=0.0)
-        return float(max(gap, outside))
 
     def _candidate_lanes(self, ref: Reference, lines: list[Polyline | None], drivable: np.ndarray) -> list[int]:
         """The committed target first, then the ego lane and its drivable neighbours."""
@@ -382,14 +349,15 @@ class MPCPlanner:
         target = self._target if self._target is not None else ego_lane
         if self._last is not None:
             controls = fallback.shifted_controls(self._last.controls)
-            states = bicycle.simulate(ego, controls, cfg.dt, cfg.wheelbase)
+            states = simulate(ego, controls, cfg.dt, cfg.wheelbase)
             if self._is_clear(states, scene):
-                return self._finish(Plan(controls, states, status, _ms(t0), slack, True, self._last.target_lane,
-                                         "previous"))
-        line = lines[ego_lane]
-        controls, states = fallback.brake_plan(ego, line, cfg.horizon, cfg.dt, cfg.wheelbase, cfg.brake_decel,
-                                               cfg.steer_bound)
-        return self._finish(Plan(controls, states, status, _ms(t0), slack, True, target, "brake"))
+                return self._finish(Plan(controls=controls, states=states, status=status, solve_ms=_ms(t0),
+                                         slack=slack, fallback=True, target_lane=self._last.target_lane,
+                                         fallback_mode="previous"))
+        controls, states = fallback.brake_plan(ego, lines[ego_lane], cfg.horizon, cfg.dt, cfg.wheelbase,
+                                               cfg.brake_decel, cfg.steer_bound)
+        return self._finish(Plan(controls=controls, states=states, status=status, solve_ms=_ms(t0), slack=slack,
+                                 fallback=True, target_lane=target, fallback_mode="brake"))
 
     def _is_clear(self, states: np.ndarray, scene: Scene) -> bool:
         """True when the states [N+1, 4] keep every disc outside every selected sample's ellipse."""
@@ -400,66 +368,6 @@ class MPCPlanner:
         self._last = plan
         return plan
 
-    # ---------------------------------------------------------------- API
-
-    def plan(self, ego: EgoState, reference: Reference, obstacles: Obstacles, sanitize: bool = False) -> Plan:
-        """Plan from `ego`; InputError on bad input (`sanitize=True`: drop bad obstacles with a warning)."""
-        t0 = time.perf_counter()
-        cfg = self.cfg
-        state = ego.as_array()
-        if not np.isfinite(state).all():
-            raise InputError(f"EgoState: non-finite value in (x, y, yaw, speed) = {state.tolist()}")
-        lanes = np.asarray(reference.lanes)
-        key = (lanes.shape, lanes.tobytes())
-        if key != self._lanes_key:  # the simulator sends the same lanes for many steps: build them once
-            self._lines, self._lanes_key = check_reference(reference), key
-        else:
-            check_reference(reference, self._lines)
-        lines = self._lines
-        obstacles = sanitize_obstacles(obstacles) if sanitize else obstacles
-        validate_obstacles(obstacles)
-        if len(lines) != self._n_lanes:  # a different road: lane indices no longer mean the same lanes
-            self._warm.clear()
-            self._target, self._n_lanes = None, len(lines)
-        drivable = (np.ones(len(lines), bool) if reference.lane_mask is None
-                    else np.asarray(reference.lane_mask).astype(bool))
-        drivable[int(reference.ego_lane)] = True
-        last_u = self._last.controls[0] if self._last is not None else np.zeros(2)
-        init = np.concatenate([state, [np.clip(last_u[0], *cfg.accel_bounds),
-                                       np.clip(last_u[1], -cfg.steer_bound, cfg.steer_bound)]])
-        path = self._expected_path(state)
-        scene = self.prepare_obstacles(obstacles, state, lines, path)
-        if self._target is not None and (self._target >= len(lines) or not drivable[self._target]):
-            self._target = None
-        self._calls += 1
-        self._warm = {lane: w for lane, w in self._warm.items() if self._age(lane) < cfg.horizon}
-        # the other lanes only every lane_recheck_every calls, or whenever the committed one is not feasible
-        recheck = self._target is None or self._calls % max(cfg.lane_recheck_every, 1) == 0
-        cands: list[Candidate] = []
-        for lane in self._candidate_lanes(reference, lines, drivable):
-            if cfg.time_budget_ms is not None and cands and _ms(t0) > cfg.time_budget_ms:
-                break  # no time for more lanes
-            if not recheck and cands and cands[0].lane == self._target and cands[0].status == "ok":
-                break  # the committed lane is still fine
-            cands.append(self._solve_lane(lane, init, state, reference, lines, drivable, scene))
-        for c in cands:  # a solution with slack, or an unfinished iterate, is a good start for the next call
-            if c.status in ("ok", "slack_violation") or c.resumable:
-                self._warm[c.lane] = (c.x, c.multipliers, self._calls)
-            else:
-                self._warm.pop(c.lane, None)
-        best = self._choose(cands)
-        slack = best.slack if best is not None else min((c.slack for c in cands), default=np.inf)
-        if cfg.time_budget_ms is not None and _ms(t0) > cfg.time_budget_ms:
-            return self._fallback("time_budget", state, scene, lines, int(reference.ego_lane), t0, slack)
-        if best is None:
-            worst = "slack_violation" if any(c.status == "slack_violation" for c in cands) else "solver_failed"
-            return self._fallback(worst, state, scene, lines, int(reference.ego_lane), t0, slack)
-        self._target = best.lane
-        controls = best.z[1:, 4:6].copy()  # the control applied over step k is (a, steer) of z_{k+1}
-        plan = Plan(controls, best.z[:, :4].copy(), "ok", _ms(t0), max(best.slack, 0.0), False, best.lane,
-                    cost=best.cost)
-        return self._finish(plan)
-
     def _expected_path(self, state: np.ndarray) -> np.ndarray:
         """[N, 2] the ego positions of the last plan (shifted), else straight ahead at the current speed."""
         n, dt = self.cfg.horizon, self.cfg.dt
@@ -468,6 +376,14 @@ class MPCPlanner:
             return np.vstack([s, s[-1:]])
         t = dt * np.arange(1, n + 1)
         return state[:2] + np.outer(t * state[3], [np.cos(state[2]), np.sin(state[2])])
+
+
+def _drivable(reference: Reference, n_lanes: int) -> np.ndarray:
+    """[L] bool: the lanes the reference marks drivable, the ego's own always."""
+    drivable = (np.ones(n_lanes, bool) if reference.lane_mask is None
+                else np.asarray(reference.lane_mask).astype(bool))
+    drivable[int(reference.ego_lane)] = True
+    return drivable
 
 
 def _clip(v: float, lo: float, hi: float) -> float:

@@ -21,7 +21,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from . import bicycle
+from common import kinematics
+
 from .obstacles import ego_discs
 from .types import PlannerConfig
 
@@ -77,7 +78,7 @@ def _dynamics(cfg: PlannerConfig) -> ca.Function:
     z, w = ca.SX.sym("z", NZ), ca.SX.sym("w", NW)
     a = z[4] + cfg.dt * w[0]
     d = z[5] + cfg.dt * w[1]
-    nxt = bicycle.rk4(z[:4], a, d, cfg.dt, cfg.wheelbase, lib=ca)
+    nxt = kinematics.rk4(z[:4], a, d, cfg.dt, cfg.wheelbase, lib=ca)
     return ca.Function("F", [z, w], [ca.vertcat(nxt, a, d, w[2], w[3])])
 
 
@@ -104,7 +105,7 @@ def _input_cost(cfg: PlannerConfig) -> ca.Function:
     """Control rates and lateral jerk (d/dt of v^2 sin(beta) / l_r along the stage)."""
     z, w = ca.SX.sym("z", NZ), ca.SX.sym("w", NW)
     v, d = ca.SX.sym("v"), ca.SX.sym("d")
-    alat = bicycle.lateral_accel(v, d, cfg.wheelbase, lib=ca)
+    alat = kinematics.lateral_accel(v, d, cfg.wheelbase, lib=ca)
     grad = ca.Function("g", [v, d], [ca.gradient(alat, v), ca.gradient(alat, d)])
     dv, dd = grad(z[3], z[5])
     jlat = dv * z[4] + dd * w[1]

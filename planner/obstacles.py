@@ -2,7 +2,7 @@
 
 Two ways in, documented here once:
 
-* ``validate_obstacles`` (used by ``MPCPlanner.plan``) raises ``predictor.errors.InputError``
+* ``validate_obstacles`` (used by ``MPCPlanner.plan``) raises ``common.errors.InputError``
   with one line naming the field on NaN / inf values or wrong shapes: the API caller's bug.
 * ``sanitize_obstacles`` (for the simulation loop) drops every obstacle with a non-finite
   value or a bad size and issues one ``warnings.warn`` saying which; wrong array shapes it

@@ -1,4 +1,5 @@
-"""Lane geometry: project onto centreline polylines, sample a per-step reference and road corridor.
+"""Lane geometry: check a Reference, project onto centreline polylines, sample a per-step reference
+and road corridor.
 
 The MPC tracks, at step k, the tangent line of the target lane at arc length s_k, where
 s_k follows the ego's expected progress (the warm-start speeds). Measuring the lateral
@@ -9,6 +10,10 @@ accurate to O(curvature * ds^2) without a path-relative model.
 from __future__ import annotations
 
 import numpy as np
+
+from common.errors import InputError
+
+from .types import Reference
 
 
 class Polyline:
@@ -126,3 +131,36 @@ def stage_reference(
     lo = np.minimum(lo, np.where(used, offsets - half, np.inf).min(axis=0))
     hi = np.maximum(hi, np.where(used, offsets + half, -np.inf).max(axis=0))
     return np.column_stack([pts, np.cos(yaw), np.sin(yaw), lo, hi])
+
+
+def check_reference(ref: Reference, lines: list[Polyline | None] | None = None) -> list[Polyline | None]:
+    """InputError on a malformed Reference; returns one Polyline per lane (``lines``: already built)."""
+    lanes = np.asarray(ref.lanes)
+    if lanes.ndim != 3 or lanes.shape[-1] != 2 or lanes.shape[0] < 1:
+        raise InputError(f"Reference.lanes: expected shape [L, P, 2], got {list(lanes.shape)}")
+    if np.shape(ref.widths) != (lanes.shape[0],):
+        raise InputError(f"Reference.widths: expected shape [{lanes.shape[0]}], got {list(np.shape(ref.widths))}")
+    if ref.lane_mask is not None and np.shape(ref.lane_mask) != (lanes.shape[0],):
+        raise InputError(f"Reference.lane_mask: expected shape [{lanes.shape[0]}], got {list(np.shape(ref.lane_mask))}")
+    if not 0 <= int(ref.ego_lane) < lanes.shape[0]:
+        raise InputError(f"Reference.ego_lane: {ref.ego_lane} is not a lane index (L = {lanes.shape[0]})")
+    if not (np.isfinite(ref.desired_speed) and np.isfinite(ref.speed_limit) and ref.speed_limit >= 0):
+        raise InputError(f"Reference: desired_speed {ref.desired_speed} / speed_limit {ref.speed_limit} must be finite")
+    lines = lane_polylines(lanes) if lines is None else lines
+    if lines[int(ref.ego_lane)] is None:
+        raise InputError(f"Reference.lanes[{ref.ego_lane}]: the ego lane needs at least 2 finite, distinct points")
+    return lines
+
+
+def nearest_lane_headings(xy: np.ndarray, lines: list[Polyline | None]) -> np.ndarray:
+    """Heading [M] of the nearest lane at each point: the direction of a car standing still."""
+    out = np.zeros(len(xy))
+    best = np.full(len(xy), np.inf)
+    for line in lines:
+        if line is None:
+            continue
+        s, lat = line.project(xy)
+        _, yaw = line.at(s)
+        closer = np.abs(lat) < best
+        out[closer], best[closer] = yaw[closer], np.abs(lat)[closer]
+    return out

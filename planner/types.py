@@ -1,4 +1,4 @@
-"""The planner's data contract: ego state, lane reference, predicted obstacles, the plan, the config.
+"""The planner's data contract: ego state, lane reference, predicted obstacles, the plan, the config and its check.
 
 Arrays are the simulator observation's (see ``sim``): lanes ``[L, P, 2]`` world-frame
 centrelines ordered right-to-left, ``lane_widths`` ``[L]``, ``lane_mask`` ``[L]``.
@@ -10,6 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from common.errors import InputError
 
 SOLVERS = ("fatrop", "ipopt", "sqp")
 
@@ -55,9 +57,9 @@ class Obstacles:
         return cls(np.zeros((0, k, t, 2)), np.zeros((0, 2)), None, dt)
 
 
-@dataclass
+@dataclass(kw_only=True)
 class Plan:
-    """One MPC result (or a fallback): controls to apply and the predicted ego states."""
+    """One MPC result (or a fallback): controls to apply and the predicted ego states (built by keyword)."""
 
     controls: np.ndarray  # [N, 2] (acceleration m/s^2, steering rad) applied over each step
     states: np.ndarray  # [N+1, 4] (x, y, yaw, v), states[0] = the current state
@@ -131,3 +133,14 @@ class PlannerConfig:
     # then spends seconds (~30 s on a loaded machine) compiling, so off by default
     jit: bool = False
     solver_options: dict = field(default_factory=dict)  # merged into the solver's own options
+
+
+def check_config(cfg: PlannerConfig) -> None:
+    """InputError on impossible settings (one line naming the field)."""
+    if cfg.solver not in SOLVERS:
+        raise InputError(f"PlannerConfig.solver: expected one of {', '.join(SOLVERS)}, got {cfg.solver!r}")
+    for name in ("horizon", "max_obstacles", "samples", "ego_discs"):
+        if int(getattr(cfg, name)) < 1:
+            raise InputError(f"PlannerConfig.{name}: must be >= 1, got {getattr(cfg, name)}")
+    if not cfg.dt > 0:
+        raise InputError(f"PlannerConfig.dt: must be > 0, got {cfg.dt}")

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from planner import MPCPlanner, PlannerConfig
-from planner.scenes import arc_road, closed_loop, no_obstacles, reference, straight_road
+from planner.testing import arc_road, closed_loop, no_obstacles, reference, straight_road
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ import pytest
 
 from common.errors import InputError
 from planner import EgoState, MPCPlanner, Obstacles, PlannerConfig, Reference, sanitize_obstacles
-from planner.scenes import reference, straight_road
+from planner.testing import reference, straight_road
 
 SIZE = np.array([5.0, 2.0])
 

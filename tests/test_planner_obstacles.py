@@ -7,7 +7,7 @@ import pytest
 
 from planner import MPCPlanner, Obstacles, PlannerConfig
 from planner.obstacles import resample
-from planner.scenes import closed_loop, footprint_distance, reference, straight_road
+from planner.testing import closed_loop, footprint_distance, reference, straight_road
 
 SIZE = np.array([5.0, 2.0])
 

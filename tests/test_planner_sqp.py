@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner import EgoState, MPCPlanner, PlannerConfig, bicycle
+from common.kinematics import simulate
+from planner import EgoState, MPCPlanner, PlannerConfig
 from planner.reference import Polyline, stage_reference
-from planner.scenes import closed_loop, no_obstacles, reference, straight_road
+from planner.testing import closed_loop, no_obstacles, reference, straight_road
 from planner.types import Obstacles
 
 
@@ -35,7 +36,7 @@ def test_warm_plans_are_real_time_iterates_that_close_the_dynamics():
     # the last call was warm-started: one real-time iteration, maybe a short retry, never a full solve
     assert planner.solvers.warm.stats()["iter_count"] <= cfg.sqp_iter
     for plan, s in zip(plans[1:], states[1:-1]):
-        rolled = bicycle.simulate(s, plan.controls, cfg.dt, cfg.wheelbase, substeps=1)
+        rolled = simulate(s, plan.controls, cfg.dt, cfg.wheelbase, substeps=1)
         assert np.abs(rolled[:, :2] - plan.states[:, :2]).max() < 0.1  # the plan is what its controls drive
     gaps = 45.0 + 18.0 * 0.2 * np.arange(len(states)) - states[:, 0]
     assert gaps.min() > 5.0  # followed the car ahead without touching it
@@ -49,8 +50,8 @@ def test_rti_acceptance_is_what_keeps_warm_plans_cheap():
     for tol in (1e-2, 0.0):
         planner = MPCPlanner(PlannerConfig(max_obstacles=2, samples=3, lane_change=False, sqp_gap_tol=tol))
         calls = []
-        orig = planner._solve_once
-        planner._solve_once = lambda solver, *a, _o=orig, _c=calls: (_c.append(solver), _o(solver, *a))[1]
+        orig = planner.nlp.solve_once
+        planner.nlp.solve_once = lambda solver, *a, _o=orig, _c=calls: (_c.append(solver), _o(solver, *a))[1]
         closed_loop(planner, np.array([0.0, 4.0, 0.0, 22.0]), lambda s: reference(lanes, 1, 25.0), obstacles, steps=6)
         counts[tol] = sum(c is planner.solvers.retry for c in calls)
     assert counts[1e-2] < counts[0.0]

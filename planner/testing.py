@@ -1,10 +1,13 @@
-"""Synthetic roads, a closed-loop roll-out and exact footprint distances (tests and benchmarks)."""
+"""Test helpers (tests and benchmarks only, never used by the planner itself): synthetic roads, a
+Reference on them, a closed-loop roll-out, no obstacles, and exact footprint distances."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from .bicycle import simulate
+from common.geometry import box_distance
+from common.kinematics import simulate
+
 from .types import EgoState, Obstacles, Reference
 
 
@@ -25,40 +28,10 @@ def arc_road(radius: float = 80.0, width: float = 4.0, n_lanes: int = 2) -> np.n
     return np.stack(lanes)
 
 
-def corners(pose: np.ndarray, size: np.ndarray) -> np.ndarray:
-    """[4, 2] corners of a rectangle at (x, y, yaw) with (length, width)."""
-    c, s = np.cos(pose[2]), np.sin(pose[2])
-    hl, hw = 0.5 * size[0], 0.5 * size[1]
-    local = np.array([[hl, hw], [hl, -hw], [-hl, -hw], [-hl, hw]])
-    return pose[:2] + local @ np.array([[c, s], [-s, c]])
-
-
-def _separated(a: np.ndarray, b: np.ndarray) -> bool:
-    """Separating-axis test of two convex quadrilaterals."""
-    for poly in (a, b):
-        for i in range(4):
-            edge = poly[(i + 1) % 4] - poly[i]
-            axis = np.array([-edge[1], edge[0]])
-            pa, pb = a @ axis, b @ axis
-            if pa.max() < pb.min() or pb.max() < pa.min():
-                return True
-    return False
-
-
-def _point_segment(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
-    t = np.clip(np.dot(p - a, b - a) / max(np.dot(b - a, b - a), 1e-12), 0.0, 1.0)
-    return float(np.linalg.norm(p - (a + t * (b - a))))
-
-
 def footprint_distance(pose_a, size_a, pose_b, size_b) -> float:
-    """Euclidean distance between two oriented rectangles (0 when they overlap)."""
-    a, b = corners(np.asarray(pose_a, float), np.asarray(size_a, float)), corners(np.asarray(pose_b, float),
-                                                                                  np.asarray(size_b, float))
-    if not _separated(a, b):
-        return 0.0
-    d = [_point_segment(p, q[i], q[(i + 1) % 4]) for p, q in ((x, b) for x in a) for i in range(4)]
-    d += [_point_segment(p, q[i], q[(i + 1) % 4]) for p, q in ((x, a) for x in b) for i in range(4)]
-    return min(d)
+    """Euclidean distance between two oriented rectangles at (x, y, yaw) with (length, width); 0 when they overlap."""
+    return box_distance((*np.asarray(pose_a, float)[:3], *np.asarray(size_a, float)),
+                        (*np.asarray(pose_b, float)[:3], *np.asarray(size_b, float)))
 
 
 def reference(lanes: np.ndarray, ego_lane: int, desired: float = 25.0, limit: float = 30.0) -> Reference:

@@ -1,0 +1,131 @@
+"""One NLP solve and its verdict: the scene handed to the NLP, a lane's candidate solution, the solver call.
+
+:class:`Scene` is the selected obstacles on the MPC grid, :class:`Candidate` one lane's
+solution with its status, :class:`NLPRunner` calls the pre-built solvers of
+``planner.nlp`` (warm, retry, cold) and classifies the result; a CasADi error is a
+failed solve, never an exception. :func:`feasible_slacks` makes an initial guess
+feasible by setting its slacks to its own violations.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .nlp import NZ, Layout, Solvers
+from .types import PlannerConfig
+
+
+@dataclass
+class Scene:
+    """The selected obstacles on the MPC grid (m <= M of them, every sample)."""
+
+    centers: np.ndarray  # [m, K, N, 2]
+    headings: np.ndarray  # [m, K, N]
+    axes: np.ndarray  # [m, 2] ellipse semi-axes the ego disc centres must stay out of
+    far: np.ndarray  # [2] where unused constraint slots sit
+
+
+@dataclass
+class Candidate:
+    """One lane's solution."""
+
+    lane: int
+    z: np.ndarray  # [N+1, NZ]
+    x: np.ndarray  # raw variable vector (for the warm start)
+    lam_g: np.ndarray
+    cost: float
+    slack: float
+    status: str  # "ok" | "solver_failed" | "slack_violation"
+    lam_x: np.ndarray | None = None  # bound multipliers (IPOPT's warm start needs them as well as lam_g)
+    resumable: bool = False  # an unfinished sqp iterate worth continuing from
+
+    @property
+    def multipliers(self) -> dict:
+        """The warm-start multipliers as solver arguments."""
+        out = {"lam_g0": self.lam_g}
+        if self.lam_x is not None:
+            out["lam_x0"] = self.lam_x
+        return out
+
+
+class NLPRunner:
+    """Calls the planner's pre-built solvers and classifies what they return."""
+
+    def __init__(self, cfg: PlannerConfig, solvers: Solvers):
+        self.cfg, self.solvers = cfg, solvers
+
+    def solve(self, lane: int, x0: np.ndarray, lam: dict | None, p: np.ndarray,
+              lbx: np.ndarray, ubx: np.ndarray) -> Candidate:
+        """Solve the NLP from x0; a CasADi error is a failed solve, never an exception.
+
+        sqp, from a warm start (``lam`` given): ``cfg.sqp_iter`` real-time iterations; an
+        iterate whose dynamics and constraint rows hold to ``cfg.sqp_gap_tol`` is taken as the
+        solution (then checked against every sample like any other), one that does not gets
+        ``cfg.sqp_retry_iter`` more. From scratch: up to ``cfg.sqp_max_iter`` iterations.
+        """
+        s = self.solvers
+        if lam is None or self.cfg.solver != "sqp":
+            return self.solve_once(s.cold, lane, x0, lam, p, lbx, ubx)
+        cand = self.solve_once(s.warm, lane, x0, lam, p, lbx, ubx)
+        if cand.status == "solver_failed" and cand.resumable:
+            cand = self.solve_once(s.retry, lane, cand.x, cand.multipliers, p, lbx, ubx)
+        return cand
+
+    def solve_once(self, solver, lane: int, x0: np.ndarray, lam: dict | None, p: np.ndarray,
+                   lbx: np.ndarray, ubx: np.ndarray) -> Candidate:
+        """One call of `solver`, its result classified."""
+        cfg, lay, lbg = self.cfg, self.solvers.layout, self.solvers.lbg
+        args = dict(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=self.solvers.ubg)
+        if lam is not None and cfg.solver in ("ipopt", "sqp"):
+            args.update(lam)
+        try:
+            sol = solver(**args)
+            stats = solver.stats()
+        except RuntimeError:
+            return Candidate(lane=lane, z=np.zeros((lay.n + 1, NZ)), x=x0, lam_g=np.zeros(len(lbg)),
+                             cost=np.inf, slack=np.inf, status="solver_failed")
+        x = np.asarray(sol["x"]).ravel()
+        finite = bool(np.isfinite(x).all())
+        ok = bool(stats.get("success", False)) and finite
+        resumable = False
+        if cfg.solver == "sqp" and not ok and finite and stats.get("return_status") == "Maximum_Iterations_Exceeded":
+            infeasibility = self.infeasibility(x, p)
+            ok = infeasibility <= cfg.sqp_gap_tol
+            resumable = infeasibility < 1.0  # close enough to continue from (now or on the next plan)
+        z, _ = lay.split(x)
+        slack = float(np.max(z[1:, 6:8])) if finite else np.inf
+        status = "ok" if ok and slack <= cfg.slack_tol else ("slack_violation" if ok else "solver_failed")
+        return Candidate(lane=lane, z=z, x=x, lam_g=np.asarray(sol["lam_g"]).ravel(), cost=float(sol["f"]),
+                         slack=slack, status=status, lam_x=np.asarray(sol["lam_x"]).ravel(), resumable=resumable)
+
+    def infeasibility(self, x: np.ndarray, p: np.ndarray) -> float:
+        """Largest violation of the NLP's rows at x (dynamics gaps, initial state, path rows with their slacks)."""
+        s = self.solvers
+        g = np.asarray(s.constraints(x, p)).ravel()
+        gap = np.abs(g[s.eq]).max(initial=0.0)
+        ineq = ~s.eq
+        outside = np.maximum(np.maximum(s.lbg[ineq] - g[ineq], g[ineq] - s.ubg[ineq]), 0.0).max(initial=0.0)
+        return float(max(gap, outside))
+
+
+def feasible_slacks(x0: np.ndarray, lay: Layout, slots: np.ndarray, ref_k: np.ndarray, offsets: np.ndarray,
+                    half_width: float) -> np.ndarray:
+    """Set the guess's slacks to its own violations, so that the solver starts feasible."""
+    z, w = lay.split(x0)
+    st = z[1:]
+    cy, sy = np.cos(st[:, 2]), np.sin(st[:, 2])
+    px = st[:, 0, None] + offsets[None] * cy[:, None]  # [N, n]
+    py = st[:, 1, None] + offsets[None] * sy[:, None]
+    dx = px[:, None] - slots[..., 0, None]  # [N, C, n]
+    dy = py[:, None] - slots[..., 1, None]
+    u = (slots[..., 2, None] * dx + slots[..., 3, None] * dy) / slots[..., 4, None]
+    v = (-slots[..., 3, None] * dx + slots[..., 2, None] * dy) / slots[..., 5, None]
+    h = np.where(slots[..., 6, None] > 0, u**2 + v**2 - 1.0, 1.0).min(axis=(1, 2))  # [N]
+    e = -ref_k[:, 3] * (st[:, 0] - ref_k[:, 0]) + ref_k[:, 2] * (st[:, 1] - ref_k[:, 1])
+    road = np.maximum(ref_k[:, 4] + half_width - e, e - ref_k[:, 5] + half_width)
+    z[1:, 6] = np.maximum(z[1:, 6], np.maximum(-h, 0.0) + 1e-3)
+    z[1:, 7] = np.maximum(z[1:, 7], np.maximum(road, 0.0) + 1e-3)
+    w[:, 2], w[:, 3] = z[1:, 6], z[1:, 7]
+    return lay.join(z, w)
