@@ -27,6 +27,7 @@ from pathlib import Path
 
 from benchmarks.agents import load_factory
 from benchmarks.episode import EpisodeSpec, episode_seed
+from benchmarks.episode_store import open_store
 from benchmarks.mpc_agent import AgentCaches
 from benchmarks.report import build_results, write_all
 from benchmarks.workers import run_all
@@ -231,39 +232,6 @@ def spec_hash(spec: EpisodeSpec) -> str:
     return hashlib.sha1(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-def read_jsonl(path: Path) -> list[dict]:
-    """Rows of an episodes.jsonl; a torn last line (killed mid-write) is skipped with a warning."""
-    rows = []
-    if not path.is_file():
-        return rows
-    for n, line in enumerate(path.read_text().splitlines(), 1):
-        if not line.strip():
-            continue
-        try:
-            rows.append(json.loads(line))
-        except json.JSONDecodeError:
-            warnings.warn(f"{path}:{n}: unreadable row skipped (interrupted write)", stacklevel=2)
-    return rows
-
-
-class JsonlSink:
-    """Appends each row to episodes.jsonl at once (flushed and fsynced)."""
-
-    def __init__(self, path: Path, hashes: dict[str, str]) -> None:
-        self.path, self.hashes, self.rows = path, hashes, []
-        self.fh = open(path, "a")  # noqa: SIM115 - closed in close()
-
-    def __call__(self, row: dict) -> None:
-        row["spec_hash"] = self.hashes[row["key"]]
-        self.fh.write(json.dumps(row, allow_nan=False, default=str) + "\n")
-        self.fh.flush()
-        os.fsync(self.fh.fileno())
-        self.rows.append(row)
-
-    def close(self) -> None:
-        self.fh.close()
-
-
 def _versions() -> dict:
     """Versions of the parts that decide the numbers."""
     import importlib.metadata as md
@@ -292,11 +260,7 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     todo = specs(cfg, out)
     hashes = {s.key: spec_hash(s) for s in todo}
-    jsonl = out / "episodes.jsonl"
-    previous = read_jsonl(jsonl) if args.resume else []
-    if not args.resume and jsonl.exists():
-        os.replace(jsonl, out / "episodes.jsonl.prev")  # a fresh run; the old rows are kept aside
-    done = {r["key"]: r for r in previous if r.get("status") == "ok" and hashes.get(r.get("key")) == r.get("spec_hash")}
+    store, done = open_store(out / "episodes.jsonl", hashes, args.resume)
     pending = [s for s in todo if s.key not in done]
     print(f"prefcvae bench: {len(todo)} episodes ({len(done)} already done), "
           f"{len(cells(cfg))} cells, workers={cfg['workers']}", file=sys.stderr)
@@ -304,14 +268,13 @@ def run(args: argparse.Namespace) -> int:
         warnings.warn("--workers 0 without PYTHONHASHSEED=0: numbers may differ (slightly) from worker runs",
                       stacklevel=2)
     t0 = time.perf_counter()
-    sink = JsonlSink(jsonl, hashes)
     try:
-        run_all(pending, sink, workers=cfg["workers"], ray_address=cfg["ray_address"],
+        run_all(pending, store, workers=cfg["workers"], ray_address=cfg["ray_address"],
                 timeout_s=args.episode_timeout, progress=not args.no_progress)
     finally:
-        sink.close()
+        store.close()
     wall = time.perf_counter() - t0
-    final = {**{k: r for k, r in done.items()}, **{r["key"]: r for r in sink.rows}}
+    final = {**{k: r for k, r in done.items()}, **{r["key"]: r for r in store.rows}}
     rows = [final[s.key] for s in todo if s.key in final]
     config = {**cfg, "command": "prefcvae bench " + " ".join(shlex.quote(a) for a in sys.argv[2:])
               if len(sys.argv) > 1 and sys.argv[1] == "bench" else "prefcvae bench",
@@ -322,4 +285,8 @@ def run(args: argparse.Namespace) -> int:
     errors = sum(1 for r in rows if r["status"] != "ok")
     print(f"prefcvae bench: {len(rows) - errors} episodes ok, {errors} errors, {wall:.0f} s -> {out}/results.md",
           file=sys.stderr)
+    if rows and errors == len(rows):
+        first = next(r for r in rows if r["status"] != "ok")
+        print(f"prefcvae bench: every episode failed; the first: {first['key']}: {first['error']}", file=sys.stderr)
+        return 1
     return 0

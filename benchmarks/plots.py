@@ -7,7 +7,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import matplotlib
@@ -16,8 +15,25 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-MODE_COLOURS = {"controlled": "tab:blue", "random": "tab:orange", "mode": "tab:green", "cv": "tab:gray",
-                "static": "tab:brown"}
+from common import atomic  # noqa: E402
+from common.modes import SAMPLED_MODES, Mode  # noqa: E402
+
+MODE_COLOURS = {Mode.CONTROLLED: "tab:blue", Mode.RANDOM: "tab:orange", Mode.MODE: "tab:green", Mode.CV: "tab:gray",
+                Mode.STATIC: "tab:brown"}
+AGENT_COLOURS = ("tab:purple", "tab:pink", "tab:olive", "tab:cyan", "tab:red")  # users' agents, in order met
+
+
+def _modes(rows: list[dict]) -> list[str]:
+    """The modes present, in MODE_COLOURS order, then users' agents."""
+    present = list(dict.fromkeys(r["mode"] for r in rows))
+    return [m.value for m in MODE_COLOURS if m in present] + [m for m in present if m not in MODE_COLOURS]
+
+
+def _colour(mode: str, rows: list[dict]) -> str:
+    if mode in MODE_COLOURS:
+        return MODE_COLOURS[Mode(mode)]
+    agents = [m for m in _modes(rows) if m not in MODE_COLOURS]
+    return AGENT_COLOURS[agents.index(mode) % len(AGENT_COLOURS)] if mode in agents else "k"
 SCENARIO_MARKERS = "osD^v<>pPX*"
 
 
@@ -29,30 +45,28 @@ def _err(rows: list[dict]) -> np.ndarray:
 
 
 def _save(fig, path: Path) -> Path:
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=120, bbox_inches="tight")
+    atomic.write_with(path, lambda tmp: fig.savefig(tmp, dpi=120, bbox_inches="tight"))
     plt.close(fig)
-    os.replace(tmp, path)
     return path
 
 
 def _primary(results: dict) -> list[dict]:
     k0 = results["config"].get("primary_k", 5)
     return [r for r in results["rows"] if r["collision_rate"] is not None
-            and (r["k"] == k0 or r["mode"] not in ("controlled", "random"))]
+            and (r["k"] == k0 or r["mode"] not in SAMPLED_MODES)]
 
 
 def plot_collision_rate(results: dict, path: Path) -> Path:
     rows = _primary(results)
     scenarios = list(dict.fromkeys(r["scenario"] for r in results["rows"]))
-    modes = [m for m in MODE_COLOURS if any(r["mode"] == m for r in rows)]
+    modes = _modes(rows)
     fig, ax = plt.subplots(figsize=(max(6, 1.6 * len(scenarios)), 4))
     width = 0.8 / max(len(modes), 1)
     for j, m in enumerate(modes):
         sel = [r for r in rows if r["mode"] == m]
         x = [scenarios.index(r["scenario"]) + (j - (len(modes) - 1) / 2) * width for r in sel]
         ax.bar(x, [r["collision_rate"] for r in sel], width, yerr=_err(sel), capsize=3,
-               color=MODE_COLOURS[m], label=m)
+               color=_colour(m, rows), label=m)
     ax.set_xticks(range(len(scenarios)), scenarios, rotation=20)
     ax.set_ylabel("collision rate (Wilson 95 %)")
     ax.set_ylim(0, 1)
@@ -69,10 +83,9 @@ def plot_safety_vs_progress(results: dict, path: Path) -> Path:
     for r in rows:
         mk = SCENARIO_MARKERS[scenarios.index(r["scenario"]) % len(SCENARIO_MARKERS)]
         ax.errorbar(r["progress_m"], r["collision_rate"], yerr=_err([r]), fmt=mk, capsize=2,
-                    color=MODE_COLOURS.get(r["mode"], "k"))
-    for m, c in MODE_COLOURS.items():
-        if any(r["mode"] == m for r in rows):
-            ax.plot([], [], "s", color=c, label=m)
+                    color=_colour(r["mode"], rows))
+    for m in _modes(rows):
+        ax.plot([], [], "s", color=_colour(m, rows), label=m)
     for i, s in enumerate(scenarios):
         ax.plot([], [], SCENARIO_MARKERS[i % len(SCENARIO_MARKERS)], color="k", mfc="none", label=s)
     ax.set_xlabel("mean progress per episode (m)  → better")
@@ -84,15 +97,15 @@ def plot_safety_vs_progress(results: dict, path: Path) -> Path:
 
 
 def plot_collision_vs_k(results: dict, path: Path) -> Path:
-    rows = [r for r in results["rows"] if r["mode"] in ("controlled", "random") and r["collision_rate"] is not None]
+    rows = [r for r in results["rows"] if r["mode"] in SAMPLED_MODES and r["collision_rate"] is not None]
     scenarios = list(dict.fromkeys(r["scenario"] for r in rows)) or ["(none)"]
     fig, axes = plt.subplots(1, len(scenarios), figsize=(3.2 * len(scenarios), 3.2), squeeze=False, sharey=True)
     for ax, s in zip(axes[0], scenarios):
-        for m in ("controlled", "random"):
+        for m in (Mode.CONTROLLED.value, Mode.RANDOM.value):
             sel = sorted((r for r in rows if r["scenario"] == s and r["mode"] == m), key=lambda r: r["k"])
             if sel:
                 ax.errorbar([r["k"] for r in sel], [r["collision_rate"] for r in sel], yerr=_err(sel), marker="o",
-                            capsize=3, color=MODE_COLOURS[m], label=m)
+                            capsize=3, color=_colour(m, rows), label=m)
         ax.set_title(s, fontsize=9)
         ax.set_xlabel("K (samples per vehicle)")
         ax.set_ylim(0, 1)

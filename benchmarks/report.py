@@ -15,12 +15,13 @@ import csv
 import io
 import json
 import math
-import os
 from collections import defaultdict
 from collections.abc import Iterable
 from pathlib import Path
 
 from benchmarks.stats import mcnemar_exact, mean_interval, paired_counts, percentile, wilson_interval
+from common import atomic
+from common.modes import NAMES, SAMPLED_MODES, Mode
 
 ROW_FIELDS = [
     "scenario", "mode", "k", "episodes", "errors", "collisions", "collision_rate",
@@ -33,7 +34,7 @@ ROW_FIELDS = [
 ]
 PAIRED_FIELDS = ["scenario", "k", "pairs", "controlled_collisions", "random_collisions", "controlled_only",
                  "random_only", "controlled_minus_random", "mcnemar_p"]
-MODE_ORDER = ["controlled", "random", "mode", "cv", "static"]
+MODE_ORDER = list(NAMES)  # then any user agents, by name
 
 
 def _num(x: float | None, nd: int = 4) -> float | None:
@@ -117,9 +118,9 @@ def paired_rows(cells: dict[tuple, list[dict]]) -> list[dict]:
     """controlled - random per (scenario, K) over the episode indices both finished."""
     out = []
     for (s, m, k), ctl in cells.items():
-        if m != "controlled" or (s, "random", k) not in cells:
+        if m != Mode.CONTROLLED or (s, Mode.RANDOM.value, k) not in cells:
             continue
-        rnd = {r["episode"]: r for r in cells[(s, "random", k)] if r["status"] == "ok"}
+        rnd = {r["episode"]: r for r in cells[(s, Mode.RANDOM.value, k)] if r["status"] == "ok"}
         pairs = [(r, rnd[r["episode"]]) for r in ctl if r["status"] == "ok" and r["episode"] in rnd]
         a = [p[0]["collision"] for p in pairs]
         b = [p[1]["collision"] for p in pairs]
@@ -150,12 +151,6 @@ def style_rows(cells: dict[tuple, list[dict]]) -> list[dict]:
     return out
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def _fmt(x, nd=2) -> str:
     return "–" if x is None else f"{x:.{nd}f}"
 
@@ -179,7 +174,7 @@ def markdown(results: dict) -> str:
               "speed m/s | progress m | min TTC p5 s | jerk m/s³ | solve ms med/p95 | fallback | predict ms |\n")
     buf.write("|" + "---|" * 15 + "\n")
     for r in rows:
-        if r["k"] != k0 and r["mode"] in ("controlled", "random"):
+        if r["k"] != k0 and r["mode"] in SAMPLED_MODES:
             continue
         buf.write(f"| {r['scenario']} | {r['mode']} | {r['k']} | {r['episodes']} | {r['errors']} | {_rate(r)} | "
                   f"{_fmt(r['near_miss_rate'])} | {_fmt(r['offroad_rate'])} | {_fmt(r['mean_speed'], 1)} | "
@@ -194,18 +189,18 @@ def markdown(results: dict) -> str:
             buf.write(f"| {p['scenario']} | {p['k']} | {p['pairs']} | {p['controlled_collisions']} | "
                       f"{p['random_collisions']} | {p['controlled_only']} | {p['random_only']} | "
                       f"{_fmt(p['controlled_minus_random'], 3)} | {_fmt(p['mcnemar_p'], 3)} |\n")
-    ks = sorted({r["k"] for r in rows if r["mode"] in ("controlled", "random")})
+    ks = sorted({r["k"] for r in rows if r["mode"] in SAMPLED_MODES})
     if len(ks) > 1:
         buf.write("\n## K sweep (collision rate [95 % CI])\n\n| scenario | mode | " +
                   " | ".join(f"K={k}" for k in ks) + " |\n|" + "---|" * (2 + len(ks)) + "\n")
         by = {(r["scenario"], r["mode"], r["k"]): r for r in rows}
         for s in dict.fromkeys(r["scenario"] for r in rows):
-            for m in ("controlled", "random"):
+            for m in (Mode.CONTROLLED.value, Mode.RANDOM.value):
                 cells = [_rate(by[(s, m, k)]) if (s, m, k) in by else "–" for k in ks]
                 if any(c != "–" for c in cells):
                     buf.write(f"| {s} | {m} | " + " | ".join(cells) + " |\n")
     pooled = [r for r in results["by_style"] if r["scenario"] == "all"
-              and (r["k"] == k0 or r["mode"] not in ("controlled", "random"))]
+              and (r["k"] == k0 or r["mode"] not in SAMPLED_MODES)]
     if pooled:
         buf.write(f"\n## By driver style met (K = {k0}, all scenarios pooled; the style the ego spent most "
                   "vehicle-steps within 30 m of)\n\n| mode | K | dominant style | episodes | collision rate [95 % CI] |\n"
@@ -236,7 +231,7 @@ def write_all(out: Path, results: dict) -> list[Path]:
     from benchmarks.plots import plot_all
 
     out.mkdir(parents=True, exist_ok=True)
-    _atomic_write(out / "results.json", json.dumps(results, indent=2, allow_nan=False))
-    _atomic_write(out / "results.csv", csv_text(results["rows"]))
-    _atomic_write(out / "results.md", markdown(results))
+    atomic.write_text(out / "results.json", json.dumps(results, indent=2, allow_nan=False))
+    atomic.write_text(out / "results.csv", csv_text(results["rows"]))
+    atomic.write_text(out / "results.md", markdown(results))
     return [out / "results.json", out / "results.csv", out / "results.md"] + plot_all(out, results)

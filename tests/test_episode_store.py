@@ -1,0 +1,45 @@
+"""episodes.jsonl survives a torn last line and does not pile up retried error rows."""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import pytest
+
+from benchmarks.episode_store import open_store, read_jsonl
+
+HASHES = {"a|cv|k1|e0": "h0", "a|cv|k1|e1": "h1", "a|cv|k1|e2": "h2"}
+
+
+def _write(path, rows, tail=""):
+    path.write_text("".join(json.dumps(r) + "\n" for r in rows) + tail)
+
+
+def test_resume_repairs_a_torn_tail_and_drops_errors_it_retries(tmp_path):
+    path = tmp_path / "episodes.jsonl"
+    ok = {"key": "a|cv|k1|e0", "status": "ok", "spec_hash": "h0", "collision": False}
+    stale = {"key": "a|cv|k1|e1", "status": "ok", "spec_hash": "OTHER", "collision": True}  # another spec
+    err = {"key": "a|cv|k1|e2", "status": "error", "spec_hash": "h2", "error": "boom"}
+    foreign = {"key": "b|cv|k1|e0", "status": "ok", "spec_hash": "x"}  # not in this run: kept untouched
+    _write(path, [ok, stale, err, foreign], tail='{"key": "a|cv|k1|e1", "status": "o')  # killed mid-write
+    with pytest.warns(UserWarning, match="unreadable row"):
+        store, done = open_store(path, HASHES, resume=True)
+    assert list(done) == ["a|cv|k1|e0"]
+    store({"key": "a|cv|k1|e2", "status": "ok", "collision": True})
+    store.close()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no torn line is left
+        rows = read_jsonl(path)
+    assert [(r["key"], r["status"]) for r in rows] == [
+        ("a|cv|k1|e0", "ok"), ("b|cv|k1|e0", "ok"), ("a|cv|k1|e2", "ok")]
+    assert rows[-1]["spec_hash"] == "h2"
+
+
+def test_a_fresh_run_keeps_the_old_file_aside(tmp_path):
+    path = tmp_path / "episodes.jsonl"
+    _write(path, [{"key": "a|cv|k1|e0", "status": "ok", "spec_hash": "h0"}])
+    store, done = open_store(path, HASHES, resume=False)
+    store.close()
+    assert done == {} and path.read_text() == ""
+    assert read_jsonl(tmp_path / "episodes.jsonl.prev")[0]["key"] == "a|cv|k1|e0"
