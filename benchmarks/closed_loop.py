@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import math
 import os
 import platform
 import shlex
@@ -126,6 +127,16 @@ def resolve_checkpoint(scenario: str, override: Path | None) -> str:
                      f"(pass --checkpoint or --modes cv,static)")
 
 
+def _check_planner_options(options: dict, predict_agents: int) -> None:
+    """The planner options as every episode will use them, checked once (InputError, nothing started)."""
+    from planner import make_config
+
+    try:
+        make_config(**{"samples": 1, "max_obstacles": predict_agents, "time_budget_ms": None, **options})
+    except InputError as exc:
+        raise InputError(f"--planner-option: {exc}") from None
+
+
 def _ints(text: str, flag: str) -> list[int]:
     try:
         ks = [int(t) for t in _split(text, flag)]
@@ -172,6 +183,12 @@ def resolve(args: argparse.Namespace) -> dict:
         raise InputError(f"--max-steps: must be >= 1, got {args.max_steps}")
     sim_options = {"duration": preset["duration"] if args.duration is None else args.duration}
     sim_options.update(_options(args.sim_option, "--sim-option"))
+    duration = sim_options["duration"]
+    if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not math.isfinite(duration) \
+            or duration <= 0:
+        raise InputError(f"--duration: must be a finite number of seconds > 0, got {duration!r}")
+    planner_options = _options(args.planner_option, "--planner-option")
+    _check_planner_options(planner_options, args.predict_agents)
     learned = any(Mode(m).needs_model for m in modes)
     checkpoints = {s: resolve_checkpoint(s, args.checkpoint) if learned else None for s in scenarios}
     caches = AgentCaches()
@@ -183,7 +200,7 @@ def resolve(args: argparse.Namespace) -> dict:
         "episodes": episodes, "seed": args.seed, "max_steps": args.max_steps,
         "predict_every": args.predict_every, "plan_every": args.plan_every,
         "predict_agents": args.predict_agents, "speed_factor": args.speed_factor,
-        "sim_options": sim_options, "planner_options": _options(args.planner_option, "--planner-option"),
+        "sim_options": sim_options, "planner_options": planner_options,
         "checkpoints": checkpoints, "workers": args.workers, "ray_address": args.ray_address,
         "quick": bool(args.quick), "record": bool(args.record),
     }

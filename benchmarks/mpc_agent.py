@@ -48,11 +48,11 @@ class AgentCaches:
 
     def planner(self, options: dict):
         """An MPCPlanner for these PlannerConfig fields, reset for a new episode."""
-        from planner import MPCPlanner, PlannerConfig
+        from planner import MPCPlanner, make_config
 
         key = json.dumps(options, sort_keys=True, default=str)
         if key not in self._planners:
-            self._planners[key] = MPCPlanner(PlannerConfig(**options))
+            self._planners[key] = MPCPlanner(make_config(**options))
         planner = self._planners[key]
         planner.reset()
         return planner

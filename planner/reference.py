@@ -140,12 +140,17 @@ def check_reference(ref: Reference, lines: list[Polyline | None] | None = None) 
         raise InputError(f"Reference.lanes: expected shape [L, P, 2], got {list(lanes.shape)}")
     if np.shape(ref.widths) != (lanes.shape[0],):
         raise InputError(f"Reference.widths: expected shape [{lanes.shape[0]}], got {list(np.shape(ref.widths))}")
+    widths = np.asarray(ref.widths, dtype=float)
+    if not (np.isfinite(widths).all() and (widths >= 0).all()):
+        raise InputError(f"Reference.widths: lane widths must be finite and >= 0, got {widths.tolist()}")
     if ref.lane_mask is not None and np.shape(ref.lane_mask) != (lanes.shape[0],):
         raise InputError(f"Reference.lane_mask: expected shape [{lanes.shape[0]}], got {list(np.shape(ref.lane_mask))}")
     if not 0 <= int(ref.ego_lane) < lanes.shape[0]:
         raise InputError(f"Reference.ego_lane: {ref.ego_lane} is not a lane index (L = {lanes.shape[0]})")
     if not (np.isfinite(ref.desired_speed) and np.isfinite(ref.speed_limit) and ref.speed_limit >= 0):
         raise InputError(f"Reference: desired_speed {ref.desired_speed} / speed_limit {ref.speed_limit} must be finite")
+    if not widths[int(ref.ego_lane)] > 0:
+        raise InputError(f"Reference.widths[{ref.ego_lane}]: the ego lane needs a width > 0")
     lines = lane_polylines(lanes) if lines is None else lines
     if lines[int(ref.ego_lane)] is None:
         raise InputError(f"Reference.lanes[{ref.ego_lane}]: the ego lane needs at least 2 finite, distinct points")

@@ -7,7 +7,7 @@ Obstacles are the predictor's futures, ``[M, K, T, 2]`` at times ``dt .. T*dt`` 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -135,12 +135,54 @@ class PlannerConfig:
     solver_options: dict = field(default_factory=dict)  # merged into the solver's own options
 
 
+_COUNTS = {"horizon": 1, "max_obstacles": 1, "samples": 1, "ego_discs": 1, "constraint_slots": 1,
+           "lane_recheck_every": 1, "max_iter": 1, "sqp_iter": 1, "sqp_retry_iter": 0, "sqp_max_iter": 1}
+_POSITIVE = ("dt", "ego_length", "ego_width", "wheelbase", "steer_bound", "jerk_bound", "steer_rate_bound",
+             "brake_decel", "slack_tol", "tol", "sqp_gap_tol")
+_NON_NEGATIVE = ("margin", "softmin_beta", "w_lateral", "w_heading", "w_speed", "w_accel", "w_steer", "w_jerk",
+                 "w_steer_rate", "w_lat_jerk", "w_slack", "w_slack_sq", "lane_hysteresis", "lane_switch_cost")
+
+
+def _number(name: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise InputError(f"PlannerConfig.{name}: expected a number, got {value!r}")
+    if not np.isfinite(value):
+        raise InputError(f"PlannerConfig.{name}: must be finite, got {value}")
+    return float(value)
+
+
 def check_config(cfg: PlannerConfig) -> None:
-    """InputError on impossible settings (one line naming the field)."""
+    """InputError on impossible settings (one line naming the field): types, NaN/inf, signs, ranges."""
     if cfg.solver not in SOLVERS:
         raise InputError(f"PlannerConfig.solver: expected one of {', '.join(SOLVERS)}, got {cfg.solver!r}")
-    for name in ("horizon", "max_obstacles", "samples", "ego_discs"):
-        if int(getattr(cfg, name)) < 1:
-            raise InputError(f"PlannerConfig.{name}: must be >= 1, got {getattr(cfg, name)}")
-    if not cfg.dt > 0:
-        raise InputError(f"PlannerConfig.dt: must be > 0, got {cfg.dt}")
+    for name, low in _COUNTS.items():
+        v = getattr(cfg, name)
+        if _number(name, v) != int(v) or int(v) < low:
+            raise InputError(f"PlannerConfig.{name}: must be an integer >= {low}, got {v}")
+    for name in _POSITIVE:
+        if not _number(name, getattr(cfg, name)) > 0:
+            raise InputError(f"PlannerConfig.{name}: must be > 0, got {getattr(cfg, name)}")
+    for name in _NON_NEGATIVE:
+        if not _number(name, getattr(cfg, name)) >= 0:
+            raise InputError(f"PlannerConfig.{name}: must be >= 0, got {getattr(cfg, name)}")
+    bounds = cfg.accel_bounds
+    if (not isinstance(bounds, (tuple, list)) or len(bounds) != 2
+            or not _number("accel_bounds", bounds[0]) < 0 < _number("accel_bounds", bounds[1])):
+        raise InputError(f"PlannerConfig.accel_bounds: expected (min < 0, max > 0), got {bounds!r}")
+    if cfg.time_budget_ms is not None and not _number("time_budget_ms", cfg.time_budget_ms) > 0:
+        raise InputError(f"PlannerConfig.time_budget_ms: must be > 0 or None, got {cfg.time_budget_ms}")
+    if not isinstance(cfg.solver_options, dict):
+        raise InputError(f"PlannerConfig.solver_options: expected a dict, got {cfg.solver_options!r}")
+
+
+def make_config(**options) -> PlannerConfig:
+    """A checked PlannerConfig from field values (InputError naming an unknown or bad field)."""
+    known = [f.name for f in fields(PlannerConfig)]
+    unknown = sorted(set(options) - set(known))
+    if unknown:
+        raise InputError(f"PlannerConfig: unknown field(s) {', '.join(unknown)} (known: {', '.join(known)})")
+    if isinstance(options.get("accel_bounds"), list):
+        options["accel_bounds"] = tuple(options["accel_bounds"])
+    cfg = PlannerConfig(**options)
+    check_config(cfg)
+    return cfg
