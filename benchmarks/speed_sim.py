@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 import sim
-from sim.diagnostics import lane_follow_action
+from sim.lane_follower import lane_follow_action
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -28,8 +28,10 @@ import numpy as np
 from gymnasium import spaces
 
 from common.errors import InputError
+from common.geometry import rect_overlap
 from common.timegrid import SIM_DT
-from sim.geometry import Lane, LaneMap, rect_overlap, time_to_collision
+from sim.geometry import Lane, LaneMap, time_to_collision
+from sim.lane_follower import lane_follow_action
 from sim.observation import History, lanes_observation, observation_space, others_observation
 from sim.styles import StylePopulation, parse_mix, style_label
 
@@ -163,9 +165,7 @@ class DrivingEnv(gym.Env):
 
     # --- pieces ------------------------------------------------------------------------
     def _warm_up(self) -> bool:
-        """Drive ``warmup`` s with a lane-following IDM ego; False if it collided meanwhile."""
-        from sim.diagnostics import lane_follow_action
-
+        """Drive ``warmup`` s with the lane follower (:mod:`sim.lane_follower`); False if it collided meanwhile."""
         self._record()
         speed = float(self._ego()[3])
         for _ in range(int(round(self.config["warmup"] / SIM_DT))):

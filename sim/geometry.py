@@ -1,4 +1,8 @@
-"""Backend-neutral geometry: lane polylines, rectangle overlap, time-to-collision, bicycle model."""
+"""Backend-neutral geometry: lane polylines, the lane map, the ego frame and time-to-collision.
+
+Vehicle boxes (corners, the overlap test) live in :mod:`common.geometry`, the bicycle model in
+:mod:`common.kinematics`.
+"""
 
 from __future__ import annotations
 
@@ -89,24 +93,11 @@ def source_to_sink_paths(succ: dict) -> list[list]:
     return paths
 
 
-def rect_overlap(ego: np.ndarray, others: np.ndarray) -> np.ndarray:
-    """Separating-axis test of the ego rectangle against N others.
-
-    ego: [5] = x, y, yaw, length, width; others: [N, 5] same layout. Returns bool [N].
-    """
-    if len(others) == 0:
-        return np.zeros(0, dtype=bool)
-    d = others[:, :2] - ego[:2]  # [N, 2]
-    ue = np.array([np.cos(ego[2]), np.sin(ego[2])])
-    ne = np.array([-ue[1], ue[0]])
-    uo = np.stack([np.cos(others[:, 2]), np.sin(others[:, 2])], 1)  # [N, 2]
-    no = np.stack([-uo[:, 1], uo[:, 0]], 1)
-    separated = np.zeros(len(others), dtype=bool)
-    for axis in (np.broadcast_to(ue, uo.shape), np.broadcast_to(ne, uo.shape), uo, no):
-        he = np.abs(ego[3] / 2 * (axis @ ue)) + np.abs(ego[4] / 2 * (axis @ ne))  # [N]
-        ho = np.abs(others[:, 3] / 2 * (axis * uo).sum(1)) + np.abs(others[:, 4] / 2 * (axis * no).sum(1))
-        separated |= np.abs((d * axis).sum(1)) > he + ho
-    return ~separated
+def to_ego_frame(ego: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Points [N, 2] in the frame of ``ego`` (x, y, yaw, ...): x forward, y left."""
+    c, s = np.cos(ego[2]), np.sin(ego[2])
+    d = np.asarray(xy, np.float64).reshape(-1, 2) - ego[:2]
+    return np.stack([d[:, 0] * c + d[:, 1] * s, -d[:, 0] * s + d[:, 1] * c], 1)
 
 
 def time_to_collision(ego: np.ndarray, others: np.ndarray, lateral_margin: float = 0.3) -> float:
@@ -131,18 +122,3 @@ def time_to_collision(ego: np.ndarray, others: np.ndarray, lateral_margin: float
     approach = in_corridor & (gap > 0) & (closing > 1e-6)
     ttc[approach] = gap[approach] / closing[approach]
     return float(ttc.min())
-
-
-def bicycle_step(state: np.ndarray, accel: float, steer: float, length: float, dt: float) -> np.ndarray:
-    """One Euler step of the kinematic bicycle about the centre (as highway-env's Vehicle).
-
-    state: [4] = x, y, yaw, speed. Slip angle beta = atan(tan(steer) / 2) with both axles
-    length/2 from the centre; speed is kept >= 0 (no reversing).
-    """
-    x, y, yaw, v = state
-    beta = np.arctan(0.5 * np.tan(steer))
-    x += v * np.cos(yaw + beta) * dt
-    y += v * np.sin(yaw + beta) * dt
-    yaw += v * np.sin(beta) / (length / 2) * dt
-    v = max(v + accel * dt, 0.0)
-    return np.array([x, y, np.arctan2(np.sin(yaw), np.cos(yaw)), v])

@@ -3,23 +3,23 @@
 Layout written under ``--out`` (as ``../shared/data/README.md`` describes the nuScenes data):
 
 - ``label/<train|val|test>/<scene>.txt``: 18-column rows at 2 Hz (frame, agent, class,
-  -1 x7, width height length, x z y, yaw, target flag), split by episode;
+  -1 x7, width height length, x z y, yaw, target flag), split by episode, written by
+  :func:`common.labels.write_label_file` (so :func:`common.labels.read_label_file` reads them);
 - ``map_0.1/<scene>.png`` + ``meta_<scene>.txt``: the lanes rasterised at 3 px/m with
   row = (x - x_min) * 3, col = (y - y_min) * 3; RGB-read channels (lane divider, road divider,
   drivable) like the shared maps: drivable = lane surfaces, lane divider = lane edges, road
   divider empty (the scenarios have no opposing-direction medians);
 - ``styles/<scene>.json``: each agent's aggressiveness and label (the sidecar), with its split.
 
-Agent 0 is the ego (driven by a lane-following IDM driver, target flag 0); agent ``k + 1`` is
+Agent 0 is the ego (driven by :mod:`sim.lane_follower`, target flag 0); agent ``k + 1`` is
 simulator vehicle ``k`` (target flag 1). Only vehicles within ``--radius`` m of the ego are
-written. Episodes already on disk are skipped, so an interrupted run resumes.
+written. Every file is written atomically (:mod:`common.atomic`), the label file last, and
+episodes whose label file is on disk are skipped, so an interrupted run resumes.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -27,8 +27,11 @@ from PIL import Image, ImageDraw
 from tqdm import tqdm
 
 import sim
+from common import atomic
 from common.errors import InputError
-from sim.diagnostics import lane_follow_action
+from common.labels import LabelTable, make_table, write_label_file
+from common.timegrid import FRAME_DT, STEPS_PER_FRAME
+from sim.lane_follower import lane_follow_action
 from sim.styles import style_label
 
 BACKENDS = {"highway": ("highway", "merge", "intersection"),
@@ -64,24 +67,32 @@ def _splits(n: int, fractions, seed: int) -> list[str]:
     return list(np.random.default_rng(seed).permutation(names))
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+class _Rows:
+    """The label rows of one episode, gathered frame by frame (a :class:`common.labels.LabelTable` at the end)."""
 
+    def __init__(self):
+        self.frame, self.agent, self.states = [], [], []
 
-def _rows(frame: int, ego: np.ndarray, ids: np.ndarray, states: np.ndarray, radius: float) -> list[str]:
-    def row(agent, st, flag):
-        x, y, yaw, _, length, width = st
-        return (f"{frame} {agent} Car -1 -1 -1 -1 -1 -1 -1 {width:.3f} {HEIGHT:.3f} {length:.3f} "
-                f"{x:.3f} 0.000 {y:.3f} {yaw:.6f} {flag}")
+    def add(self, frame: int, ego: np.ndarray, ids: np.ndarray, states: np.ndarray, radius: float) -> np.ndarray:
+        """Add the ego (agent 0) and the vehicles within ``radius`` m of it (agent id + 1); their states [n, 6]."""
+        states = np.asarray(states, np.float64).reshape(-1, 6)  # x, y, yaw, speed, length, width
+        near = np.linalg.norm(states[:, :2] - ego[:2], axis=1) <= radius
+        agents = np.concatenate([[0], np.asarray(ids, np.int64)[near] + 1])
+        rows = np.concatenate([np.asarray(ego, np.float64)[None, :6], states[near]])
+        self.frame.append(np.full(len(agents), frame, np.int64))
+        self.agent.append(agents)
+        self.states.append(rows)
+        return rows
 
-    out = [row(0, ego, 0)]
-    near = np.linalg.norm(states[:, :2] - ego[:2], axis=1) <= radius if len(ids) else np.zeros(0, bool)
-    for vid, st in zip(ids[near], states[near]):
-        out.append(row(int(vid) + 1, st, 1))
-    return out
+    def agents(self) -> set[int]:
+        return {int(a) for chunk in self.agent for a in chunk}
+
+    def table(self) -> LabelTable:
+        """The rows as label columns: z = 0, height ``HEIGHT``, class Car, every agent but the ego a target."""
+        frame, agent, st = np.concatenate(self.frame), np.concatenate(self.agent), np.concatenate(self.states)
+        size = np.stack([st[:, 5], np.full(len(st), HEIGHT), st[:, 4]], 1)  # width, height, length
+        xyz = np.stack([st[:, 0], st[:, 1], np.zeros(len(st))], 1)
+        return make_table(frame, agent, ["Car"] * len(st), size, xyz, st[:, 2], agent > 0)
 
 
 def rasterise(lanes, lo: np.ndarray, hi: np.ndarray) -> Image.Image:
@@ -122,19 +133,11 @@ def record_episode(scenario: str, seed: int, out: Path, scene: str, split: str, 
     try:
         obs, info = env.reset()
         base = env.unwrapped
-        rows, points, agents, step = [], [], set(), 0
-        frame = 0
+        rows, points, step, frame = _Rows(), [], 0, 0
         while True:
-            if step % 5 == 0:  # 10 Hz steps -> 2 Hz frames
+            if step % STEPS_PER_FRAME == 0:  # 10 Hz steps -> 2 Hz frames
                 ids, states = base._traffic()
-                ego = base._ego()
-                new = _rows(frame, ego, ids, states, args.radius)
-                rows += new
-                agents.update(int(r.split()[1]) for r in new)
-                points.append(ego[:2])
-                near = np.linalg.norm(states[:, :2] - ego[:2], axis=1) <= args.radius if len(ids) else []
-                if len(ids):
-                    points.extend(states[near, :2])
+                points.extend(rows.add(frame, base._ego(), ids, states, args.radius)[:, :2])
                 frame += 1
             obs, _, terminated, truncated, info = env.step(lane_follow_action(obs))
             step += 1
@@ -147,17 +150,14 @@ def record_episode(scenario: str, seed: int, out: Path, scene: str, split: str, 
         env.close()
     label = out / "label" / split / f"{scene}.txt"
     png, meta = out / "map_0.1" / f"{scene}.png", out / "map_0.1" / f"meta_{scene}.txt"
-    png.parent.mkdir(parents=True, exist_ok=True)
-    tmp_png = png.with_name(f".{png.name}.tmp{os.getpid()}")
-    image.save(tmp_png, format="PNG")
-    os.replace(tmp_png, png)
-    _atomic_write(meta, f"{lo[0]:.2f}\n{lo[1]:.2f}\n{PPM:.2f}\n")
+    atomic.write_with(png, lambda tmp: image.save(tmp, format="PNG"))
+    atomic.write_text(meta, f"{lo[0]:.2f}\n{lo[1]:.2f}\n{PPM:.2f}\n")
     styles = {str(a): {"aggressiveness": info["styles"][a - 1], "label": style_label(info["styles"][a - 1]),
-                       "sim_id": a - 1} for a in sorted(agents) if a > 0}
-    sidecar = {"scene": scene, "scenario": scenario, "seed": seed, "split": split, "frame_dt": 0.5,
+                       "sim_id": a - 1} for a in sorted(rows.agents()) if a > 0}
+    sidecar = {"scene": scene, "scenario": scenario, "seed": seed, "split": split, "frame_dt": FRAME_DT,
                "frames": frame, "ego_agent": 0, "ego_collision": bool(info["collision"]), "agents": styles}
-    _atomic_write(out / "styles" / f"{scene}.json", json.dumps(sidecar, indent=1))
-    _atomic_write(label, "\n".join(rows) + "\n")  # last: its presence marks the episode done
+    atomic.write_json(out / "styles" / f"{scene}.json", sidecar, indent=1)
+    write_label_file(label, rows.table())  # last: its presence marks the episode done
     return sidecar
 
 
@@ -166,7 +166,7 @@ def run(args) -> int:
     for name in scenarios:
         if name not in BACKENDS[args.backend]:
             raise InputError(f"--scenarios: {name!r} is not a {args.backend} scenario "
-                                f"(expected {', '.join(BACKENDS[args.backend])})")
+                             f"(expected {', '.join(BACKENDS[args.backend])})")
     if args.episodes < 1:
         raise InputError(f"--episodes: must be >= 1, got {args.episodes}")
     splits = _splits(args.episodes, args.split, args.seed)

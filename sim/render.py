@@ -10,17 +10,16 @@ from __future__ import annotations
 import numpy as np
 from PIL import Image, ImageDraw
 
+from common.geometry import box_corners
 from sim.geometry import Lane
 
 ROAD, LINE, OTHER, EGO, GRASS = (90, 90, 90), (235, 235, 235), (60, 110, 220), (220, 50, 50), (40, 110, 50)
 
 
-def _corners(state: np.ndarray) -> np.ndarray:
-    """Rectangle corners [4, 2] of x, y, yaw, _, length, width."""
-    x, y, yaw, _, length, width = state[:6]
-    c, s = np.cos(yaw), np.sin(yaw)
-    local = np.array([[1, 1], [1, -1], [-1, -1], [-1, 1]]) * [length / 2, width / 2]
-    return local @ np.array([[c, s], [-s, c]]) + [x, y]
+def _box(state) -> np.ndarray:
+    """Box corners [4, 2] of a vehicle state x, y, yaw, speed, length, width."""
+    x, y, yaw, _, length, width = np.asarray(state, np.float64)[:6]
+    return box_corners(x, y, yaw, length, width)
 
 
 def render_topdown(lanes: list[Lane], ego: np.ndarray, others: np.ndarray, size=(600, 300),
@@ -48,8 +47,8 @@ def render_topdown(lanes: list[Lane], ego: np.ndarray, others: np.ndarray, size=
     for pts, _ in bands:
         draw.line(pts, fill=LINE, width=1)
     for state in others:
-        draw.polygon(px(_corners(state)), fill=OTHER, outline=(0, 0, 0))
-    draw.polygon(px(_corners(ego)), fill=EGO, outline=(0, 0, 0))
+        draw.polygon(px(_box(state)), fill=OTHER, outline=(0, 0, 0))
+    draw.polygon(px(_box(ego)), fill=EGO, outline=(0, 0, 0))
     for item in overlays:
         points, colour = item[0], item[1]
         width = item[2] if len(item) > 2 else 2

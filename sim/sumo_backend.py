@@ -5,7 +5,7 @@ interpreter) and talks to it over a socket-pair Connection with timeouts: a SUMO
 hung process; ``reset`` restarts a dead worker (one retry) and ``close`` stops it.
 
 The ego is a SUMO vehicle (so SUMO drivers see and react to it) whose pose comes from our
-kinematic bicycle (:func:`sim.geometry.bicycle_step`, same model as highway-env's ego): each
+kinematic bicycle (:func:`common.kinematics.euler_step`, same model as highway-env's ego): each
 step it is placed with ``moveToXY(keepRoute=1)``, i.e. on the nearest lane of its route edges,
 so lane changes work; its speed mode and lane-change mode are 0 so SUMO never moves it itself.
 SUMO runs with 0.1 s steps, ``--collision.action warn``, junction collision checks on and
@@ -28,9 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
+from common.kinematics import euler_step
 from common.timegrid import SIM_DT
 from sim.base import DrivingEnv
-from sim.geometry import Lane, bicycle_step
+from sim.geometry import Lane
 from sim.styles import driver_params
 from sim.sumo_network import binary, build_network, cache_dir, lane_chains, sumo_home
 
@@ -218,7 +219,7 @@ class SumoScenario(DrivingEnv):
         self.ego_in_sumo = snap["ego_in_sumo"]
 
     def _advance(self, accel: float, steer: float) -> None:
-        self._ego_state = bicycle_step(self._ego_state, accel, steer, 5.0, SIM_DT)
+        self._ego_state = euler_step(self._ego_state, accel, steer, 5.0, SIM_DT)
         self._exchange(tuple(float(v) for v in self._ego_state))
 
     def _ego(self) -> np.ndarray:

@@ -1,11 +1,14 @@
 """PredictionWrapper: adds a predictor's futures of the surrounding vehicles to ``info``.
 
 The predictor is duck-typed (the Predictor contract of ``predictor.api``):
-``predict(history [A, 4, 2] (NaN = missing frame), mode=, k=, headings=[A, 4], sizes=[A, 2])
--> [A, k, 12, 2]`` world positions at t+0.5 .. t+6.0 s. Added keys: ``futures`` float32
-[A, k, 12, 2], ``futures_ids`` int64[A] (the rows' vehicle ids, nearest first, as in the
-observation), ``prediction_mode``, ``prediction_k`` and, for mode "controlled", ``latent_levels``
-(the semantic latent of each of the k samples: linspace(0.1, 0.9, k)).
+``predict(history [A, 4, 2] (NaN = missing frame), mode=, k=, levels=, headings=[A, 4],
+sizes=[A, 2]) -> [A, k, F, 2]`` world positions at t+0.5 .. t+6.0 s (F =
+:data:`common.timegrid.FUTURE_FRAMES` = 12). Added keys: ``futures`` float32 [A, k, F, 2],
+``futures_ids`` int64[A] (the rows' vehicle ids, nearest first, as in the observation),
+``prediction_mode`` (a :class:`common.modes.Mode`), ``prediction_k`` and, for the modes that
+place the semantic latent (controlled), ``latent_levels``: the level of each of the k samples,
+:meth:`Mode.default_levels` (linspace(0.1, 0.9, k), [0.5] for k = 1). The wrapper passes these
+levels to ``predict`` itself, so what it reports is what the predictor used.
 """
 
 from __future__ import annotations
@@ -14,6 +17,8 @@ import gymnasium as gym
 import numpy as np
 
 from common.errors import InputError
+from common.modes import Mode
+from common.timegrid import FUTURE_FRAMES
 
 
 def observed_tracks(obs: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -26,29 +31,35 @@ def observed_tracks(obs: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.n
 
 
 class PredictionWrapper(gym.Wrapper):
-    """Calls ``predictor.predict`` on every ``every``-th step and puts the futures in ``info``."""
+    """Calls ``predictor.predict`` on every ``every``-th step and puts the futures in ``info``.
 
-    def __init__(self, env: gym.Env, predictor, mode: str = "controlled", k: int = 5, every: int = 1):
+    ``mode``: a :class:`common.modes.Mode` or its name (InputError on an unknown one).
+    """
+
+    def __init__(self, env: gym.Env, predictor, mode: Mode | str = Mode.CONTROLLED, k: int = 5, every: int = 1):
         super().__init__(env)
         if not hasattr(predictor, "predict"):
             raise InputError("PredictionWrapper: predictor has no predict() method")
         if int(k) < 1 or int(every) < 1:
             raise InputError(f"PredictionWrapper: k and every must be >= 1, got k={k}, every={every}")
-        self.predictor, self.mode, self.k, self.every = predictor, mode, int(k), int(every)
+        self.mode = Mode.parse(mode, "PredictionWrapper")
+        self.predictor, self.k, self.every = predictor, int(k), int(every)
+        self.levels = self.mode.default_levels(self.k)  # None unless the mode places the latent
         self._count, self._last = 0, None
 
     def _predict(self, obs: dict) -> dict:
         if self._count % self.every == 0 or self._last is None:
             ids, history, headings, sizes = observed_tracks(obs)
             if len(ids):
-                futures = np.asarray(self.predictor.predict(history, mode=self.mode, k=self.k,
-                                                            headings=headings, sizes=sizes), np.float32)
+                levels = {} if self.levels is None else {"levels": self.levels}
+                futures = np.asarray(self.predictor.predict(history, mode=self.mode, k=self.k, headings=headings,
+                                                            sizes=sizes, **levels), np.float32)
             else:
-                futures = np.zeros((0, self.k, 12, 2), np.float32)
+                futures = np.zeros((0, self.k, FUTURE_FRAMES, 2), np.float32)
             self._last = {"futures": futures, "futures_ids": ids, "prediction_mode": self.mode,
                           "prediction_k": self.k}
-            if self.mode == "controlled":
-                self._last["latent_levels"] = np.linspace(0.1, 0.9, self.k)
+            if self.levels is not None:
+                self._last["latent_levels"] = self.levels.copy()
         self._count += 1
         return dict(self._last)
 

@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 
 import sim
-from sim.geometry import Lane, bicycle_step, rect_overlap, time_to_collision
+from common.geometry import rect_overlap
+from common.kinematics import euler_step
+from sim.geometry import Lane, time_to_collision, to_ego_frame
 from sim.observation import History, others_observation
 from sim.styles import StylePopulation, driver_params, parse_style, style_label
 
@@ -31,16 +33,18 @@ def test_ttc_follows_closing_speed_in_the_corridor_only():
     assert time_to_collision(ego, beside) == np.inf
 
 
-def test_lane_projection_sampling_and_bicycle():
+def test_lane_projection_sampling_and_ego_step():
     lane = Lane(np.array([[0.0, 0.0], [100.0, 0.0]]), 3.5, 30.0)
     s, lat, heading = lane.project(np.array([40.0, 1.0]))
     assert (s, lat, heading) == pytest.approx((40.0, 1.0, 0.0))
     np.testing.assert_allclose(lane.sample(np.array([-10.0, 50.0, 110.0])), [[-10, 0], [50, 0], [110, 0]])
     state = np.array([0.0, 0.0, 0.0, 10.0])
     for _ in range(10):
-        state = bicycle_step(state, 1.0, 0.1, 5.0, 0.1)
+        state = euler_step(state, 1.0, 0.1, 5.0, 0.1)  # the SUMO ego's step
     assert state[3] == pytest.approx(11.0) and state[2] > 0 and state[1] > 0  # positive steer turns left
-    assert bicycle_step(np.array([0, 0, 0, 0.1]), -6.0, 0.0, 5.0, 0.1)[3] == 0.0  # no reversing
+    assert euler_step(np.array([0, 0, 0, 0.1]), -6.0, 0.0, 5.0, 0.1)[3] == 0.0  # no reversing
+    ego = np.array([10.0, 5.0, np.pi / 2])  # facing +y: a point 3 m up is 3 m ahead, one at -x is to the left
+    np.testing.assert_allclose(to_ego_frame(ego, np.array([[10.0, 8.0], [7.0, 5.0]])), [[3, 0], [0, 3]], atol=1e-12)
 
 
 def test_styles_are_monotone_and_labelled():
@@ -87,3 +91,35 @@ def test_prediction_wrapper_adds_futures():
     moved = np.linalg.norm(info["futures"][row, 0, 0] - obs["others_hist"][row, -1])
     assert moved == pytest.approx(0.5 * obs["others_speed"][row, -1], rel=0.2, abs=0.5)
     env.close()
+
+
+class _Recorder:
+    """A duck-typed predictor that remembers what it was asked."""
+
+    def __init__(self):
+        self.calls = []
+
+    def predict(self, history, mode, k, headings=None, sizes=None, **kwargs):
+        self.calls.append({"mode": mode, "k": k, **kwargs})
+        return np.zeros((len(history), k, 12, 2), np.float32)
+
+
+@pytest.mark.parametrize("k, levels", [(1, [0.5]), (3, [0.1, 0.5, 0.9])])
+def test_prediction_wrapper_reports_the_levels_it_passes(k, levels):
+    rec = _Recorder()
+    env = sim.PredictionWrapper(sim.make("highway", seed=0), rec, mode="controlled", k=k)
+    _, info = env.reset()
+    np.testing.assert_allclose(info["latent_levels"], levels)
+    np.testing.assert_allclose(rec.calls[-1]["levels"], levels)  # the predictor gets the same levels
+    assert info["prediction_mode"] == "controlled" and info["futures"].shape[1:] == (k, 12, 2)
+    env.close()
+    rec = _Recorder()
+    env = sim.PredictionWrapper(sim.make("highway", seed=0), rec, mode="random", k=k)
+    _, info = env.reset()
+    assert "latent_levels" not in info and "levels" not in rec.calls[-1]
+    env.close()
+
+
+def test_prediction_wrapper_rejects_an_unknown_mode():
+    with pytest.raises(sim.InputError, match="unknown mode 'sharp'"):
+        sim.PredictionWrapper(sim.make("highway", seed=0), _Recorder(), mode="sharp")

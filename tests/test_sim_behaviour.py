@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import sim
-from sim.diagnostics import median_headway
+from sim.testing import median_headway
 
 
 @pytest.mark.parametrize("name, action, seeds", [("highway", (0.3, 0.01), (7, 8)),

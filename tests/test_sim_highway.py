@@ -8,7 +8,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import sim
-from sim.diagnostics import chase, target_of
+from sim.testing import chase, target_of
 
 HW = ["highway", "merge", "intersection"]
 

@@ -12,8 +12,9 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import sim
-from sim.diagnostics import chase, local, target_of
-from sim.geometry import rect_overlap
+from common.geometry import rect_overlap
+from sim.geometry import to_ego_frame
+from sim.testing import chase, target_of
 
 SUMO = ["sumo-highway", "sumo-merge", "sumo-intersection"]
 
@@ -62,7 +63,7 @@ def test_side_by_side_overlap_is_a_collision():
     obs, info = chase(env, obs, target, side=True)
     assert info["collision"], "edging sideways into a neighbour must collide"
     row = np.flatnonzero(obs["others_id"] == info["collision_with"])[0]
-    rel = local(obs["ego"].astype(np.float64), obs["others_hist"][row, -1])[0]
+    rel = to_ego_frame(obs["ego"].astype(np.float64), obs["others_hist"][row, -1])[0]
     assert abs(rel[0]) < 5.0 and abs(rel[1]) > 1.0  # beside the other car, not behind it
     other = np.r_[obs["others_hist"][row, -1], obs["others_heading"][row, -1], obs["others_size"][row]]
     assert rect_overlap(obs["ego"][[0, 1, 2, 4, 5]].astype(np.float64), other[None].astype(np.float64))[0]

@@ -1,21 +1,21 @@
-"""Scripted manoeuvres and traffic measurements for checking the envs (tests, sanity runs)."""
+"""Test helpers, not product code: scripted manoeuvres and traffic measurements for checking the envs.
+
+Used by the sim tests (and handy in sanity runs): :func:`target_of` picks a vehicle near the
+ego, :func:`chase` drives the ego into it, :func:`median_headway` measures the traffic's
+following distances. The ego's product driver is :mod:`sim.lane_follower`.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
-
-def local(ego: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """Points [N, 2] in the ego frame (x forward, y left)."""
-    c, s = np.cos(ego[2]), np.sin(ego[2])
-    d = np.asarray(xy, np.float64).reshape(-1, 2) - ego[:2]
-    return np.stack([d[:, 0] * c + d[:, 1] * s, -d[:, 0] * s + d[:, 1] * c], 1)
+from sim.geometry import to_ego_frame
 
 
 def target_of(obs: dict, ahead: bool, same_lane: bool) -> int:
     """Id of the nearest vehicle ahead in the ego lane (or beside it in the next lane)."""
     ego = obs["ego"].astype(np.float64)
-    rel = local(ego, obs["others_hist"][:, -1])
+    rel = to_ego_frame(ego, obs["others_hist"][:, -1])
     valid = (obs["others_id"] >= 0) & (obs["others_mask"][:, -1] == 1)
     if same_lane:
         ok = valid & (np.abs(rel[:, 1]) < 1.5) & (rel[:, 0] > 6.0)
@@ -36,7 +36,7 @@ def chase(env, obs: dict, target: int, side: bool = False, steps: int = 300):
         if len(rows) == 0:
             break
         r = rows[0]
-        rel = local(ego, obs["others_hist"][r, -1])[0]
+        rel = to_ego_frame(ego, obs["others_hist"][r, -1])[0]
         if side:  # hold level with the target, then edge sideways into it
             accel = np.clip(1.5 * rel[0] + 2.0 * (obs["others_speed"][r, -1] - ego[3]), -6.0, 3.0)
             lateral = rel[1] if abs(rel[0]) < 1.5 else 0.0  # level first, then sideways
@@ -63,26 +63,3 @@ def median_headway(states: np.ndarray, max_gap: float = 80.0) -> float:
         if gap < max_gap:
             out.append(gap / st[3])
     return float(np.median(out)) if out else float("nan")
-
-
-def lane_follow_action(obs: dict, desired_speed: float | None = None) -> np.ndarray:
-    """A plain driver for the ego: IDM behind the leader in its lane, pure pursuit on its lane."""
-    ego = obs["ego"].astype(np.float64)
-    v0 = float(desired_speed if desired_speed is not None else 0.9 * obs["speed_limit"][0])
-    lane = obs["lanes"][int(obs["ego_lane"][0])].astype(np.float64)
-    lookahead = max(10.0, 1.2 * ego[3])
-    pts = local(ego, lane)
-    ahead = np.flatnonzero(pts[:, 0] > lookahead)
-    tx, ty = pts[ahead[0]] if len(ahead) else pts[-1]
-    curvature = 2.0 * ty / max(tx * tx + ty * ty, 1.0)
-    steer = float(np.arctan(curvature * ego[4]))  # centre-referenced bicycle: yaw rate ~ v * steer / length
-    rel = local(ego, obs["others_hist"][:, -1])
-    lead = (obs["others_id"] >= 0) & (obs["others_mask"][:, -1] == 1) & (np.abs(rel[:, 1]) < 2.0) & (rel[:, 0] > 0)
-    accel = 1.5 * (1.0 - (ego[3] / max(v0, 0.1)) ** 4)
-    if lead.any():
-        i = np.flatnonzero(lead)[np.argmin(rel[lead, 0])]
-        gap = max(rel[i, 0] - (ego[4] + obs["others_size"][i, 0]) / 2, 0.1)
-        dv = ego[3] - obs["others_speed"][i, -1]
-        s_star = 2.0 + ego[3] * 1.5 + ego[3] * dv / (2.0 * np.sqrt(1.5 * 3.0))
-        accel -= 1.5 * (max(s_star, 0.0) / gap) ** 2
-    return np.array([np.clip(accel, -6.0, 3.0), np.clip(steer, -0.5, 0.5)], np.float32)
