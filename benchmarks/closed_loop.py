@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import math
 import os
 import platform
 import shlex
@@ -183,10 +182,8 @@ def resolve(args: argparse.Namespace) -> dict:
         raise InputError(f"--max-steps: must be >= 1, got {args.max_steps}")
     sim_options = {"duration": preset["duration"] if args.duration is None else args.duration}
     sim_options.update(_options(args.sim_option, "--sim-option"))
-    duration = sim_options["duration"]
-    if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not math.isfinite(duration) \
-            or duration <= 0:
-        raise InputError(f"--duration: must be a finite number of seconds > 0, got {duration!r}")
+    for s in scenarios:  # every option of every scenario, before anything starts
+        sim.check_options(s, **sim_options)
     planner_options = _options(args.planner_option, "--planner-option")
     _check_planner_options(planner_options, args.predict_agents)
     learned = any(Mode(m).needs_model for m in modes)

@@ -36,6 +36,8 @@ def outcome(log: EpisodeLog) -> dict:
         "collision_with_style": log.labels.get(int(partner), "unknown") if hit else None,
         "offroad": bool(last.get("offroad", False)),
         "progress_m": float(last.get("progress", 0.0)),
+        # the simulator's own collision claims that the box-overlap test did not confirm (not collisions)
+        "unconfirmed_collision_reports": log.unconfirmed_reports,
     }
 
 

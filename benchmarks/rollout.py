@@ -38,6 +38,7 @@ class EpisodeLog:
         self.steps = 0
         self.terminated = False
         self.agent_stats: dict = {}
+        self.unconfirmed_reports = 0  # steps the simulator reported a collision that no box overlap confirms
 
     def observe(self, obs: dict, info: dict) -> None:
         """Log the state after one env.step."""
@@ -46,6 +47,8 @@ class EpisodeLog:
         self.speeds.append(float(obs["ego"][3]))
         self.ttc.append(float(info.get("min_ttc", math.inf)))
         self.dist.append(float(info.get("min_distance", math.inf)))
+        if info.get("simulator_collision_with") is not None and not info.get("collision", False):
+            self.unconfirmed_reports += 1
         nb = adapters.neighbours(obs)
         for vid, d in zip(nb.ids.tolist(), nb.distances.tolist()):
             if d < MET_RADIUS:

@@ -50,6 +50,13 @@ def env_class(name: str) -> type:
     return getattr(importlib.import_module(module), cls)
 
 
+def check_options(name: str, **options) -> dict:
+    """The scenario's full config after checking ``options`` (InputError naming the first bad one); builds nothing."""
+    from sim.options import check_options as check
+
+    return check(name, env_class(name).defaults(), options)
+
+
 def make(name: str, seed: int | None = None, **options) -> gym.Env:
     """A scenario env; ``seed`` is used by the first ``reset()`` that passes none."""
     return env_class(name)(seed=seed, **options)

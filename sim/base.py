@@ -3,7 +3,8 @@
 A backend subclass provides the world (``_start``, ``_advance``, ``_ego``, ``_traffic``,
 ``lanes``, ``route``, ``_style_of``); this class turns it into the gymnasium contract
 (see :mod:`sim.observation`). One ``step`` is 0.1 s; the action is Box float32[2] =
-[acceleration m/s^2, steering angle rad], clipped to ``accel_range`` / ``steer_range``.
+[acceleration m/s^2, steering angle rad], clipped to ``accel_range`` / ``steer_range``; a non-finite
+or malformed action is an ``InputError`` (the state would turn NaN and the episode never end).
 
 Reward per step (documented contract)::
 
@@ -33,7 +34,8 @@ from common.timegrid import SIM_DT
 from sim.geometry import Lane, LaneMap, time_to_collision
 from sim.lane_follower import lane_follow_action
 from sim.observation import History, lanes_observation, observation_space, others_observation
-from sim.styles import StylePopulation, parse_mix, style_label
+from sim.options import check_options
+from sim.styles import StylePopulation, style_label
 
 BASE_CONFIG: dict[str, Any] = {
     "duration": 40.0,  # s, truncation
@@ -63,14 +65,7 @@ class DrivingEnv(gym.Env):
     scenario_config: dict[str, Any] = {}
 
     def __init__(self, seed: int | None = None, render_mode: str | None = "rgb_array", **options):
-        config = {**BASE_CONFIG, **self.scenario_config}
-        unknown = set(options) - set(config)
-        if unknown:
-            raise InputError(f"{self.name}: unknown option(s) {sorted(unknown)}; known: {sorted(config)}")
-        config.update(options)
-        parse_mix(config["mix"])  # validate early: a bad mix is a user error, not a crash mid-episode
-        if float(config["density"]) <= 0:
-            raise InputError(f"{self.name}: density must be > 0, got {config['density']}")
+        config = check_options(self.name, self.defaults(), options)  # a bad option fails here, not mid-episode
         self.config = config
         self.render_mode = render_mode
         self.observation_space = observation_space(config["max_vehicles"], config["n_lanes"], config["lane_points"])
@@ -85,6 +80,11 @@ class DrivingEnv(gym.Env):
         self._last_obs = None
 
     name = "driving"
+
+    @classmethod
+    def defaults(cls) -> dict[str, Any]:
+        """Every option of this scenario with its default value."""
+        return {**BASE_CONFIG, **cls.scenario_config}
 
     # --- backend hooks -----------------------------------------------------------------
     def _start(self, seed: int) -> None:
@@ -126,8 +126,18 @@ class DrivingEnv(gym.Env):
         info = self._info(collision_with=None, offroad=False)
         return obs, info
 
+    def _action(self, action) -> np.ndarray:
+        """The action as [accel, steer] clipped to the action space; InputError if it is not 2 finite numbers."""
+        try:
+            a = np.asarray(action, np.float64).reshape(2)
+        except (TypeError, ValueError):
+            raise InputError(f"{self.name}: action must be [acceleration, steering], got {action!r}") from None
+        if not np.isfinite(a).all():
+            raise InputError(f"{self.name}: action must be finite, got {a.tolist()}")
+        return np.clip(a, self.action_space.low, self.action_space.high)
+
     def step(self, action):
-        a = np.clip(np.asarray(action, np.float64).reshape(2), self.action_space.low, self.action_space.high)
+        a = self._action(action)
         before = self._ego()
         self._advance(float(a[0]), float(a[1]))
         self._record()
@@ -152,7 +162,7 @@ class DrivingEnv(gym.Env):
 
     def simulate(self, action) -> None:
         """Advance the world one step without building the observation (for speed measurements)."""
-        a = np.clip(np.asarray(action, np.float64).reshape(2), self.action_space.low, self.action_space.high)
+        a = self._action(action)
         self._advance(float(a[0]), float(a[1]))
 
     def render(self, overlays=()):
@@ -176,6 +186,11 @@ class DrivingEnv(gym.Env):
             if self._collision(self._ego(), ids, states) is not None:
                 return False
         return True
+
+    def reported_collision(self) -> int | None:
+        """What the simulator itself says the ego hit (None: nothing). Only reported in ``info``:
+        a collision is decided by the overlap of the two boxes (:meth:`_collision`)."""
+        return None
 
     def _style_of(self, vid: int) -> float:
         """The style of a vehicle, drawn (and applied by the backend) on first sight."""
@@ -231,6 +246,7 @@ class DrivingEnv(gym.Env):
         return {
             "collision": collision_with is not None,
             "collision_with": collision_with,
+            "simulator_collision_with": self.reported_collision(),
             "offroad": bool(offroad),
             "min_ttc": time_to_collision(ego, states),
             "min_distance": float(dist.min()) if len(dist) else float("inf"),

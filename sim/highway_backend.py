@@ -18,6 +18,7 @@ import os
 import numpy as np
 from highway_env.road.lane import StraightLane
 
+from common.geometry import rect_overlap
 from common.timegrid import SIM_DT
 from sim.base import DrivingEnv
 from sim.geometry import Lane, source_to_sink_paths
@@ -154,16 +155,22 @@ class HighwayEnvScenario(DrivingEnv):
         return ids, states
 
     def _collision(self, ego, ids, states):
+        """Box overlap with a vehicle (its id) or with a road object such as the merge-lane end (-1)."""
         own = super()._collision(ego, ids, states)
-        if own is None and getattr(self.ego_vehicle, "crashed", False):
-            # highway-env's own test fired (e.g. against a road object such as the merge-lane end)
-            if len(ids):
-                dist = np.linalg.norm(states[:, :2] - ego[:2], axis=1)
-                i = int(np.argmin(dist))
-                if dist[i] <= (np.hypot(ego[4], ego[5]) + np.hypot(states[i, 4], states[i, 5])) / 2 + 1.0:
-                    return int(ids[i])
-            return -1  # not a vehicle
+        if own is None and self.road.objects:
+            boxes = np.array([[o.position[0], o.position[1], o.heading, o.LENGTH, o.WIDTH] for o in self.road.objects])
+            if rect_overlap(ego[[0, 1, 2, 4, 5]], boxes).any():
+                return -1
         return own
+
+    def reported_collision(self) -> int | None:
+        """highway-env's own verdict (its ``crashed`` flag): the nearest vehicle's id, -1 for none; not trusted."""
+        if not getattr(self.ego_vehicle, "crashed", False):
+            return None
+        ids, states = self._traffic()
+        if not len(ids):
+            return -1
+        return int(ids[np.argmin(np.linalg.norm(states[:, :2] - self._ego()[:2], axis=1))])
 
     def close(self):
         if getattr(self, "hw", None) is not None:

@@ -9,6 +9,7 @@ with aggressiveness drawn uniformly inside each label's bin.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,6 +67,8 @@ def parse_style(value: float | str) -> float:
         if value not in LABEL_CENTRE:
             raise InputError(f"style: unknown label {value!r} (expected one of {', '.join(LABELS)})")
         return LABEL_CENTRE[value]
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise InputError(f"style: expected a label or an aggressiveness in [0, 1], got {value!r}")
     a = float(value)
     if not 0.0 <= a <= 1.0:
         raise InputError(f"style: aggressiveness {a} outside [0, 1]")
@@ -78,9 +81,13 @@ def parse_mix(mix: dict | str | float | None) -> dict[str, float]:
         return dict(DEFAULT_MIX)
     if isinstance(mix, str | float | int):
         return {style_label(parse_style(mix)): 1.0, "_fixed": parse_style(mix)}
+    if not isinstance(mix, dict):
+        raise InputError(f"mix: expected a label, an aggressiveness or {{label: weight}}, got {mix!r}")
     bad = set(mix) - set(LABELS)
     if bad:
         raise InputError(f"mix: unknown label(s) {sorted(bad)} (expected {', '.join(LABELS)})")
+    if any(isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) for v in mix.values()):
+        raise InputError(f"mix: weights must be finite numbers, got {mix}")
     total = float(sum(mix.values()))
     if total <= 0 or any(v < 0 for v in mix.values()):
         raise InputError(f"mix: weights must be >= 0 and not all zero, got {mix}")

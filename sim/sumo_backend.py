@@ -230,11 +230,10 @@ class SumoScenario(DrivingEnv):
     def _traffic(self) -> tuple[np.ndarray, np.ndarray]:
         return self._snap_ids, self._snap_states
 
-    def _collision(self, ego, ids, states):
-        own = super()._collision(ego, ids, states)
-        if own is None and self._ego_colliders:
-            return self._ego_colliders[0]
-        return own
+    def reported_collision(self) -> int | None:
+        """The vehicle SUMO's own collision list pairs with the ego (not trusted: it misses side-by-side
+        overlaps and names partners tens of metres away); the env decides collisions by box overlap."""
+        return self._ego_colliders[0] if self._ego_colliders else None
 
     def close(self):
         if getattr(self, "worker", None) is not None:
