@@ -26,7 +26,6 @@ import time
 
 import numpy as np
 
-from common.errors import InputError
 from common.kinematics import IDM_ACCEL, IDM_DECEL, IDM_GAP, IDM_HEADWAY, idm_accel, rk4_floats, simulate
 
 from . import fallback
@@ -92,8 +91,6 @@ class MPCPlanner:
                       ) -> tuple[np.ndarray, list[Polyline | None], Obstacles]:
         """The ego state [4], the lane polylines and the (sanitized) obstacles; InputError on bad ones."""
         state = ego.as_array()
-        if not np.isfinite(state).all():
-            raise InputError(f"EgoState: non-finite value in (x, y, yaw, speed) = {state.tolist()}")
         lines = self._lane_lines(reference)
         obstacles = sanitize_obstacles(obstacles) if sanitize else obstacles
         validate_obstacles(obstacles)

@@ -20,6 +20,7 @@ import warnings
 
 import numpy as np
 
+from common.checks import COORD_LIMIT, float_array, number, within
 from common.errors import InputError
 
 from .types import Obstacles
@@ -29,29 +30,28 @@ SQRT2 = float(np.sqrt(2.0))
 
 def _shape_check(obs: Obstacles) -> None:
     """Raise InputError on arrays whose shapes do not match [M, K, T, 2], [M, 2], [M, K, T]."""
-    c = np.asarray(obs.centers)
+    c = float_array(obs.centers, "Obstacles.centers")
     if c.ndim != 4 or c.shape[-1] != 2:
         raise InputError(f"Obstacles.centers: expected shape [M, K, T, 2], got {list(c.shape)}")
     m, k, t, _ = c.shape
     if m and (k < 1 or t < 1):
         raise InputError(f"Obstacles.centers: need K >= 1 samples and T >= 1 steps, got {list(c.shape)}")
-    s = np.asarray(obs.sizes)
+    s = float_array(obs.sizes, "Obstacles.sizes")
     if s.shape != (m, 2):
         raise InputError(f"Obstacles.sizes: expected shape [{m}, 2], got {list(s.shape)}")
-    if obs.headings is not None and np.asarray(obs.headings).shape != (m, k, t):
+    if obs.headings is not None and float_array(obs.headings, "Obstacles.headings").shape != (m, k, t):
         raise InputError(f"Obstacles.headings: expected shape [{m}, {k}, {t}], got {list(np.shape(obs.headings))}")
-    if not (np.isfinite(obs.dt) and obs.dt > 0):
-        raise InputError(f"Obstacles.dt: expected a positive time step, got {obs.dt}")
+    number(obs.dt, "Obstacles.dt", 0.0, 60.0, above=True)
 
 
 def _bad_obstacles(obs: Obstacles) -> np.ndarray:
-    """[M] bool: any non-finite centre/heading or a non-positive / non-finite size."""
+    """[M] bool: a non-finite or far-away (> COORD_LIMIT) centre, a non-finite heading, a size not in (0, 100] m."""
     c = np.asarray(obs.centers, dtype=float)
-    bad = ~np.isfinite(c).all(axis=(1, 2, 3))
+    bad = ~within(c, COORD_LIMIT).all(axis=(1, 2, 3))
     s = np.asarray(obs.sizes, dtype=float)
-    bad |= ~(np.isfinite(s).all(axis=1) & (s > 0).all(axis=1))
+    bad |= ~(within(s, 100.0).all(axis=1) & (s > 0).all(axis=1))
     if obs.headings is not None:
-        bad |= ~np.isfinite(np.asarray(obs.headings, dtype=float)).all(axis=(1, 2))
+        bad |= ~within(np.asarray(obs.headings, dtype=float), 1e3).all(axis=(1, 2))
     return bad
 
 

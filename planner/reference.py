@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from common.checks import COORD_LIMIT, SPEED_LIMIT, float_array, integer, number
 from common.errors import InputError
 
 from .types import Reference
@@ -135,20 +136,23 @@ def stage_reference(
 
 def check_reference(ref: Reference, lines: list[Polyline | None] | None = None) -> list[Polyline | None]:
     """InputError on a malformed Reference; returns one Polyline per lane (``lines``: already built)."""
-    lanes = np.asarray(ref.lanes)
+    lanes = float_array(ref.lanes, "Reference.lanes")
     if lanes.ndim != 3 or lanes.shape[-1] != 2 or lanes.shape[0] < 1:
         raise InputError(f"Reference.lanes: expected shape [L, P, 2], got {list(lanes.shape)}")
     if np.shape(ref.widths) != (lanes.shape[0],):
         raise InputError(f"Reference.widths: expected shape [{lanes.shape[0]}], got {list(np.shape(ref.widths))}")
-    widths = np.asarray(ref.widths, dtype=float)
+    widths = float_array(ref.widths, "Reference.widths")
     if not (np.isfinite(widths).all() and (widths >= 0).all()):
         raise InputError(f"Reference.widths: lane widths must be finite and >= 0, got {widths.tolist()}")
-    if ref.lane_mask is not None and np.shape(ref.lane_mask) != (lanes.shape[0],):
+    if ref.lane_mask is not None and float_array(ref.lane_mask, "Reference.lane_mask").shape != (lanes.shape[0],):
         raise InputError(f"Reference.lane_mask: expected shape [{lanes.shape[0]}], got {list(np.shape(ref.lane_mask))}")
-    if not 0 <= int(ref.ego_lane) < lanes.shape[0]:
-        raise InputError(f"Reference.ego_lane: {ref.ego_lane} is not a lane index (L = {lanes.shape[0]})")
-    if not (np.isfinite(ref.desired_speed) and np.isfinite(ref.speed_limit) and ref.speed_limit >= 0):
-        raise InputError(f"Reference: desired_speed {ref.desired_speed} / speed_limit {ref.speed_limit} must be finite")
+    integer(ref.ego_lane, "Reference.ego_lane", 0, lanes.shape[0] - 1)
+    number(ref.desired_speed, "Reference.desired_speed", 0.0, SPEED_LIMIT)
+    number(ref.speed_limit, "Reference.speed_limit", 0.0, SPEED_LIMIT)
+    with np.errstate(invalid="ignore"):
+        far = np.isfinite(lanes) & (np.abs(lanes) > COORD_LIMIT)
+    if far.any():
+        raise InputError(f"Reference.lanes: points beyond {COORD_LIMIT:g} m of the origin")
     if not widths[int(ref.ego_lane)] > 0:
         raise InputError(f"Reference.widths[{ref.ego_lane}]: the ego lane needs a width > 0")
     lines = lane_polylines(lanes) if lines is None else lines

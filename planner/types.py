@@ -11,6 +11,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from common.checks import COORD_LIMIT, SPEED_LIMIT, number
 from common.errors import InputError
 
 SOLVERS = ("fatrop", "ipopt", "sqp")
@@ -26,8 +27,12 @@ class EgoState:
     speed: float
 
     def as_array(self) -> np.ndarray:
-        """[4] = x, y, yaw, speed."""
-        return np.array([self.x, self.y, self.yaw, self.speed], dtype=float)
+        """[4] = x, y, yaw, speed; InputError unless they are finite numbers, the position within
+        ``COORD_LIMIT`` of the origin, the yaw within 1000 rad and the speed in [-0.1, SPEED_LIMIT] m/s."""
+        return np.array([number(self.x, "EgoState.x", -COORD_LIMIT, COORD_LIMIT),
+                         number(self.y, "EgoState.y", -COORD_LIMIT, COORD_LIMIT),
+                         number(self.yaw, "EgoState.yaw", -1e3, 1e3),
+                         number(self.speed, "EgoState.speed", -0.1, SPEED_LIMIT)], dtype=float)
 
 
 @dataclass

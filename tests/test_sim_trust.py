@@ -66,16 +66,16 @@ def test_highway_road_object_is_hit_by_geometry():
 
 
 @pytest.mark.parametrize("options, message", [
-    ({"density": 0}, "density must be > 0"),
-    ({"density": math.nan}, "density must be finite"),
-    ({"density": "abc"}, "density must be a number"),
+    ({"density": 0}, "option density: must be > 0"),
+    ({"density": math.nan}, "option density: must be finite"),
+    ({"density": "abc"}, "option density: expected a number"),
     ({"foo": 1}, "unknown option"),
     ({"mix": "bogus"}, "option mix"),
     ({"mix": {"aggressive": math.nan}}, "option mix"),
-    ({"n_lanes": 0}, "n_lanes must be an integer >= 1"),
-    ({"ego_speed": -1.0}, "ego_speed must be >= 0"),
-    ({"duration": -1.0}, "duration must be > 0"),
-    ({"duration": math.nan}, "duration must be finite"),
+    ({"n_lanes": 0}, "option n_lanes: must be an integer in \\[1, 16\\]"),
+    ({"ego_speed": -1.0}, "option ego_speed: must be >= 0"),
+    ({"duration": -1.0}, "option duration: must be > 0"),
+    ({"duration": math.nan}, "option duration: must be finite"),
     ({"accel_range": (3.0, -6.0)}, "accel_range"),
 ])
 @pytest.mark.parametrize("name", ["highway", "sumo-merge"])
