@@ -19,7 +19,7 @@ import pytest
 
 import sim
 from common.errors import InputError
-from planner import EgoState, MPCPlanner, Obstacles, PlannerConfig, Reference
+from planner import EgoState, MPCPlanner, Obstacles, PlannerConfig
 from planner.testing import reference, straight_road
 
 BAD_NUMBERS = {"nan": math.nan, "inf": math.inf, "-inf": -math.inf, "huge": 1e300, "str": "3", "none": None,
