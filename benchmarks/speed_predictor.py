@@ -14,7 +14,7 @@
   does). Rows: ``what="train"``, ``agents``, ``k`` (= S), ``windows_per_s``, ``median_ms``
   (per batch), ``baseline_windows_per_s`` (uncached decoder).
 
-Inputs are synthetic windows (``predictor.model.example_batch``) with map patches, so the
+Inputs are synthetic windows (``predictor.testing.example_batch``) with map patches, so the
 benchmark needs no data. Threads default to 1 (the training setting on this machine).
 """
 
@@ -29,7 +29,7 @@ import torch
 
 from predictor.model import beta, build_model
 from predictor.model.agentformer import PAPER, SMALL
-from predictor.model.example_batch import example_batch
+from predictor.testing import example_batch
 
 PRESETS = {"small": SMALL, "paper": PAPER}
 TRAIN_SAMPLES = 1 + 5 + 2  # posterior + variety (K = 5) + one preference pair

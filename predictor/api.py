@@ -1,6 +1,6 @@
 """The inference API the planner uses: ``Predictor``.
 
-Contract (DESIGN.md / shared contracts)::
+Contract (the planner, the simulators' predictor wrapper and the benchmarks rely on it)::
 
     p = Predictor.from_checkpoint(path=DEFAULT_CHECKPOINT, device="cpu")   # or Predictor.baseline()
     futures = p.predict(history, mode, k, levels=None, headings=None, sizes=None, seed=None)
@@ -10,7 +10,10 @@ Contract (DESIGN.md / shared contracts)::
   filled (linearly, from the observed ones) only where an anchor is needed; an agent with no
   observed frame at all gets NaN futures.
 * returns float32 [A, k, 12, 2]: world positions at t+0.5 s .. t+6.0 s.
-* modes: ``controlled`` — semantic latent on ``levels`` (default linspace(0.1, 0.9, k); a [k]
+* ``mode``: a :class:`common.modes.Mode` or its name (an unknown one is an ``InputError``);
+  the time grid (2 Hz, 4 past and 12 future frames) is ``common.timegrid``'s.
+* modes: ``controlled`` — semantic latent on ``levels`` (default
+  ``Mode.CONTROLLED.default_levels(k)``: linspace(0.1, 0.9, k), 0.5 for k = 1; a [k]
   array shared by all agents or an [A, k] array per agent), other dims at the prior mode;
   ``random`` — k draws from the prior (``seed`` makes them reproducible); ``mode`` — the prior
   mode, repeated k times; ``cv`` — constant velocity from the last two observed frames;
@@ -31,13 +34,13 @@ import numpy as np
 import torch
 
 from common.errors import InputError
-from predictor.data.batch import FRAME_DT, FUTURE_FRAMES, PAST_FRAMES
+from common.modes import Mode
+from common.timegrid import FRAME_DT, FUTURE_FRAMES, PAST_FRAMES
 from predictor.data.windows import finite_difference_velocity
 from predictor.model import beta as beta_latent
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "nuscenes-prefcvae.pt"
-MODES = ("controlled", "random", "mode", "cv", "static")
-MODEL_MODES = ("controlled", "random", "mode")
+MODES = tuple(Mode)  # every mode, in the order of common.modes
 DEFAULT_SIZE = (4.5, 1.9)  # length, width (m): a typical car
 MOVING = 0.2  # m per 0.5 s step: below this a displacement says nothing about the heading
 
@@ -111,11 +114,10 @@ class Predictor:
 
     # ------------------------------------------------------------------------------ inputs
 
-    def _check(self, history, mode: str, k: int) -> np.ndarray:
-        if mode not in MODES:
-            raise InputError(f"predict: unknown mode {mode!r} (modes: {', '.join(MODES)})")
-        if mode in MODEL_MODES and self.model is None:
-            raise InputError(f"predict: mode {mode!r} needs a checkpoint (Predictor.baseline() has cv, static)")
+    def _check(self, history, mode: Mode, k: int) -> np.ndarray:
+        if mode.needs_model and self.model is None:
+            raise InputError(f"predict: mode {mode.value!r} needs a checkpoint (Predictor.baseline() has "
+                             f"{', '.join(m.value for m in Mode if not m.needs_model)})")
         if int(k) < 1:
             raise InputError(f"predict: k must be >= 1, got {k}")
         h = np.asarray(history, dtype=np.float64)
@@ -161,7 +163,7 @@ class Predictor:
 
     def _levels(self, levels, a: int, k: int) -> torch.Tensor:
         if levels is None:
-            lv = np.full(k, 0.5) if k == 1 else np.linspace(0.1, 0.9, k)
+            lv = Mode.CONTROLLED.default_levels(k)
         else:
             lv = np.asarray(levels, dtype=np.float64)
         if lv.shape == (k,):
@@ -174,25 +176,26 @@ class Predictor:
 
     # ------------------------------------------------------------------------------ predict
 
-    def predict(self, history, mode: str, k: int, levels=None, headings=None, sizes=None,
+    def predict(self, history, mode: Mode | str, k: int, levels=None, headings=None, sizes=None,
                 seed: int | None = None) -> np.ndarray:
         """Futures [A, k, 12, 2] (world, float32) for every agent of ``history`` [A, 4, 2]."""
+        mode = Mode.parse(mode, "predict")
         h = self._check(history, mode, k)
         a = len(h)
         if a == 0:
             return np.zeros((0, k, FUTURE_FRAMES, 2), np.float32)
         mask = np.isfinite(h).all(-1)  # [A, 4]
         filled = _fill_missing(h, mask)
-        if mode in ("cv", "static"):
+        if not mode.needs_model:
             out = self._baseline(filled, mask, mode, k)
         else:
             out = self._model_predict(filled, mask, mode, k, levels, headings, sizes, seed)
         out[~mask.any(-1)] = np.nan  # nothing observed: nothing to say
         return out.astype(np.float32)
 
-    def _baseline(self, filled, mask, mode: str, k: int) -> np.ndarray:
+    def _baseline(self, filled, mask, mode: Mode, k: int) -> np.ndarray:
         now = filled[:, -1]  # [A, 2]
-        if mode == "static":
+        if mode is Mode.STATIC:
             vel = np.zeros_like(now)
         else:
             vel = np.zeros_like(now)
@@ -211,13 +214,13 @@ class Predictor:
         ctx = model.context(batch)
         ap, bp = (x.float() for x in model.prior(ctx))  # [1, A, nz]
         a = len(filled)
-        if mode == "random":
+        if mode is Mode.RANDOM:
             gen = self._gen if seed is None else torch.Generator(device=self.device).manual_seed(int(seed))
             z = beta_latent.rsample(ap, bp, n=k, generator=gen)  # [1, A, k, nz]
-        elif mode == "mode":  # one decode, repeated: the k futures are identical
+        elif mode is Mode.MODE:  # one decode, repeated: the k futures are identical
             z = beta_latent.mode(ap, bp).unsqueeze(2)  # [1, A, 1, nz]
             return model.decode(ctx, z)[0].float().cpu().numpy().repeat(k, axis=1)
-        else:
+        else:  # Mode.CONTROLLED
             z = beta_latent.mode(ap, bp).unsqueeze(2).repeat(1, 1, k, 1)  # [1, A, k, nz]
             z[0, :, :, self.semantic_dim] = self._levels(levels, a, k)
         pred = model.decode(ctx, z)[0]  # [A, k, 12, 2]

@@ -8,7 +8,7 @@ A checkpoint is a dict (only tensors, numbers, strings, lists, dicts) with
 * ``config`` (the resolved training config, ``Config.to_dict()``), ``epoch``, ``metrics``;
 * while training also ``optimizer``, ``scheduler``, ``rng`` (dropped by ``strip``).
 
-``save_checkpoint(path, **state)`` writes it atomically (temp file + ``os.replace``).
+``save_checkpoint(path, **state)`` writes it atomically (``common.atomic``: temp file + ``os.replace``).
 ``load_checkpoint(path, device="cpu", arch=None) -> (model, info)`` rebuilds the model in eval
 mode; a missing, corrupted, foreign (not ours), other-architecture or incompatible-version file
 is an ``InputError`` naming the file and what is wrong.
@@ -22,12 +22,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import io
-import os
 import sys
 from pathlib import Path
 
 import torch
 
+from common import atomic
 from common.errors import InputError
 
 FORMAT = "prefcvae-checkpoint"
@@ -56,11 +56,8 @@ def build(arch: str, **cfg):
 
 def save_checkpoint(path: str | Path, **state) -> None:
     """Write ``state`` (plus the format tag) to ``path`` atomically."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    torch.save({"format": FORMAT, "format_version": FORMAT_VERSION, **state}, tmp)
-    os.replace(tmp, path)
+    obj = {"format": FORMAT, "format_version": FORMAT_VERSION, **state}
+    atomic.write_with(path, lambda tmp: torch.save(obj, tmp))
 
 
 def model_state(model, config: dict | None = None, **extra) -> dict:

@@ -21,6 +21,7 @@ from typing import Any
 
 import yaml
 
+from common import atomic
 from common.errors import InputError
 from predictor.metrics import SEMANTIC_METRICS
 from predictor.prefcvae import PrefConfig, SemanticDim
@@ -206,6 +207,4 @@ def config_from_dict(d: dict, source: str = "checkpoint") -> Config:
 
 def save_config(cfg: Config, path: Path) -> None:
     """Write the resolved config as YAML, atomically."""
-    tmp = Path(str(path) + ".tmp")
-    tmp.write_text(yaml.safe_dump(cfg.to_dict(), sort_keys=False))
-    tmp.replace(path)
+    atomic.write_text(path, yaml.safe_dump(cfg.to_dict(), sort_keys=False))

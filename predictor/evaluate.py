@@ -9,17 +9,24 @@ Definitions (one pass over the split's windows, batched; evaluated agents = ``ev
   ``vel_max`` are the mean over agents of the lowest / highest average velocity along it,
   ``monotonic`` whether the split-mean velocity rises strictly with the level, and
   ``vr_agent`` / ``vr_minibatch`` / ``vr_scene`` the fractions of agents / windows / scenes
-  with a violating pair (``predictor.metrics.violation_rates``). ``per_level`` holds the
-  ADE, FDE and mean velocity per level.
+  with a violating pair (``predictor.metrics.violation_rates``; ``violating_agents`` /
+  ``_windows`` / ``_scenes`` the counts). ``per_level`` holds ``z`` and the ADE, FDE and
+  mean velocity per level.
 * Encoder quality — each level's prediction is encoded by the posterior q(z | x, y_hat_i)
   (of ``--encoder-checkpoint`` when given: the cross-model test, that model's encoder with
   this checkpoint's decoder), one semantic latent drawn per agent, a Beta fitted per level:
-  ``jsd``, ``loglik_mode``, ``mode_dev`` and ``beta_fits``.
+  ``jsd``, ``loglik_mode``, ``mode_dev`` and ``beta_fits`` (``z``, ``alpha``, ``beta``, ``mode``
+  per level).
 
-The report is one JSON object (keys fixed in DESIGN.md) written atomically; ``--plots DIR``
-adds ``traversal_<scene>.png`` (``--scene`` or the first evaluated scene: its window with the
-most evaluated agents, drawn on the map raster, with metric- and ADE/FDE-vs-level panels)
-and ``beta_fits.png`` (the 9 fits over all evaluated agents). Windows, counts and fractions
+The report is one JSON object written atomically: the keys above, the counts ``n_scenes``,
+``n_windows``, ``n_agents``, ``n_windows_total``, ``gt_mean_velocity`` (of the ground truth)
+and the settings ``checkpoint``, ``arch``, ``nz``, ``encoder_checkpoint``, ``semantic_dim``,
+``semantic_metric``, ``data``, ``split``, ``seed``, ``batch_size``, ``max_windows``,
+``split_windows``, ``k_samples``, ``train_config``, ``wall_s``. ``--plots DIR`` (figures in
+``predictor.figures``, their paths under ``plots``) adds ``traversal_<scene>.png``
+(``--scene`` or the first evaluated scene: its window with the most evaluated agents, drawn
+on the map raster, with metric- and ADE/FDE-vs-level panels) and ``beta_fits.png`` (the 9
+fits over all evaluated agents). Windows, counts and fractions
 are over ``eval_mask`` agents; a window or scene counts when it holds one. ``--max-windows N``
 takes N windows spread evenly over the split. Results are reproducible for a fixed ``--seed``
 and ``--batch-size``. Data options (map patch, extent, use_map) come from the checkpoint's
@@ -27,12 +34,13 @@ training config; an ``--encoder-checkpoint`` sees the same batches.
 
 Python use: ``evaluate_checkpoint(ckpt, data_root, split, ...) -> (report, per-agent arrays)``;
 ``run_batches(model, encoder, batches, Semantic(dim, metric), seed)`` and ``summarize(arrays)``
-work on any ``TrajectoryCVAE`` and iterable of batches.
+work on any ``TrajectoryCVAE`` and iterable of batches. ``sample_latents`` (the K samples and
+the traversal) and ``score_decodes`` (the per-agent accuracy and traversal metric) are also
+what training's validation (``predictor.training.validate``) computes its numbers with.
 """
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from dataclasses import dataclass
@@ -42,11 +50,13 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from common import atomic
 from common.errors import InputError
 from predictor.data.batch import eval_mask
 from predictor.metrics import (
     SEMANTIC_METRICS,
     TRAVERSAL_LEVELS,
+    along_levels,
     displacement_errors,
     encoder_metrics,
     min_ade_fde,
@@ -69,59 +79,78 @@ class Semantic:
 # ------------------------------------------------------------------------------- one batch
 
 
-def _traversal_latents(alpha, beta_, sem: int, levels: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
-    """One prior draw per agent, repeated per level with the semantic dim set: [B, N, L, nz]."""
-    z = beta_latent.rsample(alpha, beta_, n=1, generator=gen)  # [B, N, 1, nz]
-    z = z.expand(*z.shape[:2], len(levels), z.shape[-1]).clone()
-    z[..., sem] = levels.to(z.dtype)
+def traversal_latents(base: torch.Tensor, dim: int, levels) -> torch.Tensor:
+    """``base`` [..., nz] repeated per level with the semantic ``dim`` set to it: [..., L, nz]."""
+    z = base.unsqueeze(-2).expand(*base.shape[:-1], len(levels), base.shape[-1]).clone()
+    z[..., dim] = torch.as_tensor(levels, dtype=torch.float32).to(z.device, z.dtype)
     return z
+
+
+def prior_traversal(alpha, beta_, dim: int, levels, gen: torch.Generator) -> torch.Tensor:
+    """The report's traversal: one prior draw per agent, repeated per level: [B, N, L, nz]."""
+    return traversal_latents(beta_latent.rsample(alpha, beta_, n=1, generator=gen)[..., 0, :], dim, levels)
+
+
+def sample_latents(alpha, beta_, dim: int, levels, gen: torch.Generator,
+                   base: torch.Tensor | None = None) -> torch.Tensor:
+    """K_SAMPLES prior draws, then the traversal of ``base`` (default: one more prior draw): [B, N, K + L, nz]."""
+    samples = beta_latent.rsample(alpha, beta_, n=K_SAMPLES, generator=gen)  # [B, N, K, nz]
+    trav = prior_traversal(alpha, beta_, dim, levels, gen) if base is None else traversal_latents(base, dim, levels)
+    return torch.cat([samples, trav], dim=2)
+
+
+def score_decodes(batch: dict, decoded: torch.Tensor, semantic: Semantic) -> dict[str, np.ndarray]:
+    """Accuracy and traversal of one batch's decodes [B, N, K + L, 12, 2] (``sample_latents`` order).
+
+    Per evaluated agent (A of them): ``min_ade`` / ``min_fde`` (best of the K samples), ``ade`` /
+    ``fde`` and ``metric`` (the semantic metric) per traversal level, the window within the batch
+    (``win``), ``agent_id`` and ``scene``.
+    """
+    samples, trav = decoded[:, :, :K_SAMPLES], decoded[:, :, K_SAMPLES:]
+    metric = along_levels(SEMANTIC_METRICS[semantic.metric], batch["past"], trav, batch["heading"][..., -1])
+    m = eval_mask(batch)  # [B, N]
+    gt = batch["fut"][m].cpu().numpy()  # [A, 12, 2]
+    min_ade, min_fde = min_ade_fde(samples[m].cpu().numpy(), gt)
+    ade, fde = displacement_errors(trav[m].cpu().numpy(), gt[:, None])  # [A, L]
+    win = torch.nonzero(m, as_tuple=True)[0].cpu().numpy()  # window index within the batch, per agent
+    return {
+        "win": win, "agent_id": batch["agent_id"][m].cpu().numpy(),
+        "scene": np.asarray(batch["scene"], dtype=object)[win],
+        "min_ade": min_ade, "min_fde": min_fde, "ade": ade, "fde": fde, "metric": metric[m].cpu().numpy(),
+    }
 
 
 @torch.no_grad()
 def evaluate_batch(model, encoder, batch: dict, semantic: Semantic, seed: int = 0,
                    levels: np.ndarray = TRAVERSAL_LEVELS) -> dict[str, np.ndarray]:
-    """Every per-agent quantity of the report for one batch, over its evaluated agents (A of them).
+    """Every per-agent quantity of the report for one batch: ``score_decodes`` plus the encoder's.
 
-    Prior and posterior draws use separate generators seeded from ``seed``: Gamma sampling
-    consumes a data-dependent amount of randomness, and another encoder must not change
-    the decoder's samples (the cross-model test compares like with like).
+    Adds ``gt_metric`` (the semantic metric of the ground truth) and ``z_hat`` [A, L] (the
+    semantic latent the encoder draws from each level's prediction). Prior and posterior draws
+    use separate generators seeded from ``seed``: Gamma sampling consumes a data-dependent
+    amount of randomness, and another encoder must not change the decoder's samples (the
+    cross-model test compares like with like).
     """
     gen = torch.Generator().manual_seed(seed)
     gen_post = torch.Generator().manual_seed(seed + 7919)
     ctx = model.context(batch)
     alpha, beta_ = model.prior(ctx)  # [B, N, nz]
-    lv = torch.as_tensor(levels, dtype=torch.float32)
-    z = torch.cat([beta_latent.rsample(alpha, beta_, n=K_SAMPLES, generator=gen),
-                   _traversal_latents(alpha, beta_, semantic.dim, lv, gen)], dim=2)  # [B, N, K + L, nz]
-    decoded = model.decode(ctx, z)  # one call for both: [B, N, K + L, 12, 2]
-    samples, trav = decoded[:, :, :K_SAMPLES], decoded[:, :, K_SAMPLES:]
-
-    metric_fn = SEMANTIC_METRICS[semantic.metric]
-    b_, n_, n_lv = trav.shape[:3]
-    past = batch["past"].unsqueeze(2).expand(b_, n_, n_lv, *batch["past"].shape[2:])  # [B, N, L, 4, 2]
+    decoded = model.decode(ctx, sample_latents(alpha, beta_, semantic.dim, levels, gen))  # [B, N, K + L, 12, 2]
+    out = score_decodes(batch, decoded, semantic)
+    trav = decoded[:, :, K_SAMPLES:]
     heading = batch["heading"][..., -1]  # [B, N]
-    metric = metric_fn(past, trav, heading.unsqueeze(2).expand(b_, n_, n_lv))  # [B, N, L]
-    gt_metric = metric_fn(batch["past"], batch["fut"], heading)  # [B, N]
+    gt_metric = SEMANTIC_METRICS[semantic.metric](batch["past"], batch["fut"], heading)  # [B, N]
 
     enc_ctx = ctx if encoder is model else encoder.context(batch)
     full = torch.ones(trav.shape[:2] + trav.shape[3:4], dtype=torch.bool)  # [B, N, 12]: y_hat is complete
     z_hat = []
-    for i in range(n_lv):
+    for i in range(trav.shape[2]):
         aq, bq = encoder.posterior(enc_ctx, trav[:, :, i], full)  # [B, N, nz]
         z_hat.append(beta_latent.rsample(aq[..., semantic.dim:semantic.dim + 1],
                                          bq[..., semantic.dim:semantic.dim + 1], generator=gen_post)[..., 0])
-    z_hat = torch.stack(z_hat, -1)  # [B, N, L]
-
-    m = eval_mask(batch)  # [B, N]
-    gt = batch["fut"][m].numpy()  # [A, 12, 2]
-    min_ade, min_fde = min_ade_fde(samples[m].numpy(), gt)
-    ade, fde = displacement_errors(trav[m].numpy(), gt[:, None])  # [A, L]
-    win, _ = torch.nonzero(m, as_tuple=True)  # window index within the batch, per agent
-    return {
-        "win": win.numpy(), "agent_id": batch["agent_id"][m].numpy(),
-        "min_ade": min_ade, "min_fde": min_fde, "ade": ade, "fde": fde,
-        "metric": metric[m].numpy(), "gt_metric": gt_metric[m].numpy(), "z_hat": z_hat[m].numpy(),
-    }
+    m = eval_mask(batch)
+    out.update(gt_metric=gt_metric[m].numpy(), z_hat=torch.stack(z_hat, -1)[m].numpy())  # z_hat: [A, L]
+    return out
 
 
 def run_batches(model, encoder, batches, semantic: Semantic, seed: int = 0, total: int | None = None,
@@ -130,7 +159,6 @@ def run_batches(model, encoder, batches, semantic: Semantic, seed: int = 0, tota
     parts, scenes, frames, offset = [], [], [], 0
     for i, batch in enumerate(tqdm(batches, total=total, desc="evaluate", unit="batch", disable=not progress)):
         out = evaluate_batch(model, encoder, batch, semantic, seed=seed * 1_000_003 + i)
-        out["scene"] = np.asarray(batch["scene"], dtype=object)[out["win"]]
         out["window"] = out.pop("win") + offset
         offset += len(batch["scene"])
         scenes += list(batch["scene"])
@@ -180,12 +208,8 @@ def summarize(res: dict[str, np.ndarray], levels: np.ndarray = TRAVERSAL_LEVELS)
 
 
 def write_json(path: str | os.PathLike, obj) -> None:
-    """Write JSON atomically (tmp file + os.replace), so a crash never leaves half a report."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2) + "\n")
-    os.replace(tmp, path)
+    """Write a report as indented JSON, atomically (``common.atomic``): a crash never leaves half a report."""
+    atomic.write_json(path, obj, indent=2)
 
 
 def _config_dict(info: dict) -> dict:
@@ -284,131 +308,6 @@ def evaluate_checkpoint(checkpoint, data_root, split: str = "val", *, encoder_ch
     return report, res
 
 
-# ------------------------------------------------------------------------------- figures
-
-
-def _pick_window(ds) -> tuple[dict, int]:
-    """The scene's window with the most evaluated agents (ties: most full pasts, then the first): (batch, count)."""
-    from predictor.data import collate_windows
-
-    best, best_key = None, (-1, -1)
-    for i in range(len(ds)):
-        batch = collate_windows([ds[i]])
-        m = eval_mask(batch)
-        key = (int(m.sum()), int((m & batch["past_mask"].all(-1)).sum()))  # then: full pasts to draw
-        if key > best_key:
-            best, best_key = batch, key
-    return best, best_key[0]
-
-
-def plot_traversal(model, semantic: Semantic, data_root, split: str, scene: str, options: dict,
-                   out: Path, seed: int = 0) -> Path:
-    """Figure (a): one window of ``scene`` traversed on its map, with metric- and ADE/FDE-vs-level panels."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from predictor.data.maps import has_map, read_map
-
-    ds = open_split(data_root, split, options, scenes=[scene])
-    batch, n_eval = _pick_window(ds)
-    if n_eval == 0:
-        raise InputError(f"{scene}: no window with an agent that has a full 12-frame future")
-    gen = torch.Generator().manual_seed(seed)
-    with torch.no_grad():
-        ctx = model.context(batch)
-        alpha, beta_ = model.prior(ctx)
-        lv = torch.as_tensor(TRAVERSAL_LEVELS, dtype=torch.float32)
-        trav = model.decode(ctx, _traversal_latents(alpha, beta_, semantic.dim, lv, gen))[0].numpy()  # [N, L, 12, 2]
-    m = eval_mask(batch)[0].numpy()  # [N]
-    past, fut = batch["past"][0].numpy(), batch["fut"][0].numpy()
-    past_ok, real = batch["past_mask"][0].numpy(), batch["agent_mask"][0].numpy()
-    metric_fn = SEMANTIC_METRICS[semantic.metric]
-    n_lv = len(TRAVERSAL_LEVELS)
-    vel = metric_fn(torch.as_tensor(past)[:, None].expand(-1, n_lv, -1, -1), torch.as_tensor(trav),
-                    batch["heading"][0, :, -1:].expand(-1, n_lv)).numpy()  # [N, L]
-    gt_vel = metric_fn(batch["past"][0], batch["fut"][0], batch["heading"][0, :, -1]).numpy()  # [N]
-    ade, fde = displacement_errors(trav, fut[:, None])  # [N, L]
-
-    fig = plt.figure(figsize=(13, 6.5))
-    grid = fig.add_gridspec(2, 2, width_ratios=[1.6, 1.0])
-    ax_map, ax_vel, ax_err = fig.add_subplot(grid[:, 0]), fig.add_subplot(grid[0, 1]), fig.add_subplot(grid[1, 1])
-    colors = plt.cm.viridis(np.linspace(0, 1, n_lv))
-    pts = np.concatenate([past[past_ok], trav[m].reshape(-1, 2), fut[m].reshape(-1, 2)])
-    lo, hi = pts.min(0) - 10.0, pts.max(0) + 10.0
-    if has_map(data_root, scene):
-        r = read_map(data_root, scene)
-        # layers are [3, rows = x, cols = y]: transpose so y runs up the image and x to the right
-        bg = 1.0 - 0.25 * r.layers[0].T / r.scale() - 0.5 * r.layers[2].T / r.scale()
-        ext = [r.x_min, r.x_min + r.layers.shape[1] / r.ppm, r.y_min, r.y_min + r.layers.shape[2] / r.ppm]
-        ax_map.imshow(bg, origin="lower", extent=ext, cmap="gray", vmin=0, vmax=1, interpolation="nearest")
-    for a in np.flatnonzero(real):
-        ax_map.plot(*past[a][past_ok[a]].T, color="black", lw=1.5, marker=".", ms=3)
-        if not m[a]:
-            continue
-        for i in range(n_lv):
-            ax_map.plot(*np.vstack([past[a, -1], trav[a, i]]).T, color=colors[i], lw=1.2)
-        ax_map.plot(*np.vstack([past[a, -1], fut[a]]).T, color="red", lw=1.5, ls="--")
-    for j, a in enumerate(np.flatnonzero(m)):  # the agent's colour in the side panels
-        ax_map.plot(*past[a, -1], marker="o", ms=7, mfc=plt.cm.tab10(j % 10), mec="black", zorder=5)
-    ax_map.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), aspect="equal", xlabel="x (m)", ylabel="y (m)",
-               title=f"{scene}, frame {int(batch['frame'][0])}: traversal z = 0.1 .. 0.9\n"
-                     "black: past, red dashed: ground truth, dot: agent colour at right")
-    sm = plt.cm.ScalarMappable(cmap="viridis", norm=plt.Normalize(TRAVERSAL_LEVELS[0], TRAVERSAL_LEVELS[-1]))
-    fig.colorbar(sm, ax=ax_map, fraction=0.04, label="semantic latent z")
-    for j, a in enumerate(np.flatnonzero(m)):
-        c = plt.cm.tab10(j % 10)
-        ax_vel.plot(TRAVERSAL_LEVELS, vel[a], color=c, marker="o", ms=3)
-        ax_vel.axhline(gt_vel[a], color=c, ls="--", lw=0.8)
-        ax_err.plot(TRAVERSAL_LEVELS, ade[a], color=c)
-        ax_err.plot(TRAVERSAL_LEVELS, fde[a], color=c, ls="--")
-    unit = " (m/s)" if semantic.metric == "average_velocity" else ""
-    ax_vel.set(xlabel="z", ylabel=semantic.metric.replace("_", " ") + unit,
-               title="per agent (dashed: ground truth)")
-    ax_err.set(xlabel="z", ylabel="error (m)", title="ADE (solid) / FDE (dashed)")
-    fig.tight_layout()
-    return _save(fig, out / f"traversal_{scene}.png")
-
-
-def plot_beta_fits(report: dict, res: dict, out: Path) -> Path:
-    """Figure (b): the 9 Betas fitted to the encoded semantic latents, one colour per level."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from scipy import stats
-
-    x = np.linspace(0.0, 1.0, 2001)[1:-1]
-    fig, ax = plt.subplots(figsize=(7, 4))
-    colors = plt.cm.viridis(np.linspace(0, 1, len(report["beta_fits"])))
-    peak = 0.0
-    for i, (fit, c) in enumerate(zip(report["beta_fits"], colors)):
-        ax.hist(res["z_hat"][:, i], bins=60, range=(0, 1), density=True, color=c, alpha=0.15)
-        pdf = stats.beta.pdf(x, fit["alpha"], fit["beta"])
-        peak = max(peak, float(pdf.max()))
-        ax.plot(x, pdf, color=c, label=f"z={fit['z']:.1f}")
-        ax.axvline(fit["z"], color=c, ls=":", lw=0.8)
-    ax.set(xlim=(0, 1), ylim=(0, 1.05 * peak), xlabel="encoded semantic latent",
-           ylabel="density", title=f"posterior fits: JSD {report['jsd']:.3f}, log L_mode "
-                                   f"{report['loglik_mode']:.2f}, mode dev {report['mode_dev']:.3f}")
-    ax.legend(fontsize=7, ncol=3, loc="upper center")
-    fig.tight_layout()
-    return _save(fig, out / "beta_fits.png")
-
-
-def _save(fig, path: Path) -> Path:
-    """Save a figure as PNG atomically and close it."""
-    import matplotlib.pyplot as plt
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path
-
-
 # ------------------------------------------------------------------------------- CLI
 
 
@@ -437,6 +336,8 @@ def run(args) -> int:
                                       encoder_checkpoint=args.encoder_checkpoint, batch_size=args.batch_size,
                                       seed=args.seed, max_windows=args.max_windows, progress=not args.quiet)
     if args.plots:
+        from predictor.figures import plot_beta_fits, plot_traversal
+
         out = Path(args.plots)
         model, info = load_model(args.checkpoint)
         scene = args.scene or str(res["scene"][0])

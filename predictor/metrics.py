@@ -2,7 +2,8 @@
 
 Semantic metrics take the observed past [..., 4, 2], the current heading [...] and a
 (predicted) future [..., 12, 2], all in world frame, and return one number per
-trajectory [...]. They are differentiable, so the PrefCVAE term can use them.
+trajectory [...]. They are differentiable, so the PrefCVAE term can use them;
+``along_levels`` applies one to every level of a latent traversal.
 
 Evaluation metrics (numpy, used by ``predictor.evaluate``) follow the paper's section on
 metrics: ``min_ade_fde`` (best of K), ``violation_rates`` (agent / window / scene),
@@ -17,7 +18,7 @@ import numpy as np
 import torch
 from scipy import integrate, special, stats
 
-from predictor.data.batch import FRAME_DT
+from common.timegrid import FRAME_DT
 
 
 def average_velocity(past: torch.Tensor, fut: torch.Tensor, heading: torch.Tensor | None = None) -> torch.Tensor:
@@ -38,6 +39,16 @@ SEMANTIC_METRICS = {
     "average_velocity": average_velocity,
     "lateral_displacement": lateral_displacement,
 }
+
+
+def along_levels(metric, past: torch.Tensor, trav: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
+    """A semantic ``metric`` of every level of a traversal -> [..., L].
+
+    past [..., 4, 2] and heading [...] are the agents', trav [..., L, 12, 2] the decoded levels.
+    """
+    lead, n_lv = trav.shape[:-3], trav.shape[-3]
+    return metric(past.unsqueeze(-3).expand(*lead, n_lv, *past.shape[-2:]), trav,
+                  heading.unsqueeze(-1).expand(*lead, n_lv))
 
 
 # ---------------------------------------------------------------------------------------------

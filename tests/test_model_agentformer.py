@@ -9,7 +9,7 @@ from common.errors import InputError
 from predictor.data.batch import CATEGORIES, FUTURE_FRAMES, TENSOR_KEYS
 from predictor.model import MODEL_VERSION, beta, build_model
 from predictor.model.agentformer import PAPER, SMALL, AgentFormerConfig, BetaAgentFormer
-from predictor.model.example_batch import example_batch
+from predictor.testing import example_batch
 
 TINY = dict(SMALL, d_model=32, n_heads=4, d_ff=64, n_layers=2, map_patch=16, map_dim=8, dropout=0.0,
             map_dropout=0.0)

@@ -1,4 +1,4 @@
-"""Trajectory data: label files, map rasters, prediction windows, the Dataset and its batches."""
+"""Trajectory data: label files (``common.labels``, re-exported), map rasters, windows, the Dataset, batches."""
 
 from common.labels import LabelTable, make_table, read_label_file, write_label_file
 from predictor.data.batch import CATEGORIES, FRAME_DT, FUTURE_FRAMES, PAST_FRAMES, TENSOR_KEYS, eval_mask

@@ -2,7 +2,7 @@
 
 Folder layout (the shared data's, and what the converter writes)::
 
-    <data_root>/label/<split>/scene-XXXX.txt   one label file per scene (labels.py)
+    <data_root>/label/<split>/scene-XXXX.txt   one label file per scene (``common/labels.py``)
     <data_root>/map_0.1/scene-XXXX.png          map raster + meta_scene-XXXX.txt (maps.py)
 
 Every scene is parsed once, at construction. With ``use_map=True`` every scene must

@@ -34,6 +34,7 @@ import torch
 import torch.nn.functional as F
 from PIL import Image
 
+from common import atomic
 from common.errors import InputError
 
 MAP_DIR = "map_0.1"
@@ -131,17 +132,12 @@ def read_map(data_root: str | os.PathLike, scene: str) -> MapRaster:
 def write_map(data_root: str | os.PathLike, scene: str, raster: MapRaster) -> None:
     """Write a raster in the on-disk convention (PNG + meta), atomically."""
     png, meta = map_paths(data_root, scene)
-    png.parent.mkdir(parents=True, exist_ok=True)
     layers = np.clip(raster.layers.astype(np.float32) / raster.scale(), 0, 1)
     img = np.zeros(layers.shape[1:] + (3,), np.uint8)
     for c, file_c in enumerate(FILE_CHANNELS):
         img[:, :, file_c] = np.round(layers[c] * 255).astype(np.uint8)
-    tmp_png = png.with_name(f".{png.name}.tmp{os.getpid()}")
-    Image.fromarray(img, "RGB").save(tmp_png, format="PNG")
-    tmp_meta = meta.with_name(f".{meta.name}.tmp{os.getpid()}")
-    tmp_meta.write_text(f"{raster.x_min:.2f}\n{raster.y_min:.2f}\n{raster.ppm:.2f}\n")
-    os.replace(tmp_png, png)
-    os.replace(tmp_meta, meta)
+    atomic.write_with(png, lambda tmp: Image.fromarray(img, "RGB").save(tmp, format="PNG"))
+    atomic.write_text(meta, f"{raster.x_min:.2f}\n{raster.y_min:.2f}\n{raster.ppm:.2f}\n")
 
 
 def patch_offsets(size: int = DEFAULT_PATCH, extent: float = DEFAULT_EXTENT,

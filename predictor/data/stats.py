@@ -8,12 +8,12 @@ Speeds are the finite-difference speeds between consecutive 2 Hz frames of each 
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from common import atomic
 from common.errors import InputError
 from predictor.data.dataset import TrajectoryDataset, splits
 
@@ -76,11 +76,10 @@ def plot_speeds(rows: list[SplitStats], path: Path) -> None:
     ax.set_title("Agent speeds per split")
     ax.legend()
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    fig.savefig(tmp, format="png", dpi=120)
-    plt.close(fig)
-    os.replace(tmp, path)
+    try:
+        atomic.write_with(path, lambda tmp: fig.savefig(tmp, format="png", dpi=120))
+    finally:
+        plt.close(fig)
 
 
 def add_arguments(parser) -> None:

@@ -1,7 +1,8 @@
 """The Beta latent of beta-AgentFormer: concentrations, samples, KL and mode.
 
 alpha, beta = ELU(.) + 2 so both exceed 1: the density is unimodal and its mode
-(alpha - 1) / (alpha + beta - 2) lies strictly inside (0, 1) (DESIGN.md conventions).
+(alpha - 1) / (alpha + beta - 2) lies strictly inside (0, 1). Latents live in [0, 1] and
+samples are kept ``EPS`` off both ends.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""A synthetic batch laid out exactly as ``predictor.data.batch`` (tests and speed benchmarks).
+"""Test helpers: a synthetic batch laid out exactly as ``predictor.data.batch`` (tests, speed benchmarks).
 
 Agents drive straight at random constant velocities with a little noise, inside a 40 m
 square far from the world origin (so that forgetting to normalise shows), with random binary
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import torch
 
-from predictor.data.batch import FUTURE_FRAMES, PAST_FRAMES
+from common.timegrid import FRAME_DT, FUTURE_FRAMES, PAST_FRAMES
 
 
 def example_batch(counts=(3, 1, 2), seed: int = 0, patch: int = 32, has_map: bool = True) -> dict:
@@ -23,7 +23,7 @@ def example_batch(counts=(3, 1, 2), seed: int = 0, patch: int = 32, has_map: boo
     m = agent_mask[..., None]  # [B, N, 1]
     start = 600.0 + 40.0 * torch.rand(b, n, 1, 2, generator=g)
     vel = 2.0 + 8.0 * torch.rand(b, n, 1, 2, generator=g)  # m/s
-    steps = torch.arange(-PAST_FRAMES + 1, FUTURE_FRAMES + 1).view(1, 1, -1, 1) * 0.5  # s
+    steps = torch.arange(-PAST_FRAMES + 1, FUTURE_FRAMES + 1).view(1, 1, -1, 1) * FRAME_DT  # s
     track = start + vel * steps + 0.3 * torch.randn(b, n, PAST_FRAMES + FUTURE_FRAMES, 2, generator=g)
     track = track * m[..., None]  # [B, N, 16, 2], padding at 0
     maps = (torch.rand(b, n, 3, patch, patch, generator=g) > 0.5).float() * m[..., None, None]
