@@ -18,8 +18,8 @@ import torch
 from common import atomic
 from common.errors import InputError
 from predictor.data.batch import eval_mask
-from predictor.evaluate import Semantic, open_split, prior_traversal
 from predictor.metrics import SEMANTIC_METRICS, TRAVERSAL_LEVELS, along_levels, displacement_errors
+from predictor.scoring import Semantic, open_split, prior_traversal
 
 
 def _pick_window(ds) -> tuple[dict, int]:

@@ -25,10 +25,10 @@ from common import atomic
 from common.errors import InputError
 from predictor.config import Config
 from predictor.data.batch import eval_mask
-from predictor.evaluate import Semantic, sample_latents, score_decodes
 from predictor.metrics import TRAVERSAL_LEVELS, traversal_velocity_stats, violation_rates
 from predictor.model import beta as beta_latent
 from predictor.prefcvae import preference_from_predictions, sample_pairs
+from predictor.scoring import Semantic, sample_latents, score_decodes
 
 VAL_SEED = 1234  # validation's own generator: comparable between epochs, the training RNG untouched
 
