@@ -43,3 +43,13 @@ def test_a_fresh_run_keeps_the_old_file_aside(tmp_path):
     store.close()
     assert done == {} and path.read_text() == ""
     assert read_jsonl(tmp_path / "episodes.jsonl.prev")[0]["key"] == "a|cv|k1|e0"
+
+
+def test_compare_runs_names_the_differing_fields_and_ignores_timings():
+    from benchmarks.compare_runs import differences
+
+    a = [{"key": "s|cv|k1|e0", "collision": False, "wall_s": 1.0}, {"key": "s|cv|k1|e1", "collision": True}]
+    b = [{"key": "s|cv|k1|e0", "collision": True, "wall_s": 2.0}, {"key": "s|cv|k1|e2", "collision": True}]
+    assert differences(a, b) == ["s|cv|k1|e1: only in the first run", "s|cv|k1|e2: only in the second run",
+                                 "s|cv|k1|e0 collision: False != True"]
+    assert differences(a[:1], [dict(a[0], wall_s=9.0)]) == []
