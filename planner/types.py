@@ -143,9 +143,10 @@ class PlannerConfig:
 _COUNTS = {"horizon": 1, "max_obstacles": 1, "samples": 1, "ego_discs": 1, "constraint_slots": 1,
            "lane_recheck_every": 1, "max_iter": 1, "sqp_iter": 1, "sqp_retry_iter": 0, "sqp_max_iter": 1}
 _POSITIVE = ("dt", "ego_length", "ego_width", "wheelbase", "steer_bound", "jerk_bound", "steer_rate_bound",
-             "brake_decel", "slack_tol", "tol", "sqp_gap_tol")
+             "brake_decel", "slack_tol", "tol")
 _NON_NEGATIVE = ("margin", "softmin_beta", "w_lateral", "w_heading", "w_speed", "w_accel", "w_steer", "w_jerk",
-                 "w_steer_rate", "w_lat_jerk", "w_slack", "w_slack_sq", "lane_hysteresis", "lane_switch_cost")
+                 "w_steer_rate", "w_lat_jerk", "w_slack", "w_slack_sq", "lane_hysteresis", "lane_switch_cost",
+                 "sqp_gap_tol")
 
 
 def _number(name: str, value) -> float:

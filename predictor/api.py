@@ -9,7 +9,8 @@ Contract (the planner, the simulators' predictor wrapper and the benchmarks rely
   (index 3 = now); NaN marks a missing frame. Missing frames are masked for the model and
   filled (linearly, from the observed ones) only where an anchor is needed; an agent with no
   observed frame at all gets NaN futures.
-* returns float32 [A, k, 12, 2]: world positions at t+0.5 s .. t+6.0 s.
+* returns float64 [A, k, 12, 2]: world positions at t+0.5 s .. t+6.0 s (float64, so that map-frame
+  coordinates of 1e7 m keep centimetres).
 * ``mode``: a :class:`common.modes.Mode` or its name (an unknown one is an ``InputError``);
   the time grid (2 Hz, 4 past and 12 future frames) is ``common.timegrid``'s.
 * modes: ``controlled`` — semantic latent on ``levels`` (default
@@ -23,7 +24,13 @@ Contract (the planner, the simulators' predictor wrapper and the benchmarks rely
   that did not move), ``sizes`` [A, 2] (length, width; default 4.5 x 1.9 m). There is no map:
   the patch is all zeros and ``has_map`` False, as for a scene without a raster in training.
 
-All agents go in one window and all k samples in one ``decode`` (torch.inference_mode).
+Bad values are isolated per agent (:mod:`predictor.inputs`): an agent with an inf or huge
+position, or a NaN/inf heading or size, gets NaN futures and a warning, and the others are
+predicted without it; ``k``, shapes, types, negative sizes and ``levels`` given to a mode
+that ignores them are an ``InputError``. Agents within ``INTERACTION_RANGE`` (50 m, single
+linkage) of each other share a window; each window is recentred in float64, so map-frame
+coordinates of 1e6-1e7 m lose no accuracy. All windows and all k samples go through one
+``decode`` (torch.inference_mode).
 """
 
 from __future__ import annotations
@@ -37,53 +44,17 @@ from common.errors import InputError
 from common.modes import Mode
 from common.timegrid import FRAME_DT, FUTURE_FRAMES, PAST_FRAMES
 from predictor.data.windows import finite_difference_velocity
+from predictor.inputs import (
+    DEFAULT_SIZE,
+    check_inputs,
+    fill_missing,
+    headings_from_history,
+    interaction_groups,
+)
 from predictor.model import beta as beta_latent
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "nuscenes-prefcvae.pt"
 MODES = tuple(Mode)  # every mode, in the order of common.modes
-DEFAULT_SIZE = (4.5, 1.9)  # length, width (m): a typical car
-MOVING = 0.2  # m per 0.5 s step: below this a displacement says nothing about the heading
-
-
-def _fill_missing(history: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """Positions [A, 4, 2] with NaN frames filled by linear inter/extrapolation of the observed ones."""
-    out = np.where(mask[..., None], history, 0.0).astype(np.float64)
-    t = np.arange(PAST_FRAMES, dtype=np.float64)
-    for a in np.flatnonzero(~mask.all(-1) & mask.any(-1)):  # only agents with holes (rare)
-        obs = np.flatnonzero(mask[a])
-        if len(obs) == 1:
-            out[a] = history[a, obs[0]]
-            continue
-        # a line through the last two observations extrapolates; between them it interpolates
-        i0, i1 = obs[-2], obs[-1]
-        slope = (history[a, i1] - history[a, i0]) / (i1 - i0)
-        for j in np.flatnonzero(~mask[a]):
-            inside = obs[(obs < j)], obs[(obs > j)]
-            if len(inside[0]) and len(inside[1]):
-                lo, hi = inside[0][-1], inside[1][0]
-                w = (t[j] - lo) / (hi - lo)
-                out[a, j] = (1 - w) * history[a, lo] + w * history[a, hi]
-            else:
-                out[a, j] = history[a, i1] + slope * (j - i1)
-    return out
-
-
-def _headings_from_history(filled: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """Per-frame headings [A, 4] from displacements, carried over where the agent barely moved."""
-    step = filled[:, 1:] - filled[:, :-1]  # [A, 3, 2]
-    ok = (np.linalg.norm(step, axis=-1) > MOVING) & mask[:, 1:] & mask[:, :-1]
-    ang = np.arctan2(step[..., 1], step[..., 0])
-    head = np.zeros(mask.shape)
-    for a in range(len(head)):
-        valid = np.flatnonzero(ok[a])
-        if not len(valid):
-            continue
-        last = ang[a, valid[0]]
-        for j in range(PAST_FRAMES):
-            if j >= 1 and ok[a, j - 1]:
-                last = ang[a, j - 1]
-            head[a, j] = last
-    return head
 
 
 class Predictor:
@@ -112,93 +83,33 @@ class Predictor:
         """A model-free predictor: only the ``cv`` and ``static`` modes."""
         return cls()
 
-    # ------------------------------------------------------------------------------ inputs
-
-    def _check(self, history, mode: Mode, k: int) -> np.ndarray:
-        if mode.needs_model and self.model is None:
-            raise InputError(f"predict: mode {mode.value!r} needs a checkpoint (Predictor.baseline() has "
-                             f"{', '.join(m.value for m in Mode if not m.needs_model)})")
-        if int(k) < 1:
-            raise InputError(f"predict: k must be >= 1, got {k}")
-        h = np.asarray(history, dtype=np.float64)
-        if h.ndim != 3 or h.shape[1:] != (PAST_FRAMES, 2):
-            raise InputError(f"predict: history must be [agents, {PAST_FRAMES}, 2], got {list(h.shape)}")
-        return h
-
-    def _batch(self, filled, mask, headings, sizes) -> dict:
-        a = len(filled)
-        if headings is None:
-            head = _headings_from_history(filled, mask)
-        else:
-            head = np.asarray(headings, dtype=np.float64)
-            if head.shape == (a,):
-                head = np.repeat(head[:, None], PAST_FRAMES, axis=1)
-            elif head.shape != (a, PAST_FRAMES):
-                raise InputError(f"predict: headings must be [{a}] or [{a}, {PAST_FRAMES}], got {list(head.shape)}")
-        size = np.tile(DEFAULT_SIZE, (a, 1)) if sizes is None else np.asarray(sizes, dtype=np.float64)
-        if size.shape != (a, 2):
-            raise InputError(f"predict: sizes must be [{a}, 2] (length, width), got {list(size.shape)}")
-        model_mask = mask.copy()
-        model_mask[:, -1] = True  # the (filled) current position is the anchor every model needs
-        past = np.where(model_mask[..., None], filled, 0.0)
-
-        def t(x, dtype=torch.float32):
-            return torch.as_tensor(np.asarray(x), dtype=dtype, device=self.device).unsqueeze(0)
-
-        p = self.map_patch
-        return {
-            "past": t(past), "past_mask": t(model_mask, torch.bool),
-            "heading": t(np.where(model_mask, head, 0.0)),
-            "vel": t(finite_difference_velocity(past, model_mask)),
-            "size": t(size), "category": torch.zeros(1, a, dtype=torch.long, device=self.device),
-            "challenge": torch.zeros(1, a, dtype=torch.bool, device=self.device),
-            "agent_mask": torch.ones(1, a, dtype=torch.bool, device=self.device),
-            "agent_id": torch.arange(a, device=self.device).unsqueeze(0),
-            "map": torch.zeros(1, a, 3, p, p, device=self.device),
-            "has_map": torch.zeros(1, dtype=torch.bool, device=self.device),
-            "frame": torch.zeros(1, dtype=torch.long, device=self.device), "scene": ["api"],
-            "fut": torch.zeros(1, a, FUTURE_FRAMES, 2, device=self.device),
-            "fut_mask": torch.zeros(1, a, FUTURE_FRAMES, dtype=torch.bool, device=self.device),
-        }
-
-    def _levels(self, levels, a: int, k: int) -> torch.Tensor:
-        if levels is None:
-            lv = Mode.CONTROLLED.default_levels(k)
-        else:
-            lv = np.asarray(levels, dtype=np.float64)
-        if lv.shape == (k,):
-            lv = np.tile(lv, (a, 1))
-        if lv.shape != (a, k):
-            raise InputError(f"predict: levels must be [{k}] or [{a}, {k}], got {list(lv.shape)}")
-        if not np.isfinite(lv).all() or lv.min() < 0 or lv.max() > 1:
-            raise InputError("predict: levels must lie in [0, 1]")
-        return torch.as_tensor(lv, dtype=torch.float32, device=self.device)
-
     # ------------------------------------------------------------------------------ predict
 
     def predict(self, history, mode: Mode | str, k: int, levels=None, headings=None, sizes=None,
                 seed: int | None = None) -> np.ndarray:
-        """Futures [A, k, 12, 2] (world, float32) for every agent of ``history`` [A, 4, 2]."""
+        """Futures [A, k, 12, 2] (world, float64) for every agent of ``history`` [A, 4, 2]."""
         mode = Mode.parse(mode, "predict")
-        h = self._check(history, mode, k)
-        a = len(h)
-        if a == 0:
-            return np.zeros((0, k, FUTURE_FRAMES, 2), np.float32)
-        mask = np.isfinite(h).all(-1)  # [A, 4]
-        filled = _fill_missing(h, mask)
-        if not mode.needs_model:
-            out = self._baseline(filled, mask, mode, k)
-        else:
-            out = self._model_predict(filled, mask, mode, k, levels, headings, sizes, seed)
-        out[~mask.any(-1)] = np.nan  # nothing observed: nothing to say
-        return out.astype(np.float32)
+        if mode.needs_model and self.model is None:
+            raise InputError(f"predict: mode {mode.value!r} needs a checkpoint (Predictor.baseline() has "
+                             f"{', '.join(m.value for m in Mode if not m.needs_model)})")
+        inp = check_inputs(history, mode, k, levels, headings, sizes)
+        out = np.full((len(inp.history), inp.k, FUTURE_FRAMES, 2), np.nan)
+        use = np.flatnonzero(inp.usable)  # bad and unobserved agents: nothing to say (NaN)
+        if len(use):
+            mask = inp.mask[use]
+            filled = fill_missing(inp.history[use], mask)
+            if not mode.needs_model:
+                out[use] = self._baseline(filled, mask, mode, inp.k)
+            else:
+                head = headings_from_history(filled, mask) if inp.headings is None else inp.headings[use]
+                levels_ = None if inp.levels is None else np.broadcast_to(inp.levels, (len(inp.history), inp.k))[use]
+                out[use] = self._model_predict(filled, mask, head, inp.sizes[use], mode, inp.k, levels_, seed)
+        return out
 
     def _baseline(self, filled, mask, mode: Mode, k: int) -> np.ndarray:
         now = filled[:, -1]  # [A, 2]
-        if mode is Mode.STATIC:
-            vel = np.zeros_like(now)
-        else:
-            vel = np.zeros_like(now)
+        vel = np.zeros_like(now)
+        if mode is Mode.CV:
             for a in range(len(filled)):
                 obs = np.flatnonzero(mask[a])
                 if len(obs) >= 2:
@@ -207,21 +118,61 @@ class Predictor:
         fut = now[:, None] + vel[:, None] * steps[:, None]  # [A, 12, 2]
         return np.repeat(fut[:, None], k, axis=1)
 
+    def _batch(self, groups: list[np.ndarray], filled, mask, head, size) -> tuple[dict, np.ndarray]:
+        """One window per interaction group, each recentred on its agents' mean current position.
+
+        Returns the batch (B windows x N agents, padding masked) and the origins [B, 2] (float64).
+        """
+        b, n = len(groups), max(len(g) for g in groups)
+        origins = np.stack([filled[g, -1].mean(0) for g in groups])  # what the model's own origin would be
+        model_mask = mask.copy()
+        model_mask[:, -1] = True  # the (filled) current position is the anchor every model needs
+        past = np.zeros((b, n, PAST_FRAMES, 2))
+        pmask = np.zeros((b, n, PAST_FRAMES), bool)
+        heading = np.zeros((b, n, PAST_FRAMES))
+        sizes = np.tile(np.asarray(DEFAULT_SIZE), (b, n, 1))
+        agents = np.zeros((b, n), bool)
+        for w, g in enumerate(groups):
+            m = len(g)
+            past[w, :m] = np.where(model_mask[g, ..., None], filled[g] - origins[w], 0.0)
+            pmask[w, :m], heading[w, :m] = model_mask[g], np.where(model_mask[g], head[g], 0.0)
+            sizes[w, :m], agents[w, :m] = size[g], True
+        vel = np.stack([finite_difference_velocity(past[w], pmask[w]) for w in range(b)])
+
+        def t(x, dtype=torch.float32):
+            return torch.as_tensor(np.asarray(x), dtype=dtype, device=self.device)
+
+        p, dev = self.map_patch, self.device
+        batch = {
+            "past": t(past), "past_mask": t(pmask, torch.bool), "heading": t(heading), "vel": t(vel),
+            "size": t(sizes), "category": torch.zeros(b, n, dtype=torch.long, device=dev),
+            "challenge": torch.zeros(b, n, dtype=torch.bool, device=dev), "agent_mask": t(agents, torch.bool),
+            "agent_id": torch.arange(n, device=dev).repeat(b, 1),
+            "map": torch.zeros(b, n, 3, p, p, device=dev), "has_map": torch.zeros(b, dtype=torch.bool, device=dev),
+            "frame": torch.zeros(b, dtype=torch.long, device=dev), "scene": ["api"] * b,
+            "fut": torch.zeros(b, n, FUTURE_FRAMES, 2, device=dev),
+            "fut_mask": torch.zeros(b, n, FUTURE_FRAMES, dtype=torch.bool, device=dev),
+        }
+        return batch, origins
+
     @torch.inference_mode()
-    def _model_predict(self, filled, mask, mode, k, levels, headings, sizes, seed) -> np.ndarray:
-        batch = self._batch(filled, mask, headings, sizes)
+    def _model_predict(self, filled, mask, head, size, mode: Mode, k: int, levels, seed) -> np.ndarray:
+        groups = interaction_groups(filled[:, -1])
+        batch, origins = self._batch(groups, filled, mask, head, size)
         model = self.model
         ctx = model.context(batch)
-        ap, bp = (x.float() for x in model.prior(ctx))  # [1, A, nz]
-        a = len(filled)
+        ap, bp = (x.float() for x in model.prior(ctx))  # [B, N, nz]
         if mode is Mode.RANDOM:
             gen = self._gen if seed is None else torch.Generator(device=self.device).manual_seed(int(seed))
-            z = beta_latent.rsample(ap, bp, n=k, generator=gen)  # [1, A, k, nz]
+            z = beta_latent.rsample(ap, bp, n=k, generator=gen)  # [B, N, k, nz]
         elif mode is Mode.MODE:  # one decode, repeated: the k futures are identical
-            z = beta_latent.mode(ap, bp).unsqueeze(2)  # [1, A, 1, nz]
-            return model.decode(ctx, z)[0].float().cpu().numpy().repeat(k, axis=1)
+            z = beta_latent.mode(ap, bp).unsqueeze(2)  # [B, N, 1, nz]
         else:  # Mode.CONTROLLED
-            z = beta_latent.mode(ap, bp).unsqueeze(2).repeat(1, 1, k, 1)  # [1, A, k, nz]
-            z[0, :, :, self.semantic_dim] = self._levels(levels, a, k)
-        pred = model.decode(ctx, z)[0]  # [A, k, 12, 2]
-        return pred.float().cpu().numpy()
+            z = beta_latent.mode(ap, bp).unsqueeze(2).repeat(1, 1, k, 1)  # [B, N, k, nz]
+            for w, g in enumerate(groups):
+                z[w, : len(g), :, self.semantic_dim] = torch.as_tensor(levels[g], dtype=z.dtype, device=z.device)
+        pred = model.decode(ctx, z).float().cpu().numpy().astype(np.float64)  # [B, N, k | 1, 12, 2]
+        out = np.empty((len(filled), pred.shape[2], FUTURE_FRAMES, 2))
+        for w, g in enumerate(groups):
+            out[g] = pred[w, : len(g)] + origins[w]
+        return out.repeat(k, axis=1) if mode is Mode.MODE else out

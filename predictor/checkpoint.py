@@ -8,7 +8,12 @@ A checkpoint is a dict (only tensors, numbers, strings, lists, dicts) with
 * ``config`` (the resolved training config, ``Config.to_dict()``), ``epoch``, ``metrics``;
 * while training also ``optimizer``, ``scheduler``, ``rng`` (dropped by ``strip``).
 
-``save_checkpoint(path, **state)`` writes it atomically (``common.atomic``: temp file + ``os.replace``).
+* ``weights_sha256``: a content checksum of ``state_dict`` (names, dtypes, shapes, bytes).
+
+``save_checkpoint(path, **state)`` writes it atomically (``common.atomic``: temp file + ``os.replace``)
+with the checksum. Reading verifies it (a flipped byte inside a weight tensor is an error, not
+a silently different model; a file without one, written before checksums, loads with a
+warning) and refuses NaN/inf weights.
 ``load_checkpoint(path, device="cpu", arch=None) -> (model, info)`` rebuilds the model in eval
 mode; a missing, corrupted, foreign (not ours), other-architecture or incompatible-version file
 is an ``InputError`` naming the file and what is wrong.
@@ -21,8 +26,10 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
 import io
 import sys
+import warnings
 from pathlib import Path
 
 import torch
@@ -54,9 +61,21 @@ def build(arch: str, **cfg):
         raise InputError(f"model config for '{arch}': {exc}") from exc
 
 
+def weights_checksum(state_dict: dict) -> str:
+    """SHA-256 over every tensor's name, dtype, shape and bytes, in name order."""
+    h = hashlib.sha256()
+    for name in sorted(state_dict):
+        t = state_dict[name].detach().cpu().contiguous()
+        h.update(f"{name}|{t.dtype}|{tuple(t.shape)}|".encode())
+        h.update(t.view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+    return h.hexdigest()
+
+
 def save_checkpoint(path: str | Path, **state) -> None:
-    """Write ``state`` (plus the format tag) to ``path`` atomically."""
+    """Write ``state`` (plus the format tag and, with weights, their checksum) to ``path`` atomically."""
     obj = {"format": FORMAT, "format_version": FORMAT_VERSION, **state}
+    if "state_dict" in state:
+        obj["weights_sha256"] = weights_checksum(state["state_dict"])
     atomic.write_with(path, lambda tmp: torch.save(obj, tmp))
 
 
@@ -92,7 +111,23 @@ def read_checkpoint(path: str | Path, device: str = "cpu") -> dict:
     for key in ("arch", "model_version", "model_cfg", "state_dict"):
         if key not in state:
             raise InputError(f"{path}: checkpoint lacks '{key}'")
+    _check_weights(path, state)
     return state
+
+
+def _check_weights(path: Path, state: dict) -> None:
+    """InputError on weights that are not tensors, fail their checksum, or hold NaN/inf."""
+    weights = state["state_dict"]
+    if not isinstance(weights, dict) or not all(isinstance(v, torch.Tensor) for v in weights.values()):
+        raise InputError(f"{path}: state_dict is not a dict of tensors")
+    stored = state.get("weights_sha256")
+    if stored is None:
+        warnings.warn(f"{path}: no weights checksum (an older checkpoint): integrity not verified", stacklevel=3)
+    elif stored != weights_checksum(weights):
+        raise InputError(f"{path}: weights do not match their checksum (the file is corrupted)")
+    for name, t in weights.items():
+        if t.is_floating_point() and not bool(torch.isfinite(t).all()):
+            raise InputError(f"{path}: weight tensor '{name}' holds NaN or inf")
 
 
 def load_checkpoint(path: str | Path, device: str = "cpu", arch: str | None = None):
@@ -108,10 +143,13 @@ def load_checkpoint(path: str | Path, device: str = "cpu", arch: str | None = No
     if state["model_version"] != current:
         raise InputError(f"{path}: made for {found} model version {state['model_version']}, "
                          f"this code has version {current} (retrain or use matching code)")
+    if not isinstance(state["model_cfg"], dict):
+        raise InputError(f"{path}: model_cfg is not a dict")
     try:
         model = build(found, **state["model_cfg"])
-    except (InputError, ValueError, KeyError) as exc:
-        raise InputError(f"{path}: cannot build architecture '{found}': {exc}") from exc
+    except Exception as exc:  # noqa: BLE001 - any bad constructor value (negative sizes, wrong types) is bad input
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise InputError(f"{path}: cannot build architecture '{found}' from its model_cfg: {first[:160]}") from None
     try:
         model.load_state_dict(state["state_dict"])
     except RuntimeError as exc:
@@ -126,7 +164,8 @@ def strip(src: str | Path, dst: str | Path) -> dict:
     """Copy a checkpoint without optimizer/scheduler/RNG state (what shipping needs)."""
     state = read_checkpoint(src)
     model, _ = load_checkpoint(src)  # the weights must fit the current code before we ship them
-    small = {k: v for k, v in state.items() if k not in TRAINING_ONLY and k not in ("format", "format_version")}
+    small = {k: v for k, v in state.items()
+             if k not in TRAINING_ONLY and k not in ("format", "format_version", "weights_sha256")}
     if dataclasses.is_dataclass(getattr(model, "cfg", None)):
         small["model_cfg"] = {**dataclasses.asdict(model.cfg), **state["model_cfg"]}
     small["state_dict"] = {k: v.contiguous().clone() for k, v in small["state_dict"].items()}

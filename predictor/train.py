@@ -38,6 +38,7 @@ import math
 import os
 import sys
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -54,7 +55,7 @@ from predictor.training import (
     BucketBatchSampler,
     LossModule,
     RunLog,
-    latest_epoch_checkpoint,
+    epoch_checkpoints,
     make_loader,
     open_dataset,
     prune_checkpoints,
@@ -144,11 +145,20 @@ def start_process(t: TrainConfig) -> Process:
 
 
 def read_resume_state(out: Path) -> dict:
-    """The newest epoch checkpoint of the run folder (``--resume``); InputError when there is none."""
-    latest = latest_epoch_checkpoint(out)
-    if latest is None:
+    """The newest intact epoch checkpoint of the run folder (``--resume``).
+
+    A corrupt newest one (a disk error, a copy cut short) is skipped with a warning, and the
+    run continues from the one before; InputError when there is none, or none intact.
+    """
+    found = epoch_checkpoints(out)
+    if not found:
         raise InputError(f"--resume: no checkpoint in {out / 'ckpt'}")
-    return ckpt.read_checkpoint(latest)
+    for path in reversed(found):
+        try:
+            return ckpt.read_checkpoint(path)
+        except InputError as exc:
+            warnings.warn(f"--resume: skipping {path.name}: {exc}", stacklevel=2)
+    raise InputError(f"--resume: no intact checkpoint in {out / 'ckpt'} ({len(found)} corrupt)")
 
 
 def progress_of(state: dict | None) -> Progress:

@@ -275,10 +275,9 @@ class RunLog:
         self.tb.close()
 
 
-def latest_epoch_checkpoint(out: Path) -> Path | None:
-    """The newest ``ckpt/epoch_NNN.pt`` of a run folder, None when there is none."""
-    found = sorted((out / "ckpt").glob("epoch_*.pt"))
-    return found[-1] if found else None
+def epoch_checkpoints(out: Path) -> list[Path]:
+    """The ``ckpt/epoch_NNN.pt`` files of a run folder, oldest first."""
+    return sorted((out / "ckpt").glob("epoch_*.pt"))
 
 
 def prune_checkpoints(out: Path, keep: int) -> None:

@@ -57,7 +57,7 @@ def test_default_checkpoint_path():
 def test_shapes_for_every_mode(mlp, mode, k):
     hist = straight_history([0.0, 5.0, 12.0], [0.0, 1.0, -2.0]).astype(np.float32)
     out = mlp.predict(hist, mode, k, seed=0)
-    assert out.shape == (3, k, 12, 2) and out.dtype == np.float32 and np.isfinite(out).all()
+    assert out.shape == (3, k, 12, 2) and out.dtype == np.float64 and np.isfinite(out).all()
     assert mlp.predict(np.zeros((0, 4, 2)), mode, k).shape == (0, k, 12, 2)
 
 
@@ -142,7 +142,7 @@ def test_bad_input(mlp):
         mlp.predict(hist, "fast", 5)
     with pytest.raises(InputError, match="history must be"):
         mlp.predict(np.zeros((2, 3, 2)), "mode", 5)
-    with pytest.raises(InputError, match="k must be"):
+    with pytest.raises(InputError, match="k: must be"):
         mlp.predict(hist, "mode", 0)
     with pytest.raises(InputError, match="levels must be"):
         mlp.predict(hist, "controlled", 5, levels=[0.1, 0.2])

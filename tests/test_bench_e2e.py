@@ -111,7 +111,7 @@ def test_killed_run_resumes_without_repeating(tmp_path):
 def test_failing_episode_is_retried_then_an_error_row(tmp_path):
     out = tmp_path / "bench"
     assert _bench(out, "--scenarios", "highway", "--modes", "cv", "--episodes", "1", "--max-steps", "5",
-                  "--workers", "1", "--episode-timeout", "0.5", "--no-k-sweep") == 0
+                  "--workers", "1", "--episode-timeout", "0.5", "--no-k-sweep") == 1  # every episode failed
     (row,) = read_jsonl(out / "episodes.jsonl")
     assert row["status"] == "error" and row["attempts"] == 2 and "timed out" in row["error"]
     res = json.loads((out / "results.json").read_text())

@@ -13,6 +13,8 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
+import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -37,6 +39,52 @@ def _bad_arrays(shape: tuple[int, ...]) -> dict[str, object]:
     if len(shape):
         out["short"] = np.ones((max(shape[0] - 1, 0),) + shape[1:]) if shape[0] > 1 else np.ones((2,) + shape[1:])
     return out
+
+
+# ------------------------------------------------------------------------------------------ predictor
+
+def _predictor_cases():
+    cases = []
+    for field, shape in (("history", (3, 4, 2)), ("headings", (3, 4)), ("sizes", (3, 2)), ("levels", (3,))):
+        for name, v in _bad_arrays(shape).items():
+            cases.append((f"{field}={name}", field, v))
+    for name, v in {**BAD_NUMBERS, "zero": 0, "neg": -2, "float": 2.5, "bool": True}.items():
+        cases.append((f"k={name}", "k", v))
+    for name, v in {"unknown": "psychic", "none": None, "number": 3}.items():
+        cases.append((f"mode={name}", "mode", v))
+    return cases
+
+
+PREDICTOR_CASES = _predictor_cases()
+
+
+@pytest.fixture(scope="module")
+def predictor():
+    from predictor.api import Predictor
+
+    return Predictor.from_checkpoint(Path(__file__).resolve().parents[1] / "predictor" / "checkpoints" / "sim-mlp.pt")
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("case", PREDICTOR_CASES, ids=[c[0] for c in PREDICTOR_CASES])
+def test_predictor_predict(predictor, case):
+    _, field, value = case
+    t = np.arange(-3, 1)[None, :, None] * [10.0, 0.0]
+    args = {"history": np.array([[0.0, 0.0], [20.0, 4.0], [40.0, 0.0]])[:, None] + t, "mode": "controlled", "k": 3,
+            "headings": np.zeros((3, 4)), "sizes": np.tile([4.5, 1.9], (3, 1)), "levels": [0.1, 0.5, 0.9]}
+    args[field] = value
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # the documented per-agent warning
+        try:
+            out = predictor.predict(**args)
+        except InputError as exc:
+            assert "\n" not in str(exc)
+            return
+    # documented handling: a per-agent bad value (NaN, inf, huge) gives that agent NaN, the others finite
+    assert out.shape[0] == 3 and out.shape[2:] == (12, 2), case[0]
+    finite = np.isfinite(out).all(axis=(1, 2, 3))
+    assert finite.sum() >= 2 or field == "history", case[0]
+    assert (np.isnan(out[~finite])).all()
 
 
 # ------------------------------------------------------------------------------------------ planner
@@ -171,4 +219,4 @@ def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, argv):
     assert not (tmp_path / "out" / "episodes.jsonl").exists()  # nothing started
 
 
-CASES = len(PLANNER_CASES) + 2 * len(SIM_OPTION_CASES) + 2 * len(ACTION_CASES) + len(CLI_CASES)
+CASES = len(PREDICTOR_CASES) + len(PLANNER_CASES) + 2 * len(SIM_OPTION_CASES) + 2 * len(ACTION_CASES) + len(CLI_CASES)
