@@ -1,0 +1,91 @@
+"""README result tables, generated from committed ``results.json`` files (never typed in by hand).
+
+    python -m benchmarks.readme_tables            # rewrite the generated blocks of README.md
+    python -m benchmarks.readme_tables --check    # exit 1 if a block differs from its file
+
+A generated block in the README::
+
+    <!-- results: docs/benchmarks/bench/results.json table=matrix -->
+    ... (replaced) ...
+    <!-- /results -->
+
+Tables: ``matrix`` (collision rate per scenario and mode at the run's primary K, with n and the
+Wilson 95 % interval) and ``paired`` (controlled vs random on the same seeds, exact McNemar).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+from pathlib import Path
+
+from common import atomic
+from common.modes import NAMES, SAMPLED_MODES, Mode
+
+REPO = Path(__file__).resolve().parents[1]
+BLOCK = re.compile(r"(<!-- results: (?P<path>\S+) table=(?P<table>\w+) -->\n)(?P<body>.*?)(<!-- /results -->)", re.S)
+
+
+def _rate(r: dict) -> str:
+    if r["collision_rate"] is None:
+        return "–"
+    return (f"{r['collisions']}/{r['episodes']}, {r['collision_rate']:.2f} "
+            f"[{r['collision_ci_low']:.2f}, {r['collision_ci_high']:.2f}]")
+
+
+def matrix(results: dict) -> str:
+    k0 = results["config"]["primary_k"]
+    rows = [r for r in results["rows"] if r["k"] == k0 or r["mode"] not in SAMPLED_MODES]
+    modes = [m for m in NAMES if any(r["mode"] == m for r in rows)]
+    modes += sorted({r["mode"] for r in rows} - set(modes))
+    by = {(r["scenario"], r["mode"]): r for r in rows}
+    out = ["| scenario | " + " | ".join(modes) + " |", "|---|" + "---|" * len(modes)]
+    for s in dict.fromkeys(r["scenario"] for r in rows):
+        out.append(f"| {s} | " + " | ".join(_rate(by[(s, m)]) if (s, m) in by else "–" for m in modes) + " |")
+    return "\n".join(out) + "\n"
+
+
+def paired(results: dict) -> str:
+    by = {(r["scenario"], r["mode"], r["k"]): r for r in results["rows"]}
+    out = ["| scenario | K | pairs | controlled | random | only controlled collided | only random collided | McNemar p |",
+           "|---|---:|---:|---|---|---:|---:|---:|"]
+    for p in results["paired"]:
+        c, r = (by[(p["scenario"], m.value, p["k"])] for m in (Mode.CONTROLLED, Mode.RANDOM))
+        out.append(f"| {p['scenario']} | {p['k']} | {p['pairs']} | {_rate(c)} | {_rate(r)} | {p['controlled_only']} | "
+                   f"{p['random_only']} | {p['mcnemar_p']:.2f} |")
+    return "\n".join(out) + "\n"
+
+
+TABLES = {"matrix": matrix, "paired": paired}
+
+
+def render(text: str, root: Path = REPO) -> str:
+    """``text`` with every generated block rebuilt from its results file."""
+    def block(m: re.Match) -> str:
+        results = json.loads((root / m["path"]).read_text())
+        return m.group(1) + TABLES[m["table"]](results) + m.group(5)
+
+    return BLOCK.sub(block, text)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--readme", type=Path, default=REPO / "README.md")
+    p.add_argument("--check", action="store_true", help="only compare; exit 1 when a block is stale")
+    args = p.parse_args(argv)
+    text = args.readme.read_text()
+    new = render(text, args.readme.parent)
+    n = len(BLOCK.findall(text))
+    if args.check:
+        print(f"{args.readme}: {n} generated block(s), {'up to date' if new == text else 'STALE'}")
+        return 0 if new == text else 1
+    if new != text:
+        atomic.write_text(args.readme, new)
+    print(f"{args.readme}: {n} generated block(s) rewritten")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
