@@ -34,6 +34,8 @@ def outcome(log: EpisodeLog) -> dict:
         "collision_time_s": round(float(last.get("time", steps * SIM_DT)), 3) if collided else None,
         "collision_with": int(partner) if hit else None,
         "collision_with_style": log.labels.get(int(partner), "unknown") if hit else None,
+        "collision_kind": last.get("collision_kind") if collided else None,
+        "at_fault": bool(last.get("at_fault", False)) if collided else False,
         "offroad": bool(last.get("offroad", False)),
         "progress_m": float(last.get("progress", 0.0)),
         # the simulator's own collision claims that the box-overlap test did not confirm (not collisions)

@@ -1,8 +1,8 @@
 """The benchmark's three plots (matplotlib, Agg, PNG) from a results.json object.
 
-* ``collision_rate.png``: collision rate per scenario and mode at the primary K, Wilson 95 % bars;
-* ``safety_vs_progress.png``: collision rate against mean progress, one marker per mode and scenario;
-* ``collision_vs_k.png``: collision rate against K for controlled and random, one panel per scenario.
+* ``collision_rate.png``: at-fault collision rate per scenario and mode at the primary K, Wilson 95 % bars;
+* ``safety_vs_progress.png``: at-fault collision rate against mean progress, one marker per mode and scenario;
+* ``collision_vs_k.png``: at-fault collision rate against K for controlled and random, one panel per scenario.
 """
 
 from __future__ import annotations
@@ -39,8 +39,8 @@ SCENARIO_MARKERS = "osD^v<>pPX*"
 
 def _err(rows: list[dict]) -> np.ndarray:
     """Asymmetric error bars [2, n] from the Wilson bounds (0 where undefined)."""
-    lo = [r["collision_rate"] - r["collision_ci_low"] if r["collision_ci_low"] is not None else 0 for r in rows]
-    hi = [r["collision_ci_high"] - r["collision_rate"] if r["collision_ci_high"] is not None else 0 for r in rows]
+    lo = [r["at_fault_rate"] - r["at_fault_ci_low"] if r["at_fault_ci_low"] is not None else 0 for r in rows]
+    hi = [r["at_fault_ci_high"] - r["at_fault_rate"] if r["at_fault_ci_high"] is not None else 0 for r in rows]
     return np.array([lo, hi])
 
 
@@ -52,7 +52,7 @@ def _save(fig, path: Path) -> Path:
 
 def _primary(results: dict) -> list[dict]:
     k0 = results["config"].get("primary_k", 5)
-    return [r for r in results["rows"] if r["collision_rate"] is not None
+    return [r for r in results["rows"] if r["at_fault_rate"] is not None
             and (r["k"] == k0 or r["mode"] not in SAMPLED_MODES)]
 
 
@@ -65,12 +65,12 @@ def plot_collision_rate(results: dict, path: Path) -> Path:
     for j, m in enumerate(modes):
         sel = [r for r in rows if r["mode"] == m]
         x = [scenarios.index(r["scenario"]) + (j - (len(modes) - 1) / 2) * width for r in sel]
-        ax.bar(x, [r["collision_rate"] for r in sel], width, yerr=_err(sel), capsize=3,
+        ax.bar(x, [r["at_fault_rate"] for r in sel], width, yerr=_err(sel), capsize=3,
                color=_colour(m, rows), label=m)
     ax.set_xticks(range(len(scenarios)), scenarios, rotation=20)
-    ax.set_ylabel("collision rate (Wilson 95 %)")
+    ax.set_ylabel("at-fault collision rate (Wilson 95 %)")
     ax.set_ylim(0, 1)
-    ax.set_title(f"Collision rate per scenario and prediction mode (K = {results['config'].get('primary_k', 5)})")
+    ax.set_title(f"At-fault collision rate per scenario and prediction mode (K = {results['config'].get('primary_k', 5)})")
     if modes:  # a run of error rows only has nothing to plot (the figure still says so)
         ax.legend(ncol=len(modes), fontsize=8)
     return _save(fig, path)
@@ -82,14 +82,14 @@ def plot_safety_vs_progress(results: dict, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(6, 4.5))
     for r in rows:
         mk = SCENARIO_MARKERS[scenarios.index(r["scenario"]) % len(SCENARIO_MARKERS)]
-        ax.errorbar(r["progress_m"], r["collision_rate"], yerr=_err([r]), fmt=mk, capsize=2,
+        ax.errorbar(r["progress_m"], r["at_fault_rate"], yerr=_err([r]), fmt=mk, capsize=2,
                     color=_colour(r["mode"], rows))
     for m in _modes(rows):
         ax.plot([], [], "s", color=_colour(m, rows), label=m)
     for i, s in enumerate(scenarios):
         ax.plot([], [], SCENARIO_MARKERS[i % len(SCENARIO_MARKERS)], color="k", mfc="none", label=s)
     ax.set_xlabel("mean progress per episode (m)  → better")
-    ax.set_ylabel("collision rate  ↓ better")
+    ax.set_ylabel("at-fault collision rate  ↓ better")
     ax.set_title("Safety vs progress per prediction mode")
     if rows:
         ax.legend(fontsize=7, ncol=2)
@@ -97,22 +97,22 @@ def plot_safety_vs_progress(results: dict, path: Path) -> Path:
 
 
 def plot_collision_vs_k(results: dict, path: Path) -> Path:
-    rows = [r for r in results["rows"] if r["mode"] in SAMPLED_MODES and r["collision_rate"] is not None]
+    rows = [r for r in results["rows"] if r["mode"] in SAMPLED_MODES and r["at_fault_rate"] is not None]
     scenarios = list(dict.fromkeys(r["scenario"] for r in rows)) or ["(none)"]
     fig, axes = plt.subplots(1, len(scenarios), figsize=(3.2 * len(scenarios), 3.2), squeeze=False, sharey=True)
     for ax, s in zip(axes[0], scenarios):
         for m in (Mode.CONTROLLED.value, Mode.RANDOM.value):
             sel = sorted((r for r in rows if r["scenario"] == s and r["mode"] == m), key=lambda r: r["k"])
             if sel:
-                ax.errorbar([r["k"] for r in sel], [r["collision_rate"] for r in sel], yerr=_err(sel), marker="o",
+                ax.errorbar([r["k"] for r in sel], [r["at_fault_rate"] for r in sel], yerr=_err(sel), marker="o",
                             capsize=3, color=_colour(m, rows), label=m)
         ax.set_title(s, fontsize=9)
         ax.set_xlabel("K (samples per vehicle)")
         ax.set_ylim(0, 1)
-    axes[0][0].set_ylabel("collision rate")
+    axes[0][0].set_ylabel("at-fault collision rate")
     if rows:
         axes[0][0].legend(fontsize=8)
-    fig.suptitle("Collision rate vs sample budget K")
+    fig.suptitle("At-fault collision rate vs sample budget K")
     return _save(fig, path)
 
 

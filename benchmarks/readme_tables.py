@@ -9,8 +9,10 @@ A generated block in the README::
     ... (replaced) ...
     <!-- /results -->
 
-Tables: ``matrix`` (collision rate per scenario and mode at the run's primary K, with n and the
-Wilson 95 % interval) and ``paired`` (controlled vs random on the same seeds, exact McNemar).
+Tables: ``soak`` (a reliability run's totals), ``kills`` (a kill-trial run), ``matrix`` (at-fault
+collisions per scenario and mode at the run's primary K: n/N, rate, Wilson 95 % interval, all
+collisions in parentheses) and ``paired`` (controlled vs random at-fault collisions on the same
+seeds, exact McNemar).
 """
 
 from __future__ import annotations
@@ -29,10 +31,11 @@ BLOCK = re.compile(r"(<!-- results: (?P<path>\S+) table=(?P<table>\w+) -->\n)(?P
 
 
 def _rate(r: dict) -> str:
-    if r["collision_rate"] is None:
+    """At-fault collisions ``n/N, rate [Wilson 95 %]`` and, in parentheses, all collisions."""
+    if r.get("at_fault_rate") is None:
         return "–"
-    return (f"{r['collisions']}/{r['episodes']}, {r['collision_rate']:.2f} "
-            f"[{r['collision_ci_low']:.2f}, {r['collision_ci_high']:.2f}]")
+    return (f"{r['at_fault_collisions']}/{r['episodes']}, {r['at_fault_rate']:.2f} "
+            f"[{r['at_fault_ci_low']:.2f}, {r['at_fault_ci_high']:.2f}] ({r['collisions']})")
 
 
 def matrix(results: dict) -> str:
@@ -58,7 +61,25 @@ def paired(results: dict) -> str:
     return "\n".join(out) + "\n"
 
 
-TABLES = {"matrix": matrix, "paired": paired}
+def soak(results: dict) -> str:
+    """Totals of a reliability soak: episodes, errors, collisions, simulator claims not confirmed."""
+    rows = results["rows"]
+    ok = sum(r["episodes"] for r in rows)
+    out = ["| episodes | scenarios x modes | unhandled errors | collisions (box overlap) | "
+           "episodes with an unconfirmed simulator claim | wall time |", "|---:|---:|---:|---:|---:|---:|"]
+    out.append(f"| {ok + sum(r['errors'] for r in rows)} | {len({r['scenario'] for r in rows})} x "
+               f"{len({r['mode'] for r in rows})} | {sum(r['errors'] for r in rows)} | {sum(r['collisions'] for r in rows)} | "
+               f"{sum(r.get('unconfirmed_collision_claims', 0) for r in rows)} | {results['config']['wall_s']:.0f} s |")
+    return "\n".join(out) + "\n"
+
+
+def kills(result: dict) -> str:
+    """A kill-trial run (``benchmarks.kill_trials``): trials, kills mid-run, problems found."""
+    return ("| command | trials | killed mid-run | lost, duplicated or different afterwards |\n|---|---:|---:|---:|\n"
+            f"| `prefcvae {result['kind']}` | {len(result['trials'])} | {result['killed']} | {len(result['problems'])} |\n")
+
+
+TABLES = {"matrix": matrix, "paired": paired, "soak": soak, "kills": kills}
 
 
 def render(text: str, root: Path = REPO) -> str:

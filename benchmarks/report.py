@@ -25,15 +25,16 @@ from common.modes import NAMES, SAMPLED_MODES, Mode
 
 ROW_FIELDS = [
     "scenario", "mode", "k", "episodes", "errors", "collisions", "collision_rate",
-    "collision_ci_low", "collision_ci_high", "mean_speed", "mean_speed_ci_low", "mean_speed_ci_high",
+    "collision_ci_low", "collision_ci_high", "at_fault_collisions", "at_fault_rate", "at_fault_ci_low",
+    "at_fault_ci_high", "collision_kinds", "mean_speed", "mean_speed_ci_low", "mean_speed_ci_high",
     "progress_m", "progress_m_ci_low", "progress_m_ci_high", "min_ttc_s_p5", "min_ttc_s_median",
     "min_distance_m", "min_distance_m_ci_low", "min_distance_m_ci_high", "near_miss_rate",
     "near_miss_events_mean", "offroad_rate", "jerk_rms", "jerk_rms_ci_low", "jerk_rms_ci_high",
     "solve_ms_median", "solve_ms_p95", "fallback_rate", "predict_ms_median", "predict_ms_p95",
-    "aggressiveness_met", "collision_partner_styles", "checkpoint",
+    "aggressiveness_met", "collision_partner_styles", "unconfirmed_collision_claims", "checkpoint",
 ]
-PAIRED_FIELDS = ["scenario", "k", "pairs", "controlled_collisions", "random_collisions", "controlled_only",
-                 "random_only", "controlled_minus_random", "mcnemar_p"]
+PAIRED_FIELDS = ["scenario", "k", "pairs", "controlled_collisions", "random_collisions", "controlled_at_fault",
+                 "random_at_fault", "controlled_only", "random_only", "controlled_minus_random", "mcnemar_p"]
 MODE_ORDER = list(NAMES)  # then any user agents, by name
 
 
@@ -50,11 +51,16 @@ def _with_interval(out: dict, name: str, values: list) -> None:
 
 
 def _rate_fields(ok: list[dict]) -> dict:
+    """Collisions and the ego's at-fault collisions, each with its rate and Wilson 95 % interval."""
     n = len(ok)
     c = sum(1 for r in ok if r["collision"])
+    f = sum(1 for r in ok if r.get("at_fault"))
     lo, hi = wilson_interval(c, n)
+    flo, fhi = wilson_interval(f, n)
     return {"episodes": n, "collisions": c, "collision_rate": _num(c / n) if n else None,
-            "collision_ci_low": _num(lo), "collision_ci_high": _num(hi)}
+            "collision_ci_low": _num(lo), "collision_ci_high": _num(hi),
+            "at_fault_collisions": f, "at_fault_rate": _num(f / n) if n else None,
+            "at_fault_ci_low": _num(flo), "at_fault_ci_high": _num(fhi)}
 
 
 def _ttc(r: dict) -> float:
@@ -89,6 +95,13 @@ def cell_row(scenario: str, mode: str, k: int, rows: list[dict]) -> dict:
         if r["collision"]:
             partners[r.get("collision_with_style") or "unknown"] += 1
     out["collision_partner_styles"] = dict(sorted(partners.items()))
+    kinds: dict[str, int] = defaultdict(int)
+    for r in ok:
+        if r["collision"]:
+            kinds[f"{r.get('collision_kind') or 'unknown'}{'' if r.get('at_fault') else ' (not at fault)'}"] += 1
+    out["collision_kinds"] = dict(sorted(kinds.items()))
+    # episodes in which the simulator claimed a collision that no box overlap confirmed (not counted)
+    out["unconfirmed_collision_claims"] = sum(1 for r in ok if r.get("unconfirmed_collision_reports", 0) > 0)
     out["checkpoint"] = next((r.get("checkpoint") for r in rows if r.get("checkpoint")), None)
     return out
 
@@ -122,12 +135,14 @@ def paired_rows(cells: dict[tuple, list[dict]]) -> list[dict]:
             continue
         rnd = {r["episode"]: r for r in cells[(s, Mode.RANDOM.value, k)] if r["status"] == "ok"}
         pairs = [(r, rnd[r["episode"]]) for r in ctl if r["status"] == "ok" and r["episode"] in rnd]
-        a = [p[0]["collision"] for p in pairs]
-        b = [p[1]["collision"] for p in pairs]
+        # the comparison is on at-fault collisions: being rear-ended says nothing about the predictions
+        a = [bool(p[0].get("at_fault")) for p in pairs]
+        b = [bool(p[1].get("at_fault")) for p in pairs]
         only_c, only_r = paired_counts(a, b)
         n = len(pairs)
-        out.append({"scenario": s, "k": k, "pairs": n, "controlled_collisions": sum(a),
-                    "random_collisions": sum(b), "controlled_only": only_c, "random_only": only_r,
+        out.append({"scenario": s, "k": k, "pairs": n, "controlled_collisions": sum(p[0]["collision"] for p in pairs),
+                    "random_collisions": sum(p[1]["collision"] for p in pairs), "controlled_at_fault": sum(a),
+                    "random_at_fault": sum(b), "controlled_only": only_c, "random_only": only_r,
                     "controlled_minus_random": _num((sum(a) - sum(b)) / n) if n else None,
                     "mcnemar_p": _num(mcnemar_exact(only_c, only_r))})
     return sorted(out, key=lambda r: (r["scenario"], r["k"]))
@@ -155,10 +170,12 @@ def _fmt(x, nd=2) -> str:
     return "–" if x is None else f"{x:.{nd}f}"
 
 
-def _rate(r: dict) -> str:
-    if r["collision_rate"] is None:
+def _rate(r: dict, what: str = "collision") -> str:
+    """``n/N, rate [low, high]`` of all collisions (``what="collision"``) or the at-fault ones (``"at_fault"``)."""
+    if r[f"{what}_rate"] is None:
         return "–"
-    return f"{r['collision_rate']:.2f} [{r['collision_ci_low']:.2f}, {r['collision_ci_high']:.2f}]"
+    n = r["collisions" if what == "collision" else "at_fault_collisions"]
+    return f"{n}/{r['episodes']}, {r[f'{what}_rate']:.2f} [{r[f'{what}_ci_low']:.2f}, {r[f'{what}_ci_high']:.2f}]"
 
 
 def markdown(results: dict) -> str:
@@ -170,43 +187,47 @@ def markdown(results: dict) -> str:
     buf.write(f"seed {cfg.get('seed')}, {cfg.get('episodes')} episode(s) per cell, "
               f"wall time {_fmt(cfg.get('wall_s'), 0)} s, machine: {cfg.get('machine', '?')}\n\n")
     buf.write(f"## Collision rate per scenario and mode (K = {k0}, Wilson 95 % interval)\n\n")
-    buf.write("| scenario | mode | K | episodes | errors | collision rate [95 % CI] | near-miss | off-road | "
-              "speed m/s | progress m | min TTC p5 s | jerk m/s³ | solve ms med/p95 | fallback | predict ms |\n")
-    buf.write("|" + "---|" * 15 + "\n")
+    buf.write("| scenario | mode | K | episodes | errors | at-fault collisions [95 % CI] | all collisions [95 % CI] | "
+              "near-miss | off-road | speed m/s | progress m | min TTC p5 s | jerk m/s³ | solve ms med/p95 | fallback | "
+              "predict ms |\n")
+    buf.write("|" + "---|" * 16 + "\n")
     for r in rows:
         if r["k"] != k0 and r["mode"] in SAMPLED_MODES:
             continue
-        buf.write(f"| {r['scenario']} | {r['mode']} | {r['k']} | {r['episodes']} | {r['errors']} | {_rate(r)} | "
+        buf.write(f"| {r['scenario']} | {r['mode']} | {r['k']} | {r['episodes']} | {r['errors']} | "
+                  f"{_rate(r, 'at_fault')} | {_rate(r)} | "
                   f"{_fmt(r['near_miss_rate'])} | {_fmt(r['offroad_rate'])} | {_fmt(r['mean_speed'], 1)} | "
                   f"{_fmt(r['progress_m'], 0)} | {_fmt(r['min_ttc_s_p5'])} | {_fmt(r['jerk_rms'], 1)} | "
                   f"{_fmt(r['solve_ms_median'], 1)}/{_fmt(r['solve_ms_p95'], 1)} | {_fmt(r['fallback_rate'])} | "
                   f"{_fmt(r['predict_ms_median'], 1)} |\n")
     if results["paired"]:
-        buf.write("\n## Paired: controlled − random (same seeds, exact McNemar)\n\n")
-        buf.write("| scenario | K | pairs | controlled coll. | random coll. | only controlled | only random | "
-                  "controlled − random | McNemar p |\n|" + "---|" * 9 + "\n")
+        buf.write("\n## Paired: controlled − random, at-fault collisions (same seeds, exact McNemar)\n\n")
+        buf.write("| scenario | K | pairs | controlled at fault (all) | random at fault (all) | only controlled | "
+                  "only random | controlled − random | McNemar p |\n|" + "---|" * 9 + "\n")
         for p in results["paired"]:
-            buf.write(f"| {p['scenario']} | {p['k']} | {p['pairs']} | {p['controlled_collisions']} | "
-                      f"{p['random_collisions']} | {p['controlled_only']} | {p['random_only']} | "
+            buf.write(f"| {p['scenario']} | {p['k']} | {p['pairs']} | {p['controlled_at_fault']} "
+                      f"({p['controlled_collisions']}) | {p['random_at_fault']} ({p['random_collisions']}) | "
+                      f"{p['controlled_only']} | {p['random_only']} | "
                       f"{_fmt(p['controlled_minus_random'], 3)} | {_fmt(p['mcnemar_p'], 3)} |\n")
     ks = sorted({r["k"] for r in rows if r["mode"] in SAMPLED_MODES})
     if len(ks) > 1:
-        buf.write("\n## K sweep (collision rate [95 % CI])\n\n| scenario | mode | " +
+        buf.write("\n## K sweep (at-fault collisions [95 % CI])\n\n| scenario | mode | " +
                   " | ".join(f"K={k}" for k in ks) + " |\n|" + "---|" * (2 + len(ks)) + "\n")
         by = {(r["scenario"], r["mode"], r["k"]): r for r in rows}
         for s in dict.fromkeys(r["scenario"] for r in rows):
             for m in (Mode.CONTROLLED.value, Mode.RANDOM.value):
-                cells = [_rate(by[(s, m, k)]) if (s, m, k) in by else "–" for k in ks]
+                cells = [_rate(by[(s, m, k)], "at_fault") if (s, m, k) in by else "–" for k in ks]
                 if any(c != "–" for c in cells):
                     buf.write(f"| {s} | {m} | " + " | ".join(cells) + " |\n")
     pooled = [r for r in results["by_style"] if r["scenario"] == "all"
               and (r["k"] == k0 or r["mode"] not in SAMPLED_MODES)]
     if pooled:
         buf.write(f"\n## By driver style met (K = {k0}, all scenarios pooled; the style the ego spent most "
-                  "vehicle-steps within 30 m of)\n\n| mode | K | dominant style | episodes | collision rate [95 % CI] |\n"
-                  "|---|---|---|---|---|\n")
+                  "vehicle-steps within 30 m of)\n\n| mode | K | dominant style | episodes | at-fault collisions [95 % CI] "
+                  "| all collisions |\n|---|---|---|---|---|---|\n")
         for r in pooled:
-            buf.write(f"| {r['mode']} | {r['k']} | {r['dominant_style']} | {r['episodes']} | {_rate(r)} |\n")
+            buf.write(f"| {r['mode']} | {r['k']} | {r['dominant_style']} | {r['episodes']} | {_rate(r, 'at_fault')} | "
+                      f"{_rate(r)} |\n")
     return buf.getvalue()
 
 

@@ -31,6 +31,7 @@ from gymnasium import spaces
 from common.errors import InputError
 from common.geometry import rect_overlap
 from common.timegrid import SIM_DT
+from sim.collisions import Collision, classify
 from sim.geometry import Lane, LaneMap, time_to_collision
 from sim.lane_follower import lane_follow_action
 from sim.observation import History, lanes_observation, observation_space, others_observation
@@ -124,6 +125,7 @@ class DrivingEnv(gym.Env):
         obs, ego_lane = self._observe()
         self._ego_lane = ego_lane
         info = self._info(collision_with=None, offroad=False)
+        info["collision_kind"], info["at_fault"] = None, False
         return obs, info
 
     def _action(self, action) -> np.ndarray:
@@ -145,6 +147,7 @@ class DrivingEnv(gym.Env):
         ego = self._ego()
         ids, states = self._traffic()
         collision_with = self._collision(ego, ids, states)
+        collision = None if collision_with is None else self._classify(before, ego, collision_with, ids, states, a[0])
         offroad = self.lane_map.edge_excess(ego[:2]) > self.config["offroad_margin"]
         obs, ego_lane = self._observe()
         step_progress = self._step_progress(before, ego, ego_lane or self._ego_lane)
@@ -158,7 +161,20 @@ class DrivingEnv(gym.Env):
         terminated = collision_with is not None or offroad
         truncated = (not terminated) and (self.time >= cfg["duration"] - 1e-9 or self._route_done)
         info = self._info(collision_with=collision_with, offroad=offroad, ids=ids, states=states)
+        info["collision_kind"] = None if collision is None else collision.kind
+        info["at_fault"] = bool(collision is not None and collision.at_fault)
         return obs, float(reward), bool(terminated), bool(truncated), info
+
+    def _classify(self, ego_before: np.ndarray, ego: np.ndarray, partner: int, ids: np.ndarray,
+                  states: np.ndarray, accel: float) -> Collision:
+        """Kind and fault of the ego's collision with ``partner`` this step (:mod:`sim.collisions`)."""
+        if partner < 0:
+            return classify(ego_before, ego, None, ego, accel, SIM_DT, partner)
+        other = states[np.flatnonzero(ids == partner)[0]]
+        other_before = self.history.previous(partner)
+        lane = self._ego_lane
+        heading = lane.project(ego_before[:2])[2] if lane is not None else None
+        return classify(ego_before, ego, other_before, other, accel, SIM_DT, partner, heading)
 
     def simulate(self, action) -> None:
         """Advance the world one step without building the observation (for speed measurements)."""

@@ -105,6 +105,9 @@ class HighwayEnvScenario(DrivingEnv):
         hw.road.__class__ = FastRoad  # same behaviour, vectorised (see sim.highway_fast_road)
         self.road = hw.road
         self.ego_vehicle = hw.vehicle
+        # not solid: highway-env then neither pushes the ego and its partner apart nor stops them
+        # when it predicts a crash, so the boxes really overlap and our test sees it (it flags ``hit``)
+        self.ego_vehicle.solid = False
         if self.config["ego_speed"] is not None:
             self.ego_vehicle.speed = float(self.config["ego_speed"])
         self.ego_vehicle.action = {"acceleration": 0.0, "steering": 0.0}
@@ -164,8 +167,8 @@ class HighwayEnvScenario(DrivingEnv):
         return own
 
     def reported_collision(self) -> int | None:
-        """highway-env's own verdict (its ``crashed`` flag): the nearest vehicle's id, -1 for none; not trusted."""
-        if not getattr(self.ego_vehicle, "crashed", False):
+        """highway-env's own verdict (its ``hit`` flag, sticky): the nearest vehicle's id, -1 for none; not trusted."""
+        if not (getattr(self.ego_vehicle, "hit", False) or getattr(self.ego_vehicle, "crashed", False)):
             return None
         ids, states = self._traffic()
         if not len(ids):

@@ -61,6 +61,7 @@ def test_driving_into_the_leader_is_a_collision(name):
     obs, info = chase(env, obs, target)
     assert info["collision"] and info["collision_with"] in info["styles"]  # the target, or one cutting in
     assert info["min_ttc"] < 0.5
+    assert info["collision_kind"] in ("front", "lateral-move") and info["at_fault"]  # it drove into them
     env.close()
 
 

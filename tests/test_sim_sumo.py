@@ -53,6 +53,7 @@ def test_driving_into_the_leader_is_a_collision():
     obs, _ = env.reset()
     obs, info = chase(env, obs, target_of(obs, ahead=True, same_lane=True))
     assert info["collision"] and info["collision_with"] in info["styles"]
+    assert info["collision_kind"] == "front" and info["at_fault"]
     env.close()
 
 
@@ -62,6 +63,7 @@ def test_side_by_side_overlap_is_a_collision():
     target = target_of(obs, ahead=False, same_lane=False)
     obs, info = chase(env, obs, target, side=True)
     assert info["collision"], "edging sideways into a neighbour must collide"
+    assert info["collision_kind"] == "lateral-move" and info["at_fault"]
     row = np.flatnonzero(obs["others_id"] == info["collision_with"])[0]
     rel = to_ego_frame(obs["ego"].astype(np.float64), obs["others_hist"][row, -1])[0]
     assert abs(rel[0]) < 5.0 and abs(rel[1]) > 1.0  # beside the other car, not behind it

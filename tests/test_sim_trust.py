@@ -40,7 +40,7 @@ def test_claims_without_overlap_are_ignored_and_overlaps_count(name):
     assert base._collision(ego, ids[far], states[far]) is None
     # the simulator's word alone: highway-env's crashed flag, SUMO's collision list
     if name == "highway":
-        base.ego_vehicle.crashed = True
+        base.ego_vehicle.hit = True
     else:
         base._ego_colliders = [int(ids[far][0])]
     assert base.reported_collision() is not None
