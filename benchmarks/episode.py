@@ -20,6 +20,9 @@ from benchmarks.mpc_agent import AgentCaches, PredictionMPCAgent
 from benchmarks.rollout import EpisodeLog, Observer, rollout
 from common.timegrid import SIM_DT
 
+EARLY_COLLISION_S = 1.0  # s: a collision this early is the scenario's, not the agent's
+SCENARIO_ATTEMPTS = 3  # starts tried per episode before it is a scenario error
+
 
 @dataclass
 class EpisodeSpec:
@@ -72,9 +75,23 @@ def episode_row(spec: EpisodeSpec, log: EpisodeLog, wall_s: float) -> dict:
     return {**_identity(spec), **episode_metrics(log), "wall_s": round(wall_s, 2)}
 
 
+def retry_seed(seed: int, attempt: int) -> int:
+    """The simulator seed of the ``attempt``-th retry of an episode whose start was a scenario error."""
+    return (seed + 104_729 * attempt) % (2**31 - 1)
+
+
+def scenario_error(log: EpisodeLog) -> bool:
+    """A collision within the first EARLY_COLLISION_S: the scenario's fault, before the agent could act."""
+    return bool(log.last.get("collision")) and log.steps * SIM_DT <= EARLY_COLLISION_S + 1e-9
+
+
 def run_episode(spec_dict: dict, caches: AgentCaches | None = None, observers: Iterable[Observer] = ()) -> dict:
     """Run one episode described by ``EpisodeSpec(**spec_dict)``; returns its jsonl row.
 
+    A start that collides within EARLY_COLLISION_S is a scenario error: it is discarded and the
+    episode rerun on :func:`retry_seed` (the same for every mode, so pairs stay paired as long as
+    the early collision does not depend on the mode); the row lists the discarded seeds. After
+    SCENARIO_ATTEMPTS such starts the row's status is ``scenario_error`` (never a collision).
     ``spec.record`` adds a GIF recorder (:class:`benchmarks.recorder.GifRecorder`) to the observers.
     """
     import sim
@@ -90,14 +107,27 @@ def run_episode(spec_dict: dict, caches: AgentCaches | None = None, observers: I
         recorder = GifRecorder(spec.record, title=f"{spec.scenario} · {spec.mode} · K={spec.k}",
                                frame_dt=spec.plan_every * SIM_DT)
         observers.append(recorder)
-    env = sim.make(spec.scenario, seed=spec.seed, **spec.sim_options)
-    try:
-        log = rollout(env, agent, spec.seed, spec.max_steps, observers)
-    finally:
-        env.close()
-    if recorder is not None:
+    discarded: list[int] = []
+    for attempt in range(SCENARIO_ATTEMPTS):
+        seed = retry_seed(spec.seed, attempt) if attempt else spec.seed
+        if recorder is not None:
+            recorder.frames.clear()
+        env = sim.make(spec.scenario, seed=seed, **spec.sim_options)
+        try:
+            log = rollout(env, agent, seed, spec.max_steps, observers)
+        finally:
+            env.close()
+        if not scenario_error(log):
+            break
+        discarded.append(seed)
+    if recorder is not None and recorder.frames:
         recorder.close()
-    return episode_row(spec, log, time.perf_counter() - t_start)
+    row = episode_row(spec, log, time.perf_counter() - t_start)
+    row.update({"seed_used": seed, "discarded_seeds": discarded})
+    if len(discarded) == SCENARIO_ATTEMPTS:
+        row.update({"status": "scenario_error", "error": f"scenario error: a collision within "
+                    f"{EARLY_COLLISION_S:g} s on {SCENARIO_ATTEMPTS} seeds {discarded}"})
+    return row
 
 
 def run_agent(scenario: str, agent, seed: int = 0, max_steps: int | None = None, episode: int = 0,

@@ -122,6 +122,8 @@ class PredictionMPCAgent:
         return cls(spec, predictor, caches.planner(planner_options(spec)))
 
     def reset(self, seed: int, info: dict) -> None:
+        """A new episode: no warm starts, no committed lane, no cached futures."""
+        self.planner.reset()
         self.seed, self.step = int(seed), 0
         self.cache = PredictionCache()
         self.plan, self.plan_step = None, 0

@@ -24,7 +24,8 @@ from common import atomic
 from common.modes import NAMES, SAMPLED_MODES, Mode
 
 ROW_FIELDS = [
-    "scenario", "mode", "k", "episodes", "errors", "collisions", "collision_rate",
+    "scenario", "mode", "k", "episodes", "errors", "scenario_errors", "discarded_starts", "collisions",
+    "collision_rate",
     "collision_ci_low", "collision_ci_high", "at_fault_collisions", "at_fault_rate", "at_fault_ci_low",
     "at_fault_ci_high", "collision_kinds", "mean_speed", "mean_speed_ci_low", "mean_speed_ci_high",
     "progress_m", "progress_m_ci_low", "progress_m_ci_high", "min_ttc_s_p5", "min_ttc_s_median",
@@ -73,6 +74,8 @@ def cell_row(scenario: str, mode: str, k: int, rows: list[dict]) -> dict:
     out: dict = {"scenario": scenario, "mode": mode, "k": k}
     out.update(_rate_fields(ok))
     out["errors"] = len(rows) - len(ok)
+    out["scenario_errors"] = sum(1 for r in rows if r["status"] == "scenario_error")
+    out["discarded_starts"] = sum(len(r.get("discarded_seeds") or []) for r in ok)
     _with_interval(out, "mean_speed", [r["mean_speed"] for r in ok])
     _with_interval(out, "progress_m", [r["progress_m"] for r in ok])
     out["min_ttc_s_p5"] = _num(percentile([_ttc(r) for r in ok], 5))

@@ -36,6 +36,7 @@ from sim.geometry import Lane, LaneMap, time_to_collision
 from sim.lane_follower import lane_follow_action
 from sim.observation import History, lanes_observation, observation_space, others_observation
 from sim.options import check_options
+from sim.start import unsafe_at_start
 from sim.styles import StylePopulation, style_label
 
 BASE_CONFIG: dict[str, Any] = {
@@ -118,6 +119,7 @@ class DrivingEnv(gym.Env):
             self._start(episode_seed)
             self.lane_map = LaneMap(self.lanes)
             if self._warm_up():
+                self._clear_start()
                 break
             episode_seed = (episode_seed + 7919) % (2**31 - 1)
         self.time, self.progress = 0.0, 0.0
@@ -203,6 +205,20 @@ class DrivingEnv(gym.Env):
                 return False
         return True
 
+    def _clear_start(self) -> None:
+        """Remove the vehicles that make t = 0 unsafe for the ego (:mod:`sim.start`)."""
+        ids, states = self._traffic()
+        unsafe = unsafe_at_start(self._ego(), ids, states, self.styles)
+        if unsafe:
+            self._remove(unsafe)
+            ids, states = self._traffic()
+            self.history.replace_last(ids, states)
+        self.cleared_at_start = len(unsafe)
+
+    def _remove(self, vids: list[int]) -> None:
+        """Take these vehicles out of the world now (backend hook)."""
+        raise NotImplementedError
+
     def reported_collision(self) -> int | None:
         """What the simulator itself says the ego hit (None: nothing). Only reported in ``info``:
         a collision is decided by the overlap of the two boxes (:meth:`_collision`)."""
@@ -271,4 +287,5 @@ class DrivingEnv(gym.Env):
             "time": round(self.time, 6),
             "progress": self.progress,
             "scenario": self.name,
+            "cleared_at_start": getattr(self, "cleared_at_start", 0),
         }

@@ -166,6 +166,10 @@ class HighwayEnvScenario(DrivingEnv):
                 return -1
         return own
 
+    def _remove(self, vids: list[int]) -> None:
+        gone = set(vids)
+        self.road.vehicles = [v for v in self.road.vehicles if getattr(v, "pref_id", None) not in gone]
+
     def reported_collision(self) -> int | None:
         """highway-env's own verdict (its ``hit`` flag, sticky): the nearest vehicle's id, -1 for none; not trusted."""
         if not (getattr(self.ego_vehicle, "hit", False) or getattr(self.ego_vehicle, "crashed", False)):

@@ -63,6 +63,10 @@ class History:
     def push(self, ids: np.ndarray, states: np.ndarray) -> None:
         self.snaps.append(dict(zip(ids.tolist(), states)))
 
+    def replace_last(self, ids: np.ndarray, states: np.ndarray) -> None:
+        """Overwrite the newest snapshot (the world changed without a step, e.g. vehicles removed)."""
+        self.snaps[-1] = dict(zip(ids.tolist(), states))
+
     def previous(self, vid: int) -> np.ndarray | None:
         """The vehicle's state one snapshot (0.1 s) before the newest, None if it was not there."""
         return self.snaps[-2].get(vid) if len(self.snaps) >= 2 else None

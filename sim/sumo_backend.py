@@ -230,6 +230,10 @@ class SumoScenario(DrivingEnv):
     def _traffic(self) -> tuple[np.ndarray, np.ndarray]:
         return self._snap_ids, self._snap_states
 
+    def _remove(self, vids: list[int]) -> None:
+        sids = {i: sid for sid, i in self._sid.items()}
+        self._take(self.worker.request("remove", [sids[v] for v in vids if v in sids]))
+
     def reported_collision(self) -> int | None:
         """The vehicle SUMO's own collision list pairs with the ego (not trusted: it misses side-by-side
         overlaps and names partners tens of metres away); the env decides collisions by box overlap."""

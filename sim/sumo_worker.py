@@ -123,6 +123,11 @@ def serve(conn) -> None:
                             assigned.append(vid)
                 reply = _snapshot(traci)
                 reply["assigned"] = assigned
+            elif cmd == "remove":  # take vehicles out now (an unsafe start), no simulation step
+                for vid in payload:
+                    if vid in traci.vehicle.getIDList():
+                        traci.vehicle.remove(vid)
+                reply = _snapshot(traci)
             elif cmd == "close":
                 conn.send(("ok", None))
                 break

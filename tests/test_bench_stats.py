@@ -47,7 +47,8 @@ def _row(scenario, mode, k, episode, collision, **kw):
            else None, "offroad": False, "progress_m": 100.0 + episode, "mean_speed": 20.0, "min_ttc_s": None,
            "min_distance_m": 5.0, "near_miss": collision, "near_miss_events": int(collision), "jerk_rms": 1.0,
            "plans": 10, "fallbacks": 1, "solve_ms": [10.0] * 10, "predict_ms": [2.0] * 2,
-           "aggressiveness_met": 0.5, "dominant_style": "normal", "checkpoint": None}
+           "aggressiveness_met": 0.5, "dominant_style": "normal", "checkpoint": None,
+           "collision_kind": "front" if collision else None, "at_fault": collision}
     row.update(kw)
     return row
 
@@ -70,9 +71,26 @@ def test_aggregate_rows_and_paired(tmp_path):
     assert (p["pairs"], p["controlled_only"], p["random_only"]) == (10, 0, 4)
     assert p["controlled_minus_random"] == pytest.approx(-0.4)
     assert p["mcnemar_p"] == pytest.approx(0.125)
-    assert "| highway | random | 5 | 10 | 0 | 0.50 [0.24, 0.76]" in markdown(res)
+    assert "| highway | random | 5 | 10 | 0 | 5/10, 0.50 [0.24, 0.76] | 5/10, 0.50 [0.24, 0.76] |" in markdown(res)
+    assert r["at_fault_collisions"] == 5 and r["collision_kinds"] == {"front": 5}
+
     assert csv_text(res["rows"]).splitlines()[0].startswith("scenario,mode,k,episodes")
     written = write_all(tmp_path, res)
     assert all(p.stat().st_size > 0 for p in written) and len(written) == 6
     only_errors = build_results({"primary_k": 5}, [rows[-1]], ["highway"])  # nothing to plot: still written
     assert len(write_all(tmp_path / "errors", only_errors)) == 6
+
+
+def test_at_fault_counts_drive_the_paired_test():
+    # controlled: 3 collisions, none its fault (rear-ended); random: 3 at fault, on other seeds
+    rows = [_row("s", "controlled", 5, e, e < 3, at_fault=False, collision_kind="rear" if e < 3 else None)
+            for e in range(6)]
+    rows += [_row("s", "random", 5, e, e >= 3) for e in range(6)]
+    res = build_results({"primary_k": 5}, rows, ["s"])
+    by = {r["mode"]: r for r in res["rows"]}
+    assert (by["controlled"]["collisions"], by["controlled"]["at_fault_collisions"]) == (3, 0)
+    assert by["controlled"]["collision_kinds"] == {"rear (not at fault)": 3}
+    assert by["random"]["at_fault_rate"] == 0.5 and by["random"]["at_fault_ci_low"] == pytest.approx(0.1876, abs=1e-4)
+    (p,) = res["paired"]
+    assert (p["controlled_at_fault"], p["random_at_fault"], p["controlled_only"], p["random_only"]) == (0, 3, 0, 3)
+    assert (p["controlled_collisions"], p["random_collisions"]) == (3, 3)
