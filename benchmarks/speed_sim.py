@@ -5,6 +5,8 @@
 baseline "simulation only" is ``env.unwrapped.simulate`` on the same env in the same run.
 Each repeat resets with its own seed, drives a lane-following ego for ``--steps`` steps
 (episode ends trigger a reset outside the timed region) and the medians are reported.
+``--sublane-baseline`` also times every SUMO scenario with the sublane model off
+(``lateral_resolution=0``) in the same run: what seeing the ego's true lateral position costs.
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenarios", nargs="+", default=list(sim.SCENARIOS), choices=list(sim.SCENARIOS))
     p.add_argument("--steps", type=int, default=200, help="timed steps per repeat")
     p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--sublane-baseline", action="store_true",
+                   help="also time the SUMO scenarios without the sublane model (lateral_resolution=0)")
 
 
 def _timed(env, steps: int, seed: int, observe: bool) -> tuple[float, float]:
@@ -47,9 +51,24 @@ def _timed(env, steps: int, seed: int, observe: bool) -> tuple[float, float]:
     return steps / spent, float(np.median(counts))
 
 
+def _median_rate(env, args, observe: bool) -> tuple[float, float]:
+    rates, vehicles = [], []
+    for r in range(args.repeats):
+        rate, n = _timed(env, args.steps, seed=r, observe=observe)
+        rates.append(rate)
+        vehicles.append(n)
+    return round(statistics.median(rates), 1), statistics.median(vehicles)
+
+
 def run(args) -> list[dict]:
     rows = []
     for name in args.scenarios:
+        if args.sublane_baseline and "lateral_resolution" in sim.env_class(name).defaults():
+            off = sim.make(name, seed=0, lateral_resolution=0.0)
+            rate_off, _ = _median_rate(off, args, observe=True)
+            off.close()
+        else:
+            rate_off = None
         env = sim.make(name, seed=0)
         for observe in (False, True):
             rates, vehicles = [], []
@@ -62,10 +81,14 @@ def run(args) -> list[dict]:
         env.close()
         base, full = rows[-2]["steps_per_s"], rows[-1]["steps_per_s"]
         rows[-1]["ratio_vs_sim_only"] = round(full / base, 3) if base else None
-    print("| scenario | observation | steps_per_s | vehicles | ratio vs sim only |")
-    print("|---|---|---:|---:|---:|")
+        if rate_off is not None:
+            rows[-1]["steps_per_s_without_sublane"] = rate_off
+            rows[-1]["ratio_vs_without_sublane"] = round(full / rate_off, 3)
+    print("| scenario | observation | steps_per_s | vehicles | ratio vs sim only | without sublane | sublane cost |")
+    print("|---|---|---:|---:|---:|---:|---:|")
     for row in rows:
-        ratio = row.get("ratio_vs_sim_only")
+        ratio, off = row.get("ratio_vs_sim_only"), row.get("steps_per_s_without_sublane")
         print(f"| {row['scenario']} | {'with history' if row['observation'] else 'sim only'} | "
-              f"{row['steps_per_s']} | {row['vehicles']:g} | {'' if ratio is None else ratio} |")
+              f"{row['steps_per_s']} | {row['vehicles']:g} | {'' if ratio is None else ratio} | "
+              f"{'' if off is None else off} | {'' if off is None else row['ratio_vs_without_sublane']} |")
     return rows

@@ -64,6 +64,7 @@ class DrivingEnv(gym.Env):
     """The gymnasium face of every scenario."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    backend_config: dict[str, Any] = {}  # options only this backend has, with their defaults
     scenario_config: dict[str, Any] = {}
 
     def __init__(self, seed: int | None = None, render_mode: str | None = "rgb_array", **options):
@@ -86,7 +87,7 @@ class DrivingEnv(gym.Env):
     @classmethod
     def defaults(cls) -> dict[str, Any]:
         """Every option of this scenario with its default value."""
-        return {**BASE_CONFIG, **cls.scenario_config}
+        return {**BASE_CONFIG, **cls.backend_config, **cls.scenario_config}
 
     # --- backend hooks -----------------------------------------------------------------
     def _start(self, seed: int) -> None:

@@ -20,6 +20,7 @@ _RANGES = {
     "ego_speed": (0.0, SPEED_LIMIT, False), "lane_step": (0.0, 100.0, True),
     "collision_penalty": (0.0, 1e6, False), "offroad_penalty": (0.0, 1e6, False),
     "offroad_margin": (0.0, 100.0, False), "comfort_weight": (0.0, 1e6, False), "render_span": (0.0, 1e4, True),
+    "lateral_resolution": (0.0, 3.5, False),
 }
 _COUNTS = {"max_vehicles": (1, 256), "n_lanes": (1, 16), "lane_points": (2, 1000)}
 _PAIRS = ("accel_range", "steer_range", "render_size")

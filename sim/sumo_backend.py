@@ -9,9 +9,10 @@ kinematic bicycle (:func:`common.kinematics.euler_step`, same model as highway-e
 step it is placed with ``moveToXY(keepRoute=1)``, i.e. on the nearest lane of its route edges,
 so lane changes work; its speed mode and lane-change mode are 0 so SUMO never moves it itself.
 SUMO runs with 0.1 s steps, ``--collision.action warn``, junction collision checks on and
-``--collision.mingap-factor 0``; the ego's collisions are our rectangle-overlap test (which
-catches the side-by-side overlaps SUMO's lane-based check misses) or any collision SUMO reports
-with the ego. Traffic is inserted by flows and pre-run (``prerun`` s) before the ego enters in
+``--collision.mingap-factor 0`` and, by default, the sublane model (``lateral_resolution``
+0.8 m), so that followers and lane changers react to the ego's true lateral position. The
+ego's collisions are our rectangle-overlap test alone (it catches the side-by-side overlaps
+SUMO's lane-based check misses); what SUMO reports is only passed on in ``info``. Traffic is inserted by flows and pre-run (``prerun`` s) before the ego enters in
 the largest gap near its start.
 """
 
@@ -107,6 +108,9 @@ class SumoScenario(DrivingEnv):
     ego_start_pos = 300.0  # m along the first route edge
     route_lane: str | None = None  # name of the ego's route chain (junction scenarios)
     prerun = 30.0  # s of traffic before the ego enters
+    # SUMO's sublane model (m per sublane; 0 = off): other drivers see the ego's true lateral
+    # position instead of the lane it is snapped to
+    backend_config = {"lateral_resolution": 0.8}
 
     def flows(self, density: float) -> list[tuple[str, str, float]]:
         """(from edge, to edge, vehicles per hour) of the traffic."""
@@ -133,6 +137,8 @@ class SumoScenario(DrivingEnv):
                 "--step-length", str(SIM_DT), "--seed", str(seed % (2**31 - 1)), "--begin", "0",
                 "--collision.action", "warn", "--collision.check-junctions", "true",
                 "--collision.mingap-factor", "0", "--time-to-teleport", "-1",
+                *(["--lateral-resolution", str(self.config["lateral_resolution"])]
+                  if self.config["lateral_resolution"] > 0 else []),
                 "--no-step-log", "true", "--no-warnings", "true", "--duration-log.disable", "true"]
 
     def _load(self, seed: int) -> None:

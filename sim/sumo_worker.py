@@ -108,7 +108,9 @@ def serve(conn) -> None:
                         _apply_style(traci, vid, params)
                 if payload.get("add_ego"):
                     _add_ego(traci, payload["add_ego"])
-                if payload.get("ego") is not None and EGO in traci.vehicle.getIDList():
+                # moveToXY also inserts a just-added ego at once, where it is: without it SUMO keeps the
+                # ego pending until its own insertion checks find a gap, and the traffic does not see it
+                if payload.get("ego") is not None and (payload.get("add_ego") or EGO in traci.vehicle.getIDList()):
                     _move_ego(traci, payload["ego"])  # (absent once SUMO let it arrive at its route end)
                 traci.simulationStep()
                 reply = _snapshot(traci)

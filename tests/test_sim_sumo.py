@@ -95,3 +95,28 @@ def test_hung_worker_times_out_instead_of_hanging():
         env.step(np.zeros(2, np.float32))
     assert time.monotonic() - start < 15 and worker.proc.poll() is not None  # killed, not left behind
     env.close()
+
+
+@pytest.mark.parametrize("name", ["sumo-highway", "sumo-merge", "sumo-intersection"])
+def test_the_traffic_sees_the_ego_from_the_first_step(name):
+    # the ego is a SUMO vehicle at once (not pending SUMO's own insertion checks) and, with the
+    # sublane model, SUMO's drivers see it where it is, not snapped to a lane centre
+    for seed in (0, 1):
+        env = sim.make(name, seed=seed, duration=5.0)
+        env.reset()
+        base = env.unwrapped
+        for i in range(20):
+            env.step(np.array([0.0, 0.01 if i < 10 else -0.01], np.float32))  # drift sideways
+            assert base.ego_in_sumo is not None, (name, seed, i)
+            assert np.hypot(*(np.array(base.ego_in_sumo[:2]) - base._ego()[:2])) < 0.05
+        env.close()
+
+
+def test_without_the_sublane_model_sumo_snaps_the_ego_to_its_lane():
+    env = sim.make("sumo-highway", seed=3, duration=5.0, lateral_resolution=0.0)
+    env.reset()
+    base = env.unwrapped
+    for i in range(25):
+        env.step(np.array([0.0, 0.01 if i < 12 else -0.01], np.float32))
+    assert abs(base.ego_in_sumo[1] - base._ego()[1]) > 1.0  # the lane snap the sublane model removes
+    env.close()

@@ -15,13 +15,14 @@ from common.geometry import rect_overlap
 
 
 def test_sumo_phantom_partner_far_behind_is_not_a_collision():
-    # SUMO's collision list pairs the ego of this episode with a vehicle >= 13 m away from 1.1 s on
-    # (the repro of the trust issue); before, it counted as a collision in every mode
+    # SUMO's collision list paired the ego of this episode with a vehicle >= 13 m away from 1.1 s on
+    # (the repro of the trust issue: it counted as a collision in every mode). The cause: SUMO's copy
+    # of the ego waited for its own insertion checks and entered at its nominal start, tens of metres
+    # from ours; now it enters where ours is, and only box overlaps count anyway
     spec = EpisodeSpec(scenario="sumo-merge", mode="cv", k=1, episode=3, seed=episode_seed(0, "sumo-merge", 3),
                        sim_options={"duration": 5.0})
     row = run_episode(spec.to_dict())
     assert row["collision"] is False and row["min_distance_m"] > 5.0
-    assert row["unconfirmed_collision_reports"] > 0  # SUMO did claim one: it is reported, not counted
 
 
 def _ego_box(env):
