@@ -9,7 +9,8 @@ A generated block in the README::
     ... (replaced) ...
     <!-- /results -->
 
-Tables: ``soak`` (a reliability run's totals), ``kills`` (a kill-trial run), ``matrix`` (at-fault
+Tables: ``soak`` (a reliability run's totals), ``kills`` (a kill-trial run), ``sublane`` (SUMO
+steps/s with and without the sublane model), ``matrix`` (at-fault
 collisions per scenario and mode at the run's primary K: n/N, rate, Wilson 95 % interval, all
 collisions in parentheses) and ``paired`` (controlled vs random at-fault collisions on the same
 seeds, exact McNemar).
@@ -79,7 +80,17 @@ def kills(result: dict) -> str:
             f"| `prefcvae {result['kind']}` | {len(result['trials'])} | {result['killed']} | {len(result['problems'])} |\n")
 
 
-TABLES = {"matrix": matrix, "paired": paired, "soak": soak, "kills": kills}
+def sublane(rows: list) -> str:
+    """``benchmarks.speed sim --sublane-baseline``: SUMO steps/s with and without the sublane model."""
+    out = ["| scenario | steps/s, sublane model | steps/s, without | ratio |", "|---|---:|---:|---:|"]
+    for r in rows:
+        if r.get("steps_per_s_without_sublane") is not None:
+            out.append(f"| {r['scenario']} | {r['steps_per_s']} | {r['steps_per_s_without_sublane']} | "
+                       f"{r['ratio_vs_without_sublane']:.2f} |")
+    return "\n".join(out) + "\n"
+
+
+TABLES = {"matrix": matrix, "paired": paired, "soak": soak, "kills": kills, "sublane": sublane}
 
 
 def render(text: str, root: Path = REPO) -> str:

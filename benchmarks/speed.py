@@ -10,9 +10,10 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
-import os
 import sys
 from pathlib import Path
+
+from common import atomic
 
 TARGETS = {
     "predictor": "inference latency and training throughput of the predictor",
@@ -34,9 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     rows = importlib.import_module(f"benchmarks.speed_{args.target}").run(args)
     if args.json:
-        tmp = args.json.with_suffix(args.json.suffix + ".tmp")
-        tmp.write_text(json.dumps(rows, indent=2))
-        os.replace(tmp, args.json)
+        atomic.write_text(args.json, json.dumps(rows, indent=2))
     return 0
 
 

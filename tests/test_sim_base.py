@@ -123,3 +123,21 @@ def test_prediction_wrapper_reports_the_levels_it_passes(k, levels):
 def test_prediction_wrapper_rejects_an_unknown_mode():
     with pytest.raises(sim.InputError, match="unknown mode 'sharp'"):
         sim.PredictionWrapper(sim.make("highway", seed=0), _Recorder(), mode="sharp")
+
+
+def test_wrapper_and_predictor_agree_on_the_levels_for_every_k():
+    from pathlib import Path
+
+    from predictor.api import Predictor
+
+    p = Predictor.from_checkpoint(Path(__file__).resolve().parents[1] / "predictor" / "checkpoints" / "sim-mlp.pt")
+    t = np.arange(-3, 1)[:, None] * [10.0, 0.0]
+    hist = np.stack([t, t + [30.0, 4.0]])
+    for k in range(1, 10):
+        env = sim.PredictionWrapper(sim.make("highway", seed=0), p, mode="controlled", k=k)
+        _, info = env.reset()
+        env.close()
+        levels = info["latent_levels"]
+        assert levels.shape == (k,)
+        # the predictor's own default (levels=None) is the same set of levels
+        np.testing.assert_array_equal(p.predict(hist, "controlled", k), p.predict(hist, "controlled", k, levels=levels))
