@@ -3,10 +3,10 @@
     python -m benchmarks.kill_trials bench --trials 20 --out runs/kill-bench
     python -m benchmarks.kill_trials train --trials 20 --out runs/kill-train --data ../shared/data/nuscenes_pred
 
-Each trial starts the command (``--resume``) in its own process group, sends SIGKILL to the
-whole group (main process and workers) after a random delay drawn from the reference run's
-duration, and moves on; after the last trial the command is resumed to the end. The result is
-compared with an uninterrupted reference run of the same command:
+Each trial starts the command in a fresh folder, in its own process group, sends SIGKILL to the
+whole group (main process and workers) after a random delay drawn from 5-95 % of the reference
+run's duration, then resumes it to the end, and compares the result with an uninterrupted
+reference run of the same command:
 
 * bench: every episode key exactly once in ``episodes.jsonl``, no unreadable line, every
   outcome field equal to the reference;
@@ -39,8 +39,8 @@ OUTCOME = ("status", "collision", "collision_time_s", "steps", "progress_m", "me
 def _command(kind: str, out: Path, data: str | None) -> list[str]:
     if kind == "bench":
         return [sys.executable, "-m", "benchmarks.cli", "bench", *BENCH_ARGS, "--out", str(out), "--resume"]
-    return [sys.executable, "-m", "benchmarks.cli", "train", "--data", data, "--preset", "mlp", "--epochs", "4",
-            "--max-windows", "96", "--val-windows", "64", "--threads", "1", "--batch-size", "8", "--seed", "0",
+    return [sys.executable, "-m", "benchmarks.cli", "train", "--data", data, "--preset", "mlp", "--epochs", "12",
+            "--max-windows", "256", "--val-windows", "64", "--threads", "1", "--batch-size", "8", "--seed", "0",
             "--out", str(out)]
 
 
@@ -107,23 +107,25 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
     rng = random.Random(args.seed)
-    ref, out = args.out / "reference", args.out / "killed"
-    resume = [] if args.kind == "bench" else ["--resume"]
-    if not (ref / ("episodes.jsonl" if args.kind == "bench" else "best.pt")).exists():
-        _run(_command(args.kind, ref, args.data), None)
-    _, ref_s = _run(_command(args.kind, args.out / "timing", args.data), None)  # the duration to draw kills from
-    trials = []
+    ref = args.out / "reference"
+    resume = [] if args.kind == "bench" else ["--resume"]  # bench always passes --resume
+    _, ref_s = _run(_command(args.kind, ref, args.data), None)  # also the duration to draw kills from
+    compare = _compare_bench if args.kind == "bench" else _compare_train
+    trials, problems = [], []
     for i in range(args.trials):
-        cmd = _command(args.kind, out, args.data) + (resume if (out / "ckpt").exists() else [])
-        delay = rng.uniform(0.3, ref_s)
-        killed, took = _run(cmd, delay)
-        trials.append({"trial": i, "kill_after_s": round(delay, 2), "killed": killed})
-        print(f"trial {i:2d}: {'killed' if killed else 'finished'} after {took:.1f} s", flush=True)
-    cmd = _command(args.kind, out, args.data) + (resume if (out / "ckpt").exists() else [])
-    _run(cmd, None)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        problems = (_compare_bench if args.kind == "bench" else _compare_train)(ref, out)
+        out = args.out / f"trial_{i:02d}"
+        delay = rng.uniform(0.05, 0.95) * ref_s
+        killed, took = _run(_command(args.kind, out, args.data), delay)
+        has_state = (out / "episodes.jsonl").exists() if args.kind == "bench" else any((out / "ckpt").glob("*.pt"))
+        _run(_command(args.kind, out, args.data) + (resume if any((out / "ckpt").glob("*.pt")) else []), None)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            found = [f"trial {i}: {p}" for p in compare(ref, out)]
+        problems += found
+        trials.append({"trial": i, "kill_after_s": round(delay, 2), "killed": killed, "left_state": has_state,
+                       "problems": len(found)})
+        print(f"trial {i:2d}: {'killed' if killed else 'finished'} after {took:.1f} s"
+              f"{', resumed from what it left' if killed and has_state else ''}; {len(found)} problem(s)", flush=True)
     summary = {"kind": args.kind, "trials": trials, "killed": sum(t["killed"] for t in trials),
                "reference_s": round(ref_s, 1), "problems": problems}
     atomic.write_json(args.out / "kill_trials.json", summary, indent=1)

@@ -65,14 +65,21 @@ def plot_collision_rate(results: dict, path: Path) -> Path:
     for j, m in enumerate(modes):
         sel = [r for r in rows if r["mode"] == m]
         x = [scenarios.index(r["scenario"]) + (j - (len(modes) - 1) / 2) * width for r in sel]
-        ax.bar(x, [r["at_fault_rate"] for r in sel], width, yerr=_err(sel), capsize=3,
+        ax.bar(x, [r["at_fault_rate"] for r in sel], width, yerr=_err(sel), capsize=3, ecolor="0.4",
                color=_colour(m, rows), label=m)
+        # a zero rate has no bar: a marker on the axis shows the cell was run (n below it)
+        ax.scatter(x, [r["at_fault_rate"] for r in sel], color=_colour(m, rows), marker="D", s=18, zorder=3,
+                   clip_on=False)
+        for xi, r in zip(x, sel):
+            ax.annotate(f"{r['episodes']}", (xi, 0), xytext=(0, -9), textcoords="offset points", ha="center",
+                        fontsize=6, color="0.3")
     ax.set_xticks(range(len(scenarios)), scenarios, rotation=20)
-    ax.set_ylabel("at-fault collision rate (Wilson 95 %)")
-    ax.set_ylim(0, 1)
+    ax.tick_params(axis="x", pad=10)
+    ax.set_ylabel("at-fault collision rate (Wilson 95 %; n under each bar)")
+    ax.set_ylim(0, 1.15)
     ax.set_title(f"At-fault collision rate per scenario and prediction mode (K = {results['config'].get('primary_k', 5)})")
     if modes:  # a run of error rows only has nothing to plot (the figure still says so)
-        ax.legend(ncol=len(modes), fontsize=8)
+        ax.legend(ncol=len(modes), fontsize=8, loc="upper center", frameon=False)
     return _save(fig, path)
 
 

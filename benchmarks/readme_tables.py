@@ -76,8 +76,11 @@ def soak(results: dict) -> str:
 
 def kills(result: dict) -> str:
     """A kill-trial run (``benchmarks.kill_trials``): trials, kills mid-run, problems found."""
-    return ("| command | trials | killed mid-run | lost, duplicated or different afterwards |\n|---|---:|---:|---:|\n"
-            f"| `prefcvae {result['kind']}` | {len(result['trials'])} | {result['killed']} | {len(result['problems'])} |\n")
+    resumed = sum(1 for t in result["trials"] if t["killed"] and t.get("left_state"))
+    return ("| command | trials | killed mid-run | of which resumed from what they left | "
+            "lost, duplicated or different afterwards |\n|---|---:|---:|---:|---:|\n"
+            f"| `prefcvae {result['kind']}` | {len(result['trials'])} | {result['killed']} | {resumed} | "
+            f"{len(result['problems'])} |\n")
 
 
 def sublane(rows: list) -> str:

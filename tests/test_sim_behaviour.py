@@ -35,7 +35,7 @@ def test_aggressive_drivers_keep_shorter_headways(name, steps, settle):
         for t in range(steps):
             *_, info = env.step(np.zeros(2, np.float32))
             if t % 10 == 9:
-                values.append(median_headway(env.unwrapped._traffic()[1]))
+                values.append(median_headway(env.unwrapped._traffic()[1], max_gap=200.0))
         assert set(info["style_labels"].values()) == {mix}
         env.close()
         return np.nanmedian(values[settle:])  # highway-env: skip the first 0.4 s while traffic settles
