@@ -6,7 +6,7 @@ comparison is paired) are driven by the MPC planning against the predictor's fut
 ``OUT/episodes.jsonl`` at once; ``--resume`` skips those already there. At the end
 ``OUT/results.{json,csv,md}`` and the plots are written (:mod:`benchmarks.report`).
 
-Default checkpoint per scenario: :data:`SCENARIO_CHECKPOINTS` (``--checkpoint`` overrides
+Default checkpoint for every scenario: :data:`SIM_CHECKPOINT` (``--checkpoint`` overrides
 all); a missing file falls back to ``nuscenes-prefcvae.pt``, then to any checkpoint in
 ``predictor/checkpoints/``, with a warning.
 """
@@ -37,14 +37,7 @@ from common.modes import NAMES, Mode
 CHECKPOINT_DIR = Path(__file__).resolve().parents[1] / "predictor" / "checkpoints"
 # which model drives each scenario by default: highway speeds are far outside nuScenes
 # (median ~5 m/s), so the simulator-tuned model is preferred everywhere it exists
-SCENARIO_CHECKPOINTS: dict[str, str] = {
-    "highway": "sim-prefcvae.pt",
-    "merge": "sim-prefcvae.pt",
-    "intersection": "sim-prefcvae.pt",
-    "sumo-highway": "sim-prefcvae.pt",
-    "sumo-merge": "sim-prefcvae.pt",
-    "sumo-intersection": "sim-prefcvae.pt",
-}
+SIM_CHECKPOINT = "sim-prefcvae.pt"
 FALLBACK_CHECKPOINT = "nuscenes-prefcvae.pt"
 K_SWEEP = (1, 3, 5, 9)
 # sized on this 2-core machine (see the README): full run ~15 min, --quick < 3 min
@@ -56,7 +49,8 @@ PRESETS = {
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=Path("results/bench"), help="output folder (default results/bench)")
-    p.add_argument("--scenarios", default=None, help="comma list (default: every scenario in sim.SCENARIOS)")
+    p.add_argument("--scenarios", default=None, help="comma list (default: sim.DEFAULT_SCENARIOS; the hard ones "
+                   "are sim.HARD_SCENARIOS)")
     p.add_argument("--modes", default=None, help=f"comma list of {', '.join(NAMES)} (default all; none with --agent)")
     p.add_argument("--agent", default=None, metavar="MODULE:FACTORY",
                    help="also run your own agent: FACTORY(spec) returns an object with reset(seed, info) and "
@@ -110,12 +104,12 @@ def _options(items: list[str], flag: str) -> dict:
 
 
 def resolve_checkpoint(scenario: str, override: Path | None) -> str:
-    """The checkpoint a scenario's learned modes use (see SCENARIO_CHECKPOINTS)."""
+    """The checkpoint a scenario's learned modes use (SIM_CHECKPOINT unless --checkpoint)."""
     if override is not None:
         if not override.is_file():
             raise InputError(f"--checkpoint: file not found: {override}")
         return str(override.resolve())
-    wanted = CHECKPOINT_DIR / SCENARIO_CHECKPOINTS.get(scenario, FALLBACK_CHECKPOINT)
+    wanted = CHECKPOINT_DIR / SIM_CHECKPOINT
     if wanted.is_file():
         return str(wanted)
     for alt in [CHECKPOINT_DIR / FALLBACK_CHECKPOINT] + sorted(CHECKPOINT_DIR.glob("*.pt")):
@@ -151,7 +145,7 @@ def resolve(args: argparse.Namespace) -> dict:
     import sim
 
     preset = PRESETS["quick" if args.quick else "full"]
-    scenarios = _split(args.scenarios, "--scenarios") if args.scenarios else list(sim.SCENARIOS)
+    scenarios = _split(args.scenarios, "--scenarios") if args.scenarios else list(sim.DEFAULT_SCENARIOS)
     for s in scenarios:
         if s not in sim.SCENARIOS:
             raise InputError(f"--scenarios: unknown scenario {s!r} (choose from {', '.join(sim.SCENARIOS)})")

@@ -10,6 +10,10 @@ intersection        highway-env 4-way junction, <= 10 m/s, ego straight S -> N, 
 sumo-highway        SUMO, 3 lanes x 2.5 km at 33 m/s, 5400 veh/h, 40 s
 sumo-merge          SUMO, 2 lanes + on-ramp with a 250 m acceleration lane, 30 s
 sumo-intersection   SUMO priority junction at 50 km/h, ego straight S -> N, 25 s
+cut-in, braking,    the hard scenarios (``HARD_SCENARIOS``, :mod:`sim.scenarios.hard`): scripted
+merge-dense,        cut-ins and braking leaders from the seed, a dense all-aggressive merge;
+sumo-cut-in,        ``prefcvae bench`` runs ``DEFAULT_SCENARIOS`` (the six above) unless told
+sumo-braking        otherwise
 ==================  ==============================================================
 
 Common options (see ``sim.base.BASE_CONFIG``): ``mix`` (population mix {label: weight},
@@ -37,8 +41,15 @@ _REGISTRY = {
     "sumo-highway": ("prefcvae/SumoHighway-v0", "sim.scenarios.sumo_highway:SumoHighway"),
     "sumo-merge": ("prefcvae/SumoMerge-v0", "sim.scenarios.sumo_merge:SumoMerge"),
     "sumo-intersection": ("prefcvae/SumoIntersection-v0", "sim.scenarios.sumo_intersection:SumoIntersection"),
+    "cut-in": ("prefcvae/CutIn-v0", "sim.scenarios.hard:CutIn"),
+    "braking": ("prefcvae/Braking-v0", "sim.scenarios.hard:Braking"),
+    "merge-dense": ("prefcvae/MergeDense-v0", "sim.scenarios.hard:MergeDense"),
+    "sumo-cut-in": ("prefcvae/SumoCutIn-v0", "sim.scenarios.hard:SumoCutIn"),
+    "sumo-braking": ("prefcvae/SumoBraking-v0", "sim.scenarios.hard:SumoBraking"),
 }
 SCENARIOS: tuple[str, ...] = tuple(_REGISTRY)
+HARD_SCENARIOS: tuple[str, ...] = ("cut-in", "braking", "merge-dense", "sumo-cut-in", "sumo-braking")
+DEFAULT_SCENARIOS: tuple[str, ...] = tuple(s for s in SCENARIOS if s not in HARD_SCENARIOS)  # what bench runs
 GYM_IDS: dict[str, str] = {name: gym_id for name, (gym_id, _) in _REGISTRY.items()}
 
 

@@ -32,6 +32,7 @@ from common.errors import InputError
 from common.geometry import rect_overlap
 from common.timegrid import SIM_DT
 from sim.collisions import Collision, classify
+from sim.events import EVENT_PATIENCE, Event, EventPlan, pick_target, schedule
 from sim.geometry import Lane, LaneMap, time_to_collision
 from sim.lane_follower import lane_follow_action
 from sim.observation import History, lanes_observation, observation_space, others_observation
@@ -66,6 +67,7 @@ class DrivingEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
     backend_config: dict[str, Any] = {}  # options only this backend has, with their defaults
     scenario_config: dict[str, Any] = {}
+    event_plan: EventPlan | None = None  # the hard scenarios' scripted events (sim.events)
 
     def __init__(self, seed: int | None = None, render_mode: str | None = "rgb_array", **options):
         config = check_options(self.name, self.defaults(), options)  # a bad option fails here, not mid-episode
@@ -124,6 +126,8 @@ class DrivingEnv(gym.Env):
                 break
             episode_seed = (episode_seed + 7919) % (2**31 - 1)
         self.time, self.progress = 0.0, 0.0
+        plan = self.event_plan
+        self.events = [] if plan is None else schedule(plan, episode_seed, float(self.config["duration"]))
         self._route_done = False
         obs, ego_lane = self._observe()
         self._ego_lane = ego_lane
@@ -144,6 +148,7 @@ class DrivingEnv(gym.Env):
     def step(self, action):
         a = self._action(action)
         before = self._ego()
+        self._run_events()
         self._advance(float(a[0]), float(a[1]))
         self._record()
         self.time += SIM_DT
@@ -205,6 +210,35 @@ class DrivingEnv(gym.Env):
             if self._collision(self._ego(), ids, states) is not None:
                 return False
         return True
+
+    def _run_events(self) -> None:
+        """Start the scripted events due now (:mod:`sim.events`) and end the ones whose time is up."""
+        now = self.time + 1e-9
+        for ev in self.events:
+            if ev.vehicle is not None and ev.ends <= now and not ev.done:
+                self._event_end(ev)
+                ev.done = True
+        due = [ev for ev in self.events if ev.time <= now and ev.vehicle is None and not ev.done]
+        if not due:
+            return
+        ids, states = self._traffic()
+        busy = {ev.vehicle for ev in self.events if ev.vehicle is not None and not ev.done}
+        for ev in due:
+            vid = pick_target(ev.kind, self._ego(), ids, states, busy)
+            ev.done = vid is None and now > ev.time + EVENT_PATIENCE  # nobody in place for a while: skipped
+            if vid is not None:
+                ev.vehicle, ev.started = vid, round(self.time, 3)
+                ev.ends = ev.started + self.event_plan.duration
+                busy.add(vid)
+                self._event_start(ev)
+
+    def _event_start(self, ev: Event) -> None:
+        """Give the event's vehicle its command (backend hook)."""
+        raise NotImplementedError
+
+    def _event_end(self, ev: Event) -> None:
+        """Hand the vehicle back to its own driver model (backend hook)."""
+        raise NotImplementedError
 
     def _clear_start(self) -> None:
         """Remove the vehicles that make t = 0 unsafe for the ego (:mod:`sim.start`)."""
@@ -289,4 +323,6 @@ class DrivingEnv(gym.Env):
             "progress": self.progress,
             "scenario": self.name,
             "cleared_at_start": getattr(self, "cleared_at_start", 0),
+            "events": [{"time": e.started, "scheduled": e.time, "kind": e.kind, "vehicle": e.vehicle}
+                       for e in getattr(self, "events", []) if e.vehicle is not None],
         }

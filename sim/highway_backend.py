@@ -166,6 +166,30 @@ class HighwayEnvScenario(DrivingEnv):
                 return -1
         return own
 
+    def _vehicle(self, vid: int):
+        return next((v for v in self.road.vehicles if getattr(v, "pref_id", None) == vid), None)
+
+    def _event_start(self, ev) -> None:
+        v = self._vehicle(ev.vehicle)
+        if v is None or not hasattr(v, "TIME_WANTED"):
+            return
+        if ev.kind == "brake":  # IDM toward a standstill: it brakes at its limit (ACC_MAX)
+            ev.saved = v.target_speed
+            v.target_speed = self.event_plan.brake_speed + 0.1
+        else:  # into the ego's lane now, whatever MOBIL would say
+            ev.saved = v.enable_lane_change
+            v.target_lane_index = self.ego_vehicle.lane_index
+            v.enable_lane_change = False
+
+    def _event_end(self, ev) -> None:
+        v = self._vehicle(ev.vehicle)
+        if v is None or ev.saved is None:
+            return
+        if ev.kind == "brake":
+            v.target_speed = ev.saved
+        else:
+            v.enable_lane_change = ev.saved
+
     def _remove(self, vids: list[int]) -> None:
         gone = set(vids)
         self.road.vehicles = [v for v in self.road.vehicles if getattr(v, "pref_id", None) not in gone]

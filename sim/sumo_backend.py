@@ -168,6 +168,7 @@ class SumoScenario(DrivingEnv):
         self._pending_styles: dict[str, dict] = {}
         self._ego_state = None
         self._ego_colliders: list[str] = []
+        self._commands: list[tuple] = []  # event commands for the next step (sim.events)
         self._prerun()
         self._enter_ego()
 
@@ -210,7 +211,9 @@ class SumoScenario(DrivingEnv):
 
     def _exchange(self, ego_pose, add_ego=None) -> None:
         styles, self._pending_styles = self._pending_styles, {}
-        self._take(self.worker.request("step", {"styles": styles, "ego": ego_pose, "add_ego": add_ego}))
+        commands, self._commands = self._commands, []
+        self._take(self.worker.request("step", {"styles": styles, "ego": ego_pose, "add_ego": add_ego,
+                                                "commands": commands}))
 
     def _take(self, snap: dict) -> None:
         """Adopt a worker snapshot: integer ids, styles for vehicles seen for the first time."""
@@ -235,6 +238,27 @@ class SumoScenario(DrivingEnv):
 
     def _traffic(self) -> tuple[np.ndarray, np.ndarray]:
         return self._snap_ids, self._snap_states
+
+    def _sumo_id(self, vid: int) -> str | None:
+        return next((sid for sid, i in self._sid.items() if i == vid), None)
+
+    def _event_start(self, ev) -> None:
+        sid, plan = self._sumo_id(ev.vehicle), self.event_plan
+        if sid is None:
+            return
+        if ev.kind == "brake":
+            ids, states = self._traffic()
+            speed = float(states[ids == ev.vehicle][0, 3]) if (ids == ev.vehicle).any() else 0.0
+            slow = max(plan.brake_speed, speed - plan.decel * plan.duration)
+            self._commands.append(("brake", sid, [slow, plan.duration]))
+        elif self.ego_in_sumo is not None:
+            lane = int(str(self.ego_in_sumo[2]).rsplit("_", 1)[-1])
+            self._commands.append(("cut-in", sid, [lane, plan.duration]))
+
+    def _event_end(self, ev) -> None:
+        sid = self._sumo_id(ev.vehicle)
+        if sid is not None and ev.kind == "cut-in":
+            self._commands.append(("restore", sid, []))
 
     def _remove(self, vids: list[int]) -> None:
         sids = {i: sid for sid, i in self._sid.items()}

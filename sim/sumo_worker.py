@@ -50,6 +50,22 @@ def _add_ego(traci, spec: dict) -> None:
     traci.vehicle.setLaneChangeMode(EGO, 0)
 
 
+def _command(traci, action: str, vid: str, args: list) -> None:
+    """A scripted event (sim.events): brake to args[0] m/s over args[1] s, or change into lane args[0] now."""
+    v = traci.vehicle
+    if action == "brake":
+        v.slowDown(vid, float(args[0]), float(args[1]))
+    elif action == "cut-in":
+        v.setLaneChangeMode(vid, 0)  # no safety checks: it changes lanes whoever is there
+        v.setMaxSpeedLat(vid, 3.0)  # (sublane model) across a lane in ~1.2 s, not SUMO's leisurely 1 m/s
+        v.changeLane(vid, int(args[0]), float(args[1]))
+    elif action == "restore":
+        v.setLaneChangeMode(vid, 1621)  # SUMO's defaults
+        v.setMaxSpeedLat(vid, 1.0)
+    else:
+        raise ValueError(f"unknown command {action!r}")
+
+
 def _move_ego(traci, pose) -> None:
     x, y, yaw, speed = pose
     length = traci.vehicletype.getLength("ego_type")
@@ -112,6 +128,9 @@ def serve(conn) -> None:
                 # ego pending until its own insertion checks find a gap, and the traffic does not see it
                 if payload.get("ego") is not None and (payload.get("add_ego") or EGO in traci.vehicle.getIDList()):
                     _move_ego(traci, payload["ego"])  # (absent once SUMO let it arrive at its route end)
+                for action, vid, args in payload.get("commands", ()):
+                    if vid in traci.vehicle.getIDList():
+                        _command(traci, action, vid, args)
                 traci.simulationStep()
                 reply = _snapshot(traci)
             elif cmd == "run":

@@ -73,8 +73,9 @@ def test_history_reads_frames_half_a_second_apart():
 
 
 def test_all_scenarios_registered():
-    assert set(sim.SCENARIOS) == {"highway", "merge", "intersection", "sumo-highway", "sumo-merge",
-                                  "sumo-intersection"}
+    assert set(sim.DEFAULT_SCENARIOS) == {"highway", "merge", "intersection", "sumo-highway", "sumo-merge",
+                                          "sumo-intersection"}
+    assert set(sim.SCENARIOS) == set(sim.DEFAULT_SCENARIOS) | set(sim.HARD_SCENARIOS) and len(sim.HARD_SCENARIOS) == 5
     for gym_id in sim.GYM_IDS.values():
         assert gym_id in gym.registry
 

@@ -1,0 +1,52 @@
+"""The hard scenarios: traffic events that prediction must foresee, from the seed (:mod:`sim.events`).
+
+==================  ==================================================================
+cut-in              highway: every 4-7 s a driver beside the ego, alongside to 20 m ahead, cuts in
+braking             highway: every 4-7 s the ego's leader brakes to a standstill for 2.5 s
+merge-dense         merge at twice the traffic, every driver aggressive
+sumo-cut-in         sumo-highway with the cut-ins (SUMO changeLane, safety checks off)
+sumo-braking        sumo-highway with the braking leaders (SUMO slowDown at 6 m/s^2)
+==================  ==================================================================
+
+Each is its parent scenario plus events; all options of the parent apply. Their calibration
+(how often each mode collides at fault) is in the README.
+"""
+
+from __future__ import annotations
+
+from sim.events import EventPlan
+from sim.scenarios.highway import Highway
+from sim.scenarios.merge import Merge
+from sim.scenarios.sumo_highway import SumoHighway
+
+CUT_IN = EventPlan("cut-in", first=(2.0, 4.0), every=(4.0, 7.0), duration=3.0)
+BRAKING = EventPlan("brake", first=(2.0, 4.0), every=(4.0, 7.0), duration=2.5, brake_speed=0.0, decel=6.0)
+
+
+class CutIn(Highway):
+    name = "cut-in"
+    scenario_config = {"duration": 20.0, "ego_speed": 25.0}
+    event_plan = CUT_IN
+
+
+class Braking(Highway):
+    name = "braking"
+    scenario_config = {"duration": 20.0, "ego_speed": 25.0}
+    event_plan = BRAKING
+
+
+class MergeDense(Merge):
+    name = "merge-dense"
+    scenario_config = {**Merge.scenario_config, "density": 2.0, "mix": "aggressive"}
+
+
+class SumoCutIn(SumoHighway):
+    name = "sumo-cut-in"
+    scenario_config = {"duration": 20.0, "ego_speed": 25.0}
+    event_plan = CUT_IN
+
+
+class SumoBraking(SumoHighway):
+    name = "sumo-braking"
+    scenario_config = {"duration": 20.0, "ego_speed": 25.0}
+    event_plan = BRAKING

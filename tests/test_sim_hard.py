@@ -1,0 +1,87 @@
+"""The hard scenarios: registered like the others, their events drawn from the seed and carried out
+by the simulators' own drivers."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import sim
+from sim.events import EventPlan, pick_target, schedule
+from sim.lane_follower import lane_follow_action
+
+
+@pytest.mark.parametrize("name", sim.HARD_SCENARIOS)
+def test_registered_and_check_env_clean(name):
+    env = gym.make(sim.GYM_IDS[name], seed=0)
+    check_env(env.unwrapped, skip_render_check=True)
+    env.close()
+
+
+def test_event_times_come_from_the_seed():
+    plan = EventPlan("brake")
+    a, b, c = schedule(plan, 7, 20.0), schedule(plan, 7, 20.0), schedule(plan, 8, 20.0)
+    assert [e.time for e in a] == [e.time for e in b] != [e.time for e in c]
+    assert all(2.0 <= a[0].time <= 4.0 for _ in [0]) and all(4.0 <= y.time - x.time <= 7.0 for x, y in zip(a, a[1:]))
+
+
+def test_targets_are_picked_from_the_geometry():
+    ego = np.array([0.0, 0.0, 0.0, 25.0, 5.0, 2.0])
+    states = np.array([[30.0, 0.3, 0.0, 20.0, 5.0, 2.0],  # leader 25 m ahead
+                       [8.0, 3.6, 0.0, 25.0, 5.0, 2.0],  # beside, 3 m ahead of the ego's front
+                       [-30.0, 0.0, 0.0, 25.0, 5.0, 2.0]])  # follower
+    ids = np.array([4, 5, 6])
+    assert pick_target("brake", ego, ids, states, set()) == 4
+    assert pick_target("cut-in", ego, ids, states, set()) == 5
+    assert pick_target("brake", ego, ids, states, {4}) is None
+
+
+def _drive(name, seed, steps=200):
+    env = sim.make(name, seed=0)
+    obs, info = env.reset(seed=seed)
+    trace = []
+    for _ in range(steps):
+        obs, _, term, trunc, info = env.step(lane_follow_action(obs))
+        ids, states = env.unwrapped._traffic()
+        trace.append((info["time"], dict(zip(ids.tolist(), states.tolist())), env.unwrapped._ego().copy()))
+        if term or trunc:
+            break
+    env.close()
+    return info, trace
+
+
+@pytest.mark.parametrize("name, seed", [("braking", 1), ("sumo-braking", 2)])
+def test_a_braking_leader_really_brakes(name, seed):
+    info, trace = _drive(name, seed)
+    assert info["events"], "a leader was in place for at least one event"
+    ev = info["events"][0]
+    speeds = [(t, st[ev["vehicle"]][3]) for t, st, _ in trace if ev["vehicle"] in st]
+    before = next(v for t, v in speeds if t >= ev["time"])
+    after = min(v for t, v in speeds if ev["time"] <= t <= ev["time"] + 2.5)
+    assert after < before - 5.0, (before, after)
+
+
+@pytest.mark.parametrize("name, seed", [("cut-in", 1), ("sumo-cut-in", 3)])
+def test_a_cut_in_driver_really_changes_into_the_ego_lane(name, seed):
+    info, trace = _drive(name, seed)
+    assert info["events"]
+    ev = info["events"][0]
+
+    def lateral(t_min, t_max):
+        out = []
+        for t, st, ego in trace:
+            if t_min <= t <= t_max and ev["vehicle"] in st:
+                c, s = np.cos(ego[2]), np.sin(ego[2])
+                d = np.array(st[ev["vehicle"]][:2]) - ego[:2]
+                out.append(abs(-d[0] * s + d[1] * c))
+        return out
+
+    assert lateral(ev["time"], ev["time"] + 0.15)[0] > 2.2 and min(lateral(ev["time"], ev["time"] + 3.0)) < 1.0
+
+
+def test_same_seed_same_events():
+    a, _ = _drive("sumo-braking", 2, steps=80)
+    b, _ = _drive("sumo-braking", 2, steps=80)
+    assert a["events"] == b["events"] and a["events"]
