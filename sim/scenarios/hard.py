@@ -23,30 +23,17 @@ CUT_IN = EventPlan("cut-in", first=(2.0, 4.0), every=(4.0, 7.0), duration=3.0)
 BRAKING = EventPlan("brake", first=(2.0, 4.0), every=(4.0, 7.0), duration=2.5, brake_speed=0.0, decel=6.0)
 
 
-class CutIn(Highway):
-    name = "cut-in"
-    scenario_config = {"duration": 20.0, "ego_speed": 25.0}
-    event_plan = CUT_IN
+def _hard(cls_name: str, base: type, name: str, plan: EventPlan | None, **config) -> type:
+    """``base`` with a name, the events of ``plan`` and 20 s episodes (config overrides on top)."""
+    scenario_config = {**base.scenario_config, "duration": 20.0, **config}
+    return type(cls_name, (base,), {"name": name, "event_plan": plan, "scenario_config": scenario_config,
+                                    "__module__": __name__, "__qualname__": cls_name,
+                                    "__doc__": f"``{name}``: {base.name} with {plan.kind if plan else 'no'} events."})
 
 
-class Braking(Highway):
-    name = "braking"
-    scenario_config = {"duration": 20.0, "ego_speed": 25.0}
-    event_plan = BRAKING
-
-
-class MergeDense(Merge):
-    name = "merge-dense"
-    scenario_config = {**Merge.scenario_config, "density": 2.0, "mix": "aggressive"}
-
-
-class SumoCutIn(SumoHighway):
-    name = "sumo-cut-in"
-    scenario_config = {"duration": 20.0, "ego_speed": 25.0}
-    event_plan = CUT_IN
-
-
-class SumoBraking(SumoHighway):
-    name = "sumo-braking"
-    scenario_config = {"duration": 20.0, "ego_speed": 25.0}
-    event_plan = BRAKING
+CutIn = _hard("CutIn", Highway, "cut-in", CUT_IN)
+Braking = _hard("Braking", Highway, "braking", BRAKING)
+MergeDense = _hard("MergeDense", Merge, "merge-dense", None, density=2.0, mix="aggressive",
+                   duration=Merge.scenario_config["duration"])
+SumoCutIn = _hard("SumoCutIn", SumoHighway, "sumo-cut-in", CUT_IN)
+SumoBraking = _hard("SumoBraking", SumoHighway, "sumo-braking", BRAKING)
