@@ -29,7 +29,7 @@ from benchmarks.agents import load_factory
 from benchmarks.episode import EpisodeSpec, episode_seed
 from benchmarks.episode_store import open_store
 from benchmarks.mpc_agent import AgentCaches
-from benchmarks.report import build_results, write_all
+from benchmarks.report import build_results, summary_table, write_all
 from benchmarks.workers import run_all
 from common.errors import InputError
 from common.modes import NAMES, Mode
@@ -166,6 +166,8 @@ def resolve(args: argparse.Namespace) -> dict:
         sweep_sc = scenarios
     else:
         sweep_sc = [s for s in preset["sweep_scenarios"] if s in scenarios]
+    if args.workers < 0:
+        raise InputError(f"--workers: must be >= 0 (0 = in this process), got {args.workers}")
     episodes = preset["episodes"] if args.episodes is None else args.episodes
     if episodes < 1:
         raise InputError(f"--episodes: must be >= 1, got {episodes}")
@@ -291,6 +293,7 @@ def run(args: argparse.Namespace) -> int:
     results = build_results(config, rows, cfg["scenarios"])
     write_all(out, results)
     errors = sum(1 for r in rows if r["status"] != "ok")
+    print(summary_table(results), file=sys.stderr)
     print(f"prefcvae bench: {len(rows) - errors} episodes ok, {errors} errors, {wall:.0f} s -> {out}/results.md",
           file=sys.stderr)
     if rows and errors == len(rows):

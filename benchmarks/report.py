@@ -234,6 +234,24 @@ def markdown(results: dict) -> str:
     return buf.getvalue()
 
 
+def summary_table(results: dict) -> str:
+    """A short plain-text table for the end of a run: at-fault collisions per scenario and mode (primary K)."""
+    k0 = results["config"].get("primary_k", 5)
+    rows = [r for r in results["rows"] if r["k"] == k0 or r["mode"] not in SAMPLED_MODES]
+    modes = sorted({r["mode"] for r in rows}, key=lambda m: (_order(m), m))
+    scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
+    by = {(r["scenario"], r["mode"]): r for r in rows}
+    width = max([len(s) for s in scenarios] + [8])
+
+    def cell(r):
+        return "-" if r is None or r["at_fault_rate"] is None else f"{r['at_fault_collisions']}/{r['episodes']}"
+
+    lines = [f"at-fault collisions at K = {k0} (n/N)", " " * width + "".join(f"  {m:>12}" for m in modes)]
+    for s in scenarios:
+        lines.append(f"{s:<{width}}" + "".join(f"  {cell(by.get((s, m))):>12}" for m in modes))
+    return "\n".join(lines)
+
+
 def csv_text(rows: list[dict]) -> str:
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=ROW_FIELDS, extrasaction="ignore")

@@ -42,6 +42,14 @@ FORMAT_VERSION = 1
 TRAINING_ONLY = ("optimizer", "scheduler", "rng", "scaler")
 
 
+def _short(text: str, limit: int = 120) -> str:
+    """``text`` cut at a word boundary to at most ``limit`` characters (with an ellipsis when cut)."""
+    text = " ".join(text.split())
+    if len(text) <= limit:
+        return text
+    return text[:limit].rsplit(" ", 1)[0].rstrip(",;:") + " ..."
+
+
 def model_version(arch: str) -> int:
     """The current code's version of an architecture (bumped when old weights stop fitting)."""
     if arch == "mlp_cvae":
@@ -102,7 +110,7 @@ def read_checkpoint(path: str | Path, device: str = "cpu") -> dict:
         state = torch.load(path, map_location=device, weights_only=True)
     except Exception as exc:  # torch raises many types for truncated/foreign pickles
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise InputError(f"{path}: not a readable checkpoint (corrupted or not saved by torch: {msg[:120]})") from exc
+        raise InputError(f"{path}: not a readable checkpoint (corrupted or not saved by torch: {_short(msg)})") from exc
     if not isinstance(state, dict) or state.get("format") != FORMAT:
         raise InputError(f"{path}: not a prefcvae checkpoint (no '{FORMAT}' format tag)")
     if state.get("format_version") != FORMAT_VERSION:
@@ -149,12 +157,12 @@ def load_checkpoint(path: str | Path, device: str = "cpu", arch: str | None = No
         model = build(found, **state["model_cfg"])
     except Exception as exc:  # noqa: BLE001 - any bad constructor value (negative sizes, wrong types) is bad input
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise InputError(f"{path}: cannot build architecture '{found}' from its model_cfg: {first[:160]}") from None
+        raise InputError(f"{path}: cannot build architecture '{found}' from its model_cfg: {_short(first, 160)}") from None
     try:
         model.load_state_dict(state["state_dict"])
     except RuntimeError as exc:
         first = str(exc).splitlines()[0]
-        raise InputError(f"{path}: weights do not fit the {found} model ({first[:160]})") from exc
+        raise InputError(f"{path}: weights do not fit the {found} model ({_short(first, 160)})") from exc
     model.to(device).eval()
     info = {k: v for k, v in state.items() if k != "state_dict"}
     return model, info

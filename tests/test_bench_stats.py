@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from benchmarks.report import build_results, csv_text, markdown, write_all
+from benchmarks.report import build_results, csv_text, markdown, summary_table, write_all
 from benchmarks.stats import mcnemar_exact, mean_interval, paired_counts, percentile, wilson_interval
 
 
@@ -73,6 +73,8 @@ def test_aggregate_rows_and_paired(tmp_path):
     assert p["mcnemar_p"] == pytest.approx(0.125)
     assert "| highway | random | 5 | 10 | 0 | 5/10, 0.50 [0.24, 0.76] | 5/10, 0.50 [0.24, 0.76] |" in markdown(res)
     assert r["at_fault_collisions"] == 5 and r["collision_kinds"] == {"front": 5}
+    summary = summary_table(res).splitlines()
+    assert summary[0] == "at-fault collisions at K = 5 (n/N)" and "5/10" in summary[2] and "1/10" in summary[2]
 
     assert csv_text(res["rows"]).splitlines()[0].startswith("scenario,mode,k,episodes")
     written = write_all(tmp_path, res)

@@ -78,3 +78,14 @@ def test_resume_skips_a_corrupt_newest_checkpoint(shared_data, tmp_path):
         train(cfg, run, resume=True)
     for a, b in zip(weights(tmp_path / "full" / "best.pt").values(), weights(run / "best.pt").values()):
         assert torch.equal(a, b)  # epoch 2 redone from epoch 1 gives the same weights
+
+
+def test_a_foreign_file_is_refused_with_a_message_cut_at_a_word(tmp_path):
+    bad = tmp_path / "notes.pt"
+    bad.write_text("these are my notes, not a checkpoint " * 20)
+    with pytest.raises(InputError, match="not a readable checkpoint") as err:
+        ckpt.load_checkpoint(bad)
+    detail = str(err.value).split("torch: ", 1)[1]
+    assert detail.endswith(")") and "\n" not in detail
+    words = detail.rstrip(")").removesuffix(" ...").split()
+    assert all(w.isascii() for w in words) and len(detail) < 140

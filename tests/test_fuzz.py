@@ -196,7 +196,7 @@ CLI_CASES = [
     ["bench", "--sim-option", "foo=1"], ["bench", "--sim-option", "novalue"],
     ["bench", "--planner-option", "horizon=0"], ["bench", "--planner-option", "margin=NaN"],
     ["bench", "--planner-option", "bogus=1"], ["bench", "--predict-agents", "0"], ["bench", "--max-steps", "-3"],
-    ["bench", "--checkpoint", "/nonexistent.pt"], ["bench", "--agent", "nomodule"],
+    ["bench", "--checkpoint", "/nonexistent.pt"], ["bench", "--agent", "nomodule"], ["bench", "--workers", "-1"],
     ["demo", "--scenario", "mars", "--mode", "cv", "--out", "x.gif"],
     ["demo", "--scenario", "highway", "--mode", "psychic", "--out", "x.gif"],
     ["evaluate", "--checkpoint", "/nonexistent.pt", "--data", "/nonexistent", "--out", "r.json"],
