@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim.geometry import to_ego_frame
+
 KINDS = ("brake", "cut-in")
 EVENT_PATIENCE = 3.0  # s an event waits for a vehicle in place before it is skipped
 
@@ -60,10 +62,8 @@ def pick_target(kind: str, ego: np.ndarray, ids: np.ndarray, states: np.ndarray,
     ahead of the ego's front (down to 1 m behind it: alongside)."""
     if len(ids) == 0:
         return None
-    c, s = np.cos(ego[2]), np.sin(ego[2])
-    rel = states[:, :2] - ego[:2]
-    lon, lat = rel[:, 0] * c + rel[:, 1] * s, -rel[:, 0] * s + rel[:, 1] * c
-    gap = lon - (ego[4] + states[:, 4]) / 2
+    lon, lat = to_ego_frame(ego, states[:, :2]).T
+    gap = lon - (ego[4] + states[:, 4]) / 2  # signed: < 0 once its rear is behind the ego's front
     free = np.array([int(v) not in busy for v in ids])
     if kind == "brake":
         ok = free & (np.abs(lat) < 1.8) & (gap > 6.0) & (gap < 60.0)

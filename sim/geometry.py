@@ -7,6 +7,7 @@ Vehicle boxes (corners, the overlap test) live in :mod:`common.geometry`, the bi
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -100,6 +101,27 @@ def to_ego_frame(ego: np.ndarray, xy: np.ndarray) -> np.ndarray:
     return np.stack([d[:, 0] * c + d[:, 1] * s, -d[:, 0] * s + d[:, 1] * c], 1)
 
 
+class Relative(NamedTuple):
+    """Other vehicles [N] as seen from the ego (see :func:`relative_to_ego`)."""
+
+    lon: np.ndarray  # centre offset along the ego's axis (m, + ahead)
+    lat: np.ndarray  # centre offset across it (m, + left)
+    v_lon: np.ndarray  # their speed along the ego's axis
+    in_corridor: np.ndarray  # bool: they overlap the ego's lateral corridor (half the widths + margin)
+    gap: np.ndarray  # bumper-to-bumper distance along the axis (<= 0: overlapping longitudinally)
+    closing: np.ndarray  # > 0 when that gap shrinks
+
+
+def relative_to_ego(ego: np.ndarray, others: np.ndarray, lateral_margin: float) -> Relative:
+    """ego: [6] = x, y, yaw, speed, length, width; others: [N, 6] same layout."""
+    lon, lat = to_ego_frame(ego, others[:, :2]).T
+    v_lon = others[:, 3] * np.cos(others[:, 2] - ego[2])  # others' speed along the ego's axis
+    in_corridor = np.abs(lat) < (ego[5] + others[:, 5]) / 2 + lateral_margin
+    gap = np.abs(lon) - (ego[4] + others[:, 4]) / 2
+    closing = np.where(lon >= 0, ego[3] - v_lon, v_lon - ego[3])
+    return Relative(lon, lat, v_lon, in_corridor, gap, closing)
+
+
 def time_to_collision(ego: np.ndarray, others: np.ndarray, lateral_margin: float = 0.3) -> float:
     """Car-following TTC (s) to the nearest vehicle sharing the ego's lateral corridor, ahead or behind.
 
@@ -108,14 +130,7 @@ def time_to_collision(ego: np.ndarray, others: np.ndarray, lateral_margin: float
     """
     if len(others) == 0:
         return float("inf")
-    c, s = np.cos(ego[2]), np.sin(ego[2])
-    rel = others[:, :2] - ego[:2]
-    lon = rel[:, 0] * c + rel[:, 1] * s
-    lat = -rel[:, 0] * s + rel[:, 1] * c
-    v_lon = others[:, 3] * np.cos(others[:, 2] - ego[2])  # others' speed along the ego's axis
-    in_corridor = np.abs(lat) < (ego[5] + others[:, 5]) / 2 + lateral_margin
-    gap = np.abs(lon) - (ego[4] + others[:, 4]) / 2
-    closing = np.where(lon >= 0, ego[3] - v_lon, v_lon - ego[3])  # > 0 when the gap shrinks
+    _, _, _, in_corridor, gap, closing = relative_to_ego(ego, others, lateral_margin)
     ttc = np.full(len(others), np.inf)
     touching = in_corridor & (gap <= 0)
     ttc[touching] = 0.0

@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from common.geometry import rect_overlap
+from sim.geometry import relative_to_ego
 from sim.styles import driver_params
 
 MIN_TTC = 2.0  # s
@@ -30,13 +31,7 @@ def unsafe_at_start(ego: np.ndarray, ids: np.ndarray, states: np.ndarray, styles
     if len(ids) == 0:
         return []
     overlap = rect_overlap(ego[[0, 1, 2, 4, 5]], states[:, [0, 1, 2, 4, 5]])
-    c, s = np.cos(ego[2]), np.sin(ego[2])
-    rel = states[:, :2] - ego[:2]
-    lon, lat = rel[:, 0] * c + rel[:, 1] * s, -rel[:, 0] * s + rel[:, 1] * c
-    v_lon = states[:, 3] * np.cos(states[:, 2] - ego[2])
-    corridor = np.abs(lat) < (ego[5] + states[:, 5]) / 2 + CORRIDOR_MARGIN
-    gap = np.abs(lon) - (ego[4] + states[:, 4]) / 2
-    closing = np.where(lon >= 0, ego[3] - v_lon, v_lon - ego[3])  # > 0: the gap shrinks
+    _, _, v_lon, corridor, gap, closing = relative_to_ego(ego, states, CORRIDOR_MARGIN)
     out = []
     for i, vid in enumerate(ids.tolist()):
         if overlap[i]:
