@@ -15,6 +15,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from benchmarks.cells import present_modes, primary_rows  # noqa: E402
 from common import atomic  # noqa: E402
 from common.modes import SAMPLED_MODES, Mode  # noqa: E402
 
@@ -23,16 +24,10 @@ MODE_COLOURS = {Mode.CONTROLLED: "tab:blue", Mode.RANDOM: "tab:orange", Mode.MOD
 AGENT_COLOURS = ("tab:purple", "tab:pink", "tab:olive", "tab:cyan", "tab:red")  # users' agents, in order met
 
 
-def _modes(rows: list[dict]) -> list[str]:
-    """The modes present, in MODE_COLOURS order, then users' agents."""
-    present = list(dict.fromkeys(r["mode"] for r in rows))
-    return [m.value for m in MODE_COLOURS if m in present] + [m for m in present if m not in MODE_COLOURS]
-
-
 def _colour(mode: str, rows: list[dict]) -> str:
     if mode in MODE_COLOURS:
         return MODE_COLOURS[Mode(mode)]
-    agents = [m for m in _modes(rows) if m not in MODE_COLOURS]
+    agents = [m for m in present_modes(rows) if m not in MODE_COLOURS]
     return AGENT_COLOURS[agents.index(mode) % len(AGENT_COLOURS)] if mode in agents else "k"
 SCENARIO_MARKERS = "osD^v<>pPX*"
 
@@ -51,15 +46,13 @@ def _save(fig, path: Path) -> Path:
 
 
 def _primary(results: dict) -> list[dict]:
-    k0 = results["config"].get("primary_k", 5)
-    return [r for r in results["rows"] if r["at_fault_rate"] is not None
-            and (r["k"] == k0 or r["mode"] not in SAMPLED_MODES)]
+    return [r for r in primary_rows(results) if r["at_fault_rate"] is not None]
 
 
 def plot_collision_rate(results: dict, path: Path) -> Path:
     rows = _primary(results)
     scenarios = list(dict.fromkeys(r["scenario"] for r in results["rows"]))
-    modes = _modes(rows)
+    modes = present_modes(rows)
     fig, ax = plt.subplots(figsize=(max(6, 1.6 * len(scenarios)), 4))
     width = 0.8 / max(len(modes), 1)
     for j, m in enumerate(modes):
@@ -91,7 +84,7 @@ def plot_safety_vs_progress(results: dict, path: Path) -> Path:
         mk = SCENARIO_MARKERS[scenarios.index(r["scenario"]) % len(SCENARIO_MARKERS)]
         ax.errorbar(r["progress_m"], r["at_fault_rate"], yerr=_err([r]), fmt=mk, capsize=2,
                     color=_colour(r["mode"], rows))
-    for m in _modes(rows):
+    for m in present_modes(rows):
         ax.plot([], [], "s", color=_colour(m, rows), label=m)
     for i, s in enumerate(scenarios):
         ax.plot([], [], SCENARIO_MARKERS[i % len(SCENARIO_MARKERS)], color="k", mfc="none", label=s)

@@ -24,8 +24,10 @@ import re
 import sys
 from pathlib import Path
 
+from benchmarks.cells import present_modes, primary_rows
+from benchmarks.report import rate_text
 from common import atomic
-from common.modes import NAMES, SAMPLED_MODES, Mode
+from common.modes import Mode
 
 REPO = Path(__file__).resolve().parents[1]
 BLOCK = re.compile(r"(<!-- results: (?P<path>\S+) table=(?P<table>\w+) -->\n)(?P<body>.*?)(<!-- /results -->)", re.S)
@@ -33,17 +35,13 @@ BLOCK = re.compile(r"(<!-- results: (?P<path>\S+) table=(?P<table>\w+) -->\n)(?P
 
 def _rate(r: dict) -> str:
     """At-fault collisions ``n/N, rate [Wilson 95 %]`` and, in parentheses, all collisions."""
-    if r.get("at_fault_rate") is None:
-        return "–"
-    return (f"{r['at_fault_collisions']}/{r['episodes']}, {r['at_fault_rate']:.2f} "
-            f"[{r['at_fault_ci_low']:.2f}, {r['at_fault_ci_high']:.2f}] ({r['collisions']})")
+    text = rate_text(r, "at_fault")
+    return text if text == "–" else f"{text} ({r['collisions']})"
 
 
 def matrix(results: dict) -> str:
-    k0 = results["config"]["primary_k"]
-    rows = [r for r in results["rows"] if r["k"] == k0 or r["mode"] not in SAMPLED_MODES]
-    modes = [m for m in NAMES if any(r["mode"] == m for r in rows)]
-    modes += sorted({r["mode"] for r in rows} - set(modes))
+    rows = primary_rows(results)
+    modes = present_modes(rows)
     by = {(r["scenario"], r["mode"]): r for r in rows}
     out = ["| scenario | " + " | ".join(modes) + " |", "|---|" + "---|" * len(modes)]
     for s in dict.fromkeys(r["scenario"] for r in rows):

@@ -19,9 +19,10 @@ from collections import defaultdict
 from collections.abc import Iterable
 from pathlib import Path
 
+from benchmarks.cells import mode_rank, present_modes, primary_rows
 from benchmarks.stats import mcnemar_exact, mean_interval, paired_counts, percentile, wilson_interval
 from common import atomic
-from common.modes import NAMES, SAMPLED_MODES, Mode
+from common.modes import SAMPLED_MODES, Mode
 
 ROW_FIELDS = [
     "scenario", "mode", "k", "episodes", "errors", "scenario_errors", "discarded_starts", "collisions",
@@ -36,7 +37,6 @@ ROW_FIELDS = [
 ]
 PAIRED_FIELDS = ["scenario", "k", "pairs", "controlled_collisions", "random_collisions", "controlled_at_fault",
                  "random_at_fault", "controlled_only", "random_only", "controlled_minus_random", "mcnemar_p"]
-MODE_ORDER = list(NAMES)  # then any user agents, by name
 
 
 def _num(x: float | None, nd: int = 4) -> float | None:
@@ -109,10 +109,6 @@ def cell_row(scenario: str, mode: str, k: int, rows: list[dict]) -> dict:
     return out
 
 
-def _order(mode: str) -> int:
-    return MODE_ORDER.index(mode) if mode in MODE_ORDER else len(MODE_ORDER)
-
-
 def group(rows: Iterable[dict]) -> dict[tuple, list[dict]]:
     """Episode rows by (scenario, mode, K), each list sorted by episode index."""
     cells: dict[tuple, list[dict]] = defaultdict(list)
@@ -125,7 +121,7 @@ def aggregate_rows(cells: dict[tuple, list[dict]], scenario_order: list[str]) ->
     """results rows, ordered scenario (as given), mode (MODE_ORDER), K."""
     def sort_key(key):
         s, m, k = key
-        return (scenario_order.index(s) if s in scenario_order else len(scenario_order), s, _order(m), m, k)
+        return (scenario_order.index(s) if s in scenario_order else len(scenario_order), s, mode_rank(m), m, k)
 
     return [cell_row(*key, cells[key]) for key in sorted(cells, key=sort_key)]
 
@@ -162,7 +158,7 @@ def style_rows(cells: dict[tuple, list[dict]]) -> list[dict]:
                 groups[("all", m, k, style)].append(r)
     out = []
     for (s, m, k, style), rows in sorted(groups.items(), key=lambda kv: (kv[0][0] != "all", kv[0][0],
-                                                                          _order(kv[0][1]), kv[0][2], kv[0][3])):
+                                                                          mode_rank(kv[0][1]), kv[0][2], kv[0][3])):
         row = {"scenario": s, "mode": m, "k": k, "dominant_style": style}
         row.update(_rate_fields(rows))
         out.append(row)
@@ -173,7 +169,7 @@ def _fmt(x, nd=2) -> str:
     return "–" if x is None else f"{x:.{nd}f}"
 
 
-def _rate(r: dict, what: str = "collision") -> str:
+def rate_text(r: dict, what: str = "collision") -> str:
     """``n/N, rate [low, high]`` of all collisions (``what="collision"``) or the at-fault ones (``"at_fault"``)."""
     if r[f"{what}_rate"] is None:
         return "–"
@@ -194,11 +190,9 @@ def markdown(results: dict) -> str:
               "near-miss | off-road | speed m/s | progress m | min TTC p5 s | jerk m/s³ | solve ms med/p95 | fallback | "
               "predict ms |\n")
     buf.write("|" + "---|" * 16 + "\n")
-    for r in rows:
-        if r["k"] != k0 and r["mode"] in SAMPLED_MODES:
-            continue
+    for r in primary_rows(results):
         buf.write(f"| {r['scenario']} | {r['mode']} | {r['k']} | {r['episodes']} | {r['errors']} | "
-                  f"{_rate(r, 'at_fault')} | {_rate(r)} | "
+                  f"{rate_text(r, 'at_fault')} | {rate_text(r)} | "
                   f"{_fmt(r['near_miss_rate'])} | {_fmt(r['offroad_rate'])} | {_fmt(r['mean_speed'], 1)} | "
                   f"{_fmt(r['progress_m'], 0)} | {_fmt(r['min_ttc_s_p5'])} | {_fmt(r['jerk_rms'], 1)} | "
                   f"{_fmt(r['solve_ms_median'], 1)}/{_fmt(r['solve_ms_p95'], 1)} | {_fmt(r['fallback_rate'])} | "
@@ -219,7 +213,7 @@ def markdown(results: dict) -> str:
         by = {(r["scenario"], r["mode"], r["k"]): r for r in rows}
         for s in dict.fromkeys(r["scenario"] for r in rows):
             for m in (Mode.CONTROLLED.value, Mode.RANDOM.value):
-                cells = [_rate(by[(s, m, k)], "at_fault") if (s, m, k) in by else "–" for k in ks]
+                cells = [rate_text(by[(s, m, k)], "at_fault") if (s, m, k) in by else "–" for k in ks]
                 if any(c != "–" for c in cells):
                     buf.write(f"| {s} | {m} | " + " | ".join(cells) + " |\n")
     pooled = [r for r in results["by_style"] if r["scenario"] == "all"
@@ -229,16 +223,16 @@ def markdown(results: dict) -> str:
                   "vehicle-steps within 30 m of)\n\n| mode | K | dominant style | episodes | at-fault collisions [95 % CI] "
                   "| all collisions |\n|---|---|---|---|---|---|\n")
         for r in pooled:
-            buf.write(f"| {r['mode']} | {r['k']} | {r['dominant_style']} | {r['episodes']} | {_rate(r, 'at_fault')} | "
-                      f"{_rate(r)} |\n")
+            buf.write(f"| {r['mode']} | {r['k']} | {r['dominant_style']} | {r['episodes']} | {rate_text(r, 'at_fault')} | "
+                      f"{rate_text(r)} |\n")
     return buf.getvalue()
 
 
 def summary_table(results: dict) -> str:
     """A short plain-text table for the end of a run: at-fault collisions per scenario and mode (primary K)."""
     k0 = results["config"].get("primary_k", 5)
-    rows = [r for r in results["rows"] if r["k"] == k0 or r["mode"] not in SAMPLED_MODES]
-    modes = sorted({r["mode"] for r in rows}, key=lambda m: (_order(m), m))
+    rows = primary_rows(results)
+    modes = present_modes(rows)
     scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
     by = {(r["scenario"], r["mode"]): r for r in rows}
     width = max([len(s) for s in scenarios] + [8])
