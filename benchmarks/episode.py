@@ -85,6 +85,18 @@ def scenario_error(log: EpisodeLog) -> bool:
     return bool(log.last.get("collision")) and log.steps * SIM_DT <= EARLY_COLLISION_S + 1e-9
 
 
+def _drive(scenario: str, seed: int, sim_options: dict, agent, max_steps: int | None,
+           observers: list[Observer]) -> EpisodeLog:
+    """One rollout of ``agent`` on a fresh env of ``scenario`` (closed afterwards)."""
+    import sim
+
+    env = sim.make(scenario, seed=seed, **sim_options)
+    try:
+        return rollout(env, agent, seed, max_steps, observers)
+    finally:
+        env.close()
+
+
 def run_episode(spec_dict: dict, caches: AgentCaches | None = None, observers: Iterable[Observer] = ()) -> dict:
     """Run one episode described by ``EpisodeSpec(**spec_dict)``; returns its jsonl row.
 
@@ -94,8 +106,6 @@ def run_episode(spec_dict: dict, caches: AgentCaches | None = None, observers: I
     SCENARIO_ATTEMPTS such starts the row's status is ``scenario_error`` (never a collision).
     ``spec.record`` adds a GIF recorder (:class:`benchmarks.recorder.GifRecorder`) to the observers.
     """
-    import sim
-
     spec = EpisodeSpec(**spec_dict)
     t_start = time.perf_counter()
     agent = make_agent(spec, caches)
@@ -112,11 +122,7 @@ def run_episode(spec_dict: dict, caches: AgentCaches | None = None, observers: I
         seed = retry_seed(spec.seed, attempt) if attempt else spec.seed
         if recorder is not None:
             recorder.frames.clear()
-        env = sim.make(spec.scenario, seed=seed, **spec.sim_options)
-        try:
-            log = rollout(env, agent, seed, spec.max_steps, observers)
-        finally:
-            env.close()
+        log = _drive(spec.scenario, seed, spec.sim_options, agent, spec.max_steps, observers)
         if not scenario_error(log):
             break
         discarded.append(seed)
@@ -136,18 +142,12 @@ def run_agent(scenario: str, agent, seed: int = 0, max_steps: int | None = None,
 
     >>> row = run_agent("highway", MyAgent(), seed=0, max_steps=100, duration=10.0)
     """
-    import sim
-
     check_agent(agent, type(agent).__name__)
     label = getattr(agent, "name", type(agent).__name__)
     spec = EpisodeSpec(scenario=scenario, mode=str(label), k=1, episode=episode, seed=int(seed),
                        max_steps=max_steps, sim_options=dict(sim_options), agent=type(agent).__qualname__)
     t_start = time.perf_counter()
-    env = sim.make(scenario, seed=spec.seed, **sim_options)
-    try:
-        log = rollout(env, agent, spec.seed, max_steps, observers)
-    finally:
-        env.close()
+    log = _drive(scenario, spec.seed, spec.sim_options, agent, max_steps, list(observers))
     return episode_row(spec, log, time.perf_counter() - t_start)
 
 

@@ -50,7 +50,7 @@ from common.cli import module_main
 from common.errors import InputError
 from predictor import checkpoint as ckpt
 from predictor.config import Config, TrainConfig, config_from_dict, load_config, save_config
-from predictor.evaluate import Semantic
+from predictor.scoring import Semantic
 from predictor.training import (
     BucketBatchSampler,
     LossModule,

@@ -82,6 +82,8 @@ class DrivingEnv(gym.Env):
         self.lanes: list[Lane] = []
         self.route: Lane | None = None
         self.styles: dict[int, float] = {}
+        self.events: list[Event] = []  # this episode's scripted events (hard scenarios)
+        self.cleared_at_start = 0  # vehicles removed at reset for a valid start
         self._last_obs = None
 
     name = "driving"
@@ -322,7 +324,7 @@ class DrivingEnv(gym.Env):
             "time": round(self.time, 6),
             "progress": self.progress,
             "scenario": self.name,
-            "cleared_at_start": getattr(self, "cleared_at_start", 0),
+            "cleared_at_start": self.cleared_at_start,
             "events": [{"time": e.started, "scheduled": e.time, "kind": e.kind, "vehicle": e.vehicle}
-                       for e in getattr(self, "events", []) if e.vehicle is not None],
+                       for e in self.events if e.vehicle is not None],
         }

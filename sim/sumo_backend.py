@@ -261,8 +261,8 @@ class SumoScenario(DrivingEnv):
             self._commands.append(("restore", sid, []))
 
     def _remove(self, vids: list[int]) -> None:
-        sids = {i: sid for sid, i in self._sid.items()}
-        self._take(self.worker.request("remove", [sids[v] for v in vids if v in sids]))
+        sids = [self._sumo_id(v) for v in vids]
+        self._take(self.worker.request("remove", [sid for sid in sids if sid is not None]))
 
     def reported_collision(self) -> int | None:
         """The vehicle SUMO's own collision list pairs with the ego (not trusted: it misses side-by-side
