@@ -7,7 +7,10 @@ An *agent* drives the ego. It is any object with::
 
 and optionally ``episode_stats() -> dict`` with any of ``solve_ms`` (list of ms per plan),
 ``fallbacks`` (int), ``predict_ms`` (list of ms per prediction), ``predict_non_finite``
-(int): the metrics report them (see :mod:`benchmarks.metrics`).
+(int): the metrics report them (see :mod:`benchmarks.metrics`), and optionally
+``attach(env)``, called with the unwrapped env before every episode, for an agent that reads
+the simulator itself (the built-in agent does so in the ``oracle`` mode only, through
+``env.foresee``).
 
 A *factory* makes the agent of one episode from its :class:`~benchmarks.episode.EpisodeSpec`
 (scenario, K, seed, options...). ``prefcvae bench --agent package.module:factory`` runs a

@@ -10,6 +10,11 @@ Per step ``i`` (0.1 s) of :meth:`PredictionMPCAgent.act`:
   (vehicles without a prediction yet get constant velocity) and the MPC plans against them;
   between plans the plan's controls are played in time order.
 
+In the ``oracle`` mode the futures come from the simulator itself: ``env.foresee`` runs a copy of
+the world 6 s on with the ego playing the rest of its current plan (then following its lane),
+through the ``attach(env)`` hook of the loop; the copy is exact on both backends, and slow
+(it is timed as ``predict_ms``).
+
 Deterministic modes give the planner one sample (``Mode.planner_k``). Predictors and
 planners are expensive to build, so :class:`AgentCaches` keeps one per checkpoint and per
 planner configuration for the life of a worker process; ``planner.reset()`` makes an
@@ -112,6 +117,7 @@ class PredictionMPCAgent:
         self.k = self.mode.planner_k(spec.k)
         self.levels = self.mode.default_levels(self.k)
         self.control_dt = float(planner.cfg.dt)
+        self.env = None  # the simulator, for the oracle (attach)
         self.reset(spec.seed, {})
 
     @classmethod
@@ -120,6 +126,10 @@ class PredictionMPCAgent:
         caches = caches or AgentCaches()
         predictor = caches.predictor(spec.checkpoint if Mode(spec.mode).needs_model else None)
         return cls(spec, predictor, caches.planner(planner_options(spec)))
+
+    def attach(self, env) -> None:
+        """The episode's env (the loop calls this before reset); only the oracle reads it."""
+        self.env = env
 
     def reset(self, seed: int, info: dict) -> None:
         """A new episode: no warm starts, no committed lane, no cached futures."""
@@ -136,6 +146,8 @@ class PredictionMPCAgent:
         """Futures [A, k, 12, 2] of the vehicles ``nb`` (random mode: reproducible draws per call)."""
         if len(nb) == 0:
             return np.zeros((0, self.k, FUTURE_FRAMES, 2))
+        if self.mode.needs_simulator:
+            return self._foresee(nb)
         seed = (self.seed * 131 + self.step) % (2**31 - 1)
         fut = self.predictor.predict(nb.history.astype(np.float32), self.mode, self.k,
                                      headings=nb.headings.astype(np.float32), sizes=nb.sizes.astype(np.float32),
@@ -144,6 +156,32 @@ class PredictionMPCAgent:
         if fut.shape != (len(nb), self.k, FUTURE_FRAMES, 2):
             raise RuntimeError(f"predictor returned shape {fut.shape}, expected {(len(nb), self.k, 12, 2)}")
         return fut
+
+    def _foresee(self, nb: adapters.Neighbours) -> np.ndarray:
+        """The simulator's own futures [A, 1, 12, 2] of ``nb``: the ego plays the rest of its plan.
+
+        A vehicle that leaves the road in the copy stays where it was last; one gone within 0.5 s
+        gets constant velocity."""
+        if self.env is None:
+            raise RuntimeError(f"mode {self.mode.value!r} needs the env: run the agent through benchmarks.rollout")
+        controls = np.zeros((0, 2))
+        if self.plan is not None:
+            played = self.step - self.plan_step
+            horizon = int(round(len(self.plan.controls) * self.control_dt / SIM_DT))
+            controls = np.asarray(self.plan.controls)[[self._control_index(i) for i in range(played, horizon)]]
+        ids, poses = self.env.foresee(controls)
+        out = adapters.constant_velocity_tracks(nb, 1)
+        row = {vid: i for i, vid in enumerate(ids.tolist())}
+        for a, vid in enumerate(nb.ids.tolist()):
+            if vid in row and np.isfinite(poses[row[vid], 0, 0]):
+                seen = np.isfinite(poses[row[vid], :, 0])
+                last = np.maximum.accumulate(np.where(seen, np.arange(len(seen)), 0))
+                out[a, 0] = poses[row[vid], last, :2]
+        return out
+
+    def _control_index(self, played: int) -> int:
+        """Index into the plan's controls of the step ``played`` steps after it was made."""
+        return min(int(math.floor(played * SIM_DT / self.control_dt + 1e-9)), len(self.plan.controls) - 1)
 
     def act(self, obs: dict, info: dict) -> np.ndarray:
         spec, step = self.spec, self.step
@@ -165,8 +203,7 @@ class PredictionMPCAgent:
             self.fallbacks += int(bool(self.plan.fallback))
             self.last_frame = {"obs": obs, "plan": self.plan, "tracks": tracks, "levels": self.levels,
                                "mode": self.mode, "time": now}
-        idx = min(int(math.floor((step - self.plan_step) * SIM_DT / self.control_dt + 1e-9)),
-                  len(self.plan.controls) - 1)
+        idx = self._control_index(step - self.plan_step)
         self.step += 1
         return np.asarray(self.plan.controls[idx], dtype=np.float32)
 

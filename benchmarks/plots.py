@@ -20,7 +20,7 @@ from common import atomic  # noqa: E402
 from common.modes import SAMPLED_MODES, Mode  # noqa: E402
 
 MODE_COLOURS = {Mode.CONTROLLED: "tab:blue", Mode.RANDOM: "tab:orange", Mode.MODE: "tab:green", Mode.CV: "tab:gray",
-                Mode.STATIC: "tab:brown"}
+                Mode.STATIC: "tab:brown", Mode.ORACLE: "black"}
 AGENT_COLOURS = ("tab:purple", "tab:pink", "tab:olive", "tab:cyan", "tab:red")  # users' agents, in order met
 
 

@@ -24,7 +24,8 @@ from common.geometry import box_corners  # noqa: E402
 from common.modes import Mode  # noqa: E402
 
 VIEW_BEHIND, VIEW_AHEAD, VIEW_SIDE = 30.0, 70.0, 25.0  # m shown around the ego
-MODE_COLOUR = {Mode.RANDOM: "tab:orange", Mode.MODE: "tab:green", Mode.CV: "tab:gray", Mode.STATIC: "tab:brown"}
+MODE_COLOUR = {Mode.RANDOM: "tab:orange", Mode.MODE: "tab:green", Mode.CV: "tab:gray", Mode.STATIC: "tab:brown",
+               Mode.ORACLE: "black"}
 
 
 def _lane_edges(centre: np.ndarray, width: float) -> tuple[np.ndarray, np.ndarray]:

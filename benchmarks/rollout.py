@@ -1,6 +1,6 @@
 """The closed loop itself: ``rollout(env, agent)`` drives one episode and returns its :class:`EpisodeLog`.
 
-    obs, info = env.reset(seed)  ->  agent.reset(seed, info)
+    [agent.attach(env.unwrapped)]  ->  obs, info = env.reset(seed)  ->  agent.reset(seed, info)
     repeat:  action = agent.act(obs, info);  observers(...);  obs, info = env.step(action);  log.observe
     until terminated, truncated or max_steps
 
@@ -60,6 +60,9 @@ class EpisodeLog:
 def rollout(env, agent, seed: int, max_steps: int | None = None, observers: Iterable[Observer] = ()) -> EpisodeLog:
     """Drive one episode of ``env`` with ``agent`` from ``env.reset(seed=seed)``; returns its log."""
     observers = list(observers)
+    attach = getattr(agent, "attach", None)
+    if callable(attach):  # an agent that reads the simulator itself (the oracle)
+        attach(env.unwrapped)
     obs, info = env.reset(seed=seed)
     agent.reset(seed, info)
     log = EpisodeLog(info)

@@ -9,6 +9,9 @@ random         yes          K distinct  K draws from the prior (``stochastic``: 
 mode           yes          1           the prior mode
 cv             no           1           constant velocity from the last two observed frames
 static         no           1           frozen where they are
+oracle         no           1           the simulator's own future (``DrivingEnv.foresee``: a
+                                        copy of the world run 6 s on, the ego on its plan); the
+                                        bound a perfect predictor could reach, closed loop only
 =============  ===========  ==========  =====================================================
 
 A deterministic mode gives the planner one sample: K identical samples would only cost
@@ -36,6 +39,7 @@ class Mode(str, Enum):
     MODE = "mode"
     CV = "cv"
     STATIC = "static"
+    ORACLE = "oracle"
 
     __str__ = str.__str__
     __format__ = str.__format__
@@ -52,6 +56,11 @@ class Mode(str, Enum):
     def needs_model(self) -> bool:
         """True for the modes that decode a trained model (the rest need no checkpoint)."""
         return self in (Mode.CONTROLLED, Mode.RANDOM, Mode.MODE)
+
+    @property
+    def needs_simulator(self) -> bool:
+        """True for the mode that reads the simulator's future (no predictor can serve it)."""
+        return self is Mode.ORACLE
 
     @property
     def stochastic(self) -> bool:

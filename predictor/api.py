@@ -54,7 +54,7 @@ from predictor.inputs import (
 from predictor.model import beta as beta_latent
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "nuscenes-prefcvae.pt"
-MODES = tuple(Mode)  # every mode, in the order of common.modes
+MODES = tuple(m for m in Mode if not m.needs_simulator)  # the modes a predictor serves, in common.modes order
 
 
 class Predictor:
@@ -89,6 +89,9 @@ class Predictor:
                 seed: int | None = None) -> np.ndarray:
         """Futures [A, k, 12, 2] (world, float64) for every agent of ``history`` [A, 4, 2]."""
         mode = Mode.parse(mode, "predict")
+        if mode.needs_simulator:
+            raise InputError(f"predict: mode {mode.value!r} is the simulator's own future (DrivingEnv.foresee); "
+                             "a predictor cannot serve it")
         if mode.needs_model and self.model is None:
             raise InputError(f"predict: mode {mode.value!r} needs a checkpoint (Predictor.baseline() has "
                              f"{', '.join(m.value for m in Mode if not m.needs_model)})")

@@ -18,12 +18,15 @@ the largest gap near its start.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import hashlib
 import os
+import signal
 import socket
 import subprocess
 import sys
+from multiprocessing import reduction
 from multiprocessing.connection import Connection
 from pathlib import Path
 
@@ -59,8 +62,23 @@ class SumoWorker:
                                      cwd=str(Path(__file__).resolve().parents[1]))
         theirs.close()
         self.timeout = timeout
+        self.pid = self.proc.pid
+
+    @classmethod
+    def _attach(cls, conn: Connection, pid: int, timeout: float) -> SumoWorker:
+        """A client for a twin process forked by a worker (not our child: no Popen)."""
+        self = cls.__new__(cls)
+        self.conn, self.proc, self.pid, self.timeout = conn, None, pid, timeout
+        return self
+
+    def fork(self) -> SumoWorker:
+        """A twin worker holding an exact in-memory copy of this simulation (see sim.sumo_worker, "fork")."""
+        pid = self.request("fork")
+        return SumoWorker._attach(Connection(reduction.recv_handle(self.conn)), pid, self.timeout)
 
     def alive(self) -> bool:
+        if self.proc is None:
+            return not self.conn.closed
         return self.proc.poll() is None
 
     def request(self, cmd: str, payload=None, timeout: float | None = None):
@@ -79,6 +97,14 @@ class SumoWorker:
         return reply
 
     def kill(self) -> None:
+        if self.proc is None:  # a twin
+            if not self.conn.closed:
+                try:
+                    os.kill(self.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+                self.conn.close()
+            return
         if self.alive():
             self.proc.kill()
         self.proc.wait(timeout=5)
@@ -88,7 +114,8 @@ class SumoWorker:
         if self.alive():
             try:
                 self.request("close", timeout=5)
-                self.proc.wait(timeout=5)
+                if self.proc is not None:
+                    self.proc.wait(timeout=5)
             except (SumoError, subprocess.TimeoutExpired):
                 pass
         self.kill()
@@ -259,6 +286,17 @@ class SumoScenario(DrivingEnv):
         sid = self._sumo_id(ev.vehicle)
         if sid is not None and ev.kind == "cut-in":
             self._commands.append(("restore", sid, []))
+
+    def _fork(self) -> SumoScenario:
+        """A copy of this env on a twin of its SUMO process (``os.fork``: the simulation copied in
+        memory, exactly, random number generators included; this one is not touched)."""
+        memo = self._shared_memo()
+        memo[id(self.worker)] = self.worker.fork()
+        return copy.deepcopy(self, memo)
+
+    def _unfork(self, twin: SumoScenario) -> None:
+        twin.worker.close()  # the twin process ends
+        twin.worker = None
 
     def _remove(self, vids: list[int]) -> None:
         sids = [self._sumo_id(v) for v in vids]

@@ -13,6 +13,12 @@ libsumo runs one simulation per process, so every SUMO env talks to its own work
 - ``("run", {"steps": n, "styles": [DriverParams fields, ...]})`` -> ``("ok", snapshot)``: advance
   n steps in one request (the traffic pre-run), giving each departing vehicle the next style of
   the list; the snapshot adds ``assigned``, the vehicles that got them, in order.
+- ``("fork", None)`` -> ``("ok", pid)`` followed by a socket handle: a child process (``os.fork``)
+  holding an exact copy of the simulation, in memory, random number generators included, that
+  answers the same requests on that socket (the ``oracle`` mode's look-ahead; this simulation is
+  not touched). SUMO's own ``saveState`` / ``loadState`` is not exact enough for that: it drops
+  lane-change modes and ``slowDown`` commands, and a twin loaded from it was 13 m off after 6 s
+  (median over the vehicles).
 - ``("close", None)`` -> ``("ok", None)`` and the process exits.
 
 Any exception is sent back as ``("error", "Type: message")``; the client turns it into an error.
@@ -21,7 +27,11 @@ Any exception is sent back as ``("error", "Type: message")``; the client turns i
 from __future__ import annotations
 
 import math
+import os
+import signal
+import socket
 import sys
+from multiprocessing import reduction
 from multiprocessing.connection import Connection
 
 import numpy as np
@@ -100,11 +110,25 @@ def _snapshot(traci) -> dict:
     return {"ids": ids, "states": states, "ego_colliders": colliders, "ego_in_sumo": ego}
 
 
-def serve(conn) -> None:
+def _fork(conn) -> Connection | None:
+    """Fork a twin of this process ("fork"): in the twin its new Connection, here None (the client got its end)."""
+    ours, theirs = socket.socketpair()
+    pid = os.fork()
+    if pid == 0:
+        ours.close()
+        conn.close()
+        return Connection(theirs.detach())
+    theirs.close()
+    conn.send(("ok", pid))
+    reduction.send_handle(conn, ours.fileno(), pid)
+    ours.close()
+    return None
+
+
+def serve(conn, started: bool = False) -> None:
     """Answer requests until "close" or the pipe breaks."""
     import libsumo as traci
 
-    started = False
     while True:
         try:
             cmd, payload = conn.recv()
@@ -149,6 +173,12 @@ def serve(conn) -> None:
                     if vid in traci.vehicle.getIDList():
                         traci.vehicle.remove(vid)
                 reply = _snapshot(traci)
+            elif cmd == "fork":
+                twin = _fork(conn)
+                if twin is not None:  # the twin: serve its own socket, then end without closing the copy
+                    serve(twin, started=False)
+                    os._exit(0)
+                continue
             elif cmd == "close":
                 conn.send(("ok", None))
                 break
@@ -157,7 +187,7 @@ def serve(conn) -> None:
             conn.send(("ok", reply))
         except Exception as exc:  # noqa: BLE001 - every failure goes back to the client as text
             conn.send(("error", f"{type(exc).__name__}: {exc}"))
-    if started:
+    if started:  # (a twin passes started=False: its copy is simply dropped with the process)
         try:
             traci.close()
         except Exception:  # noqa: BLE001 - closing a broken simulation may fail; the process ends anyway
@@ -166,4 +196,5 @@ def serve(conn) -> None:
 
 
 if __name__ == "__main__":
+    signal.signal(signal.SIGCHLD, signal.SIG_IGN)  # finished twins are reaped by the kernel
     serve(Connection(int(sys.argv[1])))

@@ -8,7 +8,9 @@ sizes=[A, 2]) -> [A, k, F, 2]`` world positions at t+0.5 .. t+6.0 s (F =
 ``prediction_mode`` (a :class:`common.modes.Mode`), ``prediction_k`` and, for the modes that
 place the semantic latent (controlled), ``latent_levels``: the level of each of the k samples,
 :meth:`Mode.default_levels` (linspace(0.1, 0.9, k), [0.5] for k = 1). The wrapper passes these
-levels to ``predict`` itself, so what it reports is what the predictor used.
+levels to ``predict`` itself, so what it reports is what the predictor used. In the ``oracle``
+mode the futures are the simulator's own (:meth:`sim.base.DrivingEnv.foresee`, the ego following
+its lane in the copy; k = 1) and the predictor is not called.
 """
 
 from __future__ import annotations
@@ -43,6 +45,8 @@ class PredictionWrapper(gym.Wrapper):
         if int(k) < 1 or int(every) < 1:
             raise InputError(f"PredictionWrapper: k and every must be >= 1, got k={k}, every={every}")
         self.mode = Mode.parse(mode, "PredictionWrapper")
+        if self.mode.needs_simulator and int(k) != 1:
+            raise InputError(f"PredictionWrapper: mode {self.mode.value!r} gives one future (k=1), got k={k}")
         self.predictor, self.k, self.every = predictor, int(k), int(every)
         self.levels = self.mode.default_levels(self.k)  # None unless the mode places the latent
         self._count, self._last = 0, None
@@ -50,7 +54,9 @@ class PredictionWrapper(gym.Wrapper):
     def _predict(self, obs: dict) -> dict:
         if self._count % self.every == 0 or self._last is None:
             ids, history, headings, sizes = observed_tracks(obs)
-            if len(ids):
+            if len(ids) and self.mode.needs_simulator:
+                futures = self._foresee(ids)
+            elif len(ids):
                 levels = {} if self.levels is None else {"levels": self.levels}
                 futures = np.asarray(self.predictor.predict(history, mode=self.mode, k=self.k, headings=headings,
                                                             sizes=sizes, **levels), np.float32)
@@ -62,6 +68,16 @@ class PredictionWrapper(gym.Wrapper):
                 self._last["latent_levels"] = self.levels.copy()
         self._count += 1
         return dict(self._last)
+
+    def _foresee(self, ids: np.ndarray) -> np.ndarray:
+        """The simulator's own futures [A, 1, F, 2] of these vehicles (NaN once one has left the road)."""
+        seen, poses = self.env.unwrapped.foresee()
+        row = {vid: i for i, vid in enumerate(seen.tolist())}
+        out = np.full((len(ids), 1, FUTURE_FRAMES, 2), np.nan, np.float32)
+        for a, vid in enumerate(ids.tolist()):
+            if vid in row:
+                out[a, 0] = poses[row[vid], :, :2]
+        return out
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)

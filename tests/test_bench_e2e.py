@@ -54,7 +54,7 @@ def test_every_backend_and_mode_writes_all_outputs(tmp_path):
     assert {(p["scenario"], p["k"]) for p in res["paired"]} == {("highway", 3), ("sumo-highway", 3)}
     assert all(p["pairs"] == 1 and 0 <= p["mcnemar_p"] <= 1 for p in res["paired"])
     rows = read_jsonl(out / "episodes.jsonl")
-    assert len(rows) == 10 and all(r["status"] == "ok" and r["steps"] <= 6 for r in rows)
+    assert len(rows) == 2 * len(MODES) and all(r["status"] == "ok" and r["steps"] <= 6 for r in rows)
     for r in rows:
         assert set(EPISODE_FIELDS) <= set(r)
     header = (out / "results.csv").read_text().splitlines()[0].split(",")
