@@ -4,7 +4,7 @@ Simulator observation (``sim``, V surrounding vehicles sorted by distance to the
 ``ego`` [6] = x, y, yaw, speed, length, width; ``others_hist`` [V, 4, 2] world positions at
 2 Hz, oldest first; ``others_heading`` / ``others_speed`` [V, 4]; ``others_size`` [V, 2];
 ``others_id`` [V] (-1 = padding); ``others_mask`` [V, 4] (1 = valid frame); ``lanes``
-[L, P, 2], ``lane_widths`` [L], ``lane_mask`` [L], ``ego_lane`` [1], ``speed_limit`` [1].
+[L, P, 2], ``lane_widths`` [L], ``lane_mask`` [L], ``lane_ends`` [L], ``ego_lane`` [1], ``speed_limit`` [1].
 
 Predictor (``predictor.api.Predictor.predict``): history [A, 4, 2] world, NaN = missing,
 returns futures [A, K, 12, 2] at t + 0.5 s .. t + 6.0 s.
@@ -111,18 +111,29 @@ def ego_state(obs: dict):
     return EgoState(x=x, y=y, yaw=yaw, speed=speed)
 
 
+LANE_END_LOOKAHEAD_S = 6.0  # a lane ending sooner than this at the ego's speed is not a lane to change into
+
+
 def reference(obs: dict, speed_factor: float = 1.0):
-    """The planner's Reference: the observation's lanes, desired speed = factor x speed limit."""
+    """The planner's Reference: the observation's lanes, desired speed = factor x speed limit.
+
+    A lane that ends within LANE_END_LOOKAHEAD_S at the ego's speed (or 30 m) while its neighbour
+    goes on (``lane_ends``: a merge's acceleration lane) is not drivable: the planner never changes
+    into it (the ego's own lane always stays drivable)."""
     from planner import Reference
 
     limit = float(np.asarray(obs["speed_limit"]).reshape(-1)[0])
+    mask = np.asarray(obs["lane_mask"]).astype(bool)
+    if "lane_ends" in obs:
+        reach = max(30.0, LANE_END_LOOKAHEAD_S * float(np.asarray(obs["ego"])[3]))
+        mask = mask & (np.asarray(obs["lane_ends"]) > reach)
     return Reference(
         lanes=np.asarray(obs["lanes"], dtype=np.float64),
         widths=np.asarray(obs["lane_widths"], dtype=np.float64),
         ego_lane=int(np.asarray(obs["ego_lane"]).reshape(-1)[0]),
         desired_speed=speed_factor * limit,
         speed_limit=limit,
-        lane_mask=np.asarray(obs["lane_mask"]).astype(bool),
+        lane_mask=mask,
     )
 
 

@@ -279,7 +279,7 @@ class DrivingEnv(gym.Env):
         ids, states = self._traffic()
         busy = {ev.vehicle for ev in self.events if ev.vehicle is not None and not ev.done}
         for ev in due:
-            vid = pick_target(ev.kind, self._ego(), ids, states, busy)
+            vid = pick_target(ev.kind, self._ego(), ids, states, busy, self.event_plan)
             ev.done = vid is None and now > ev.time + EVENT_PATIENCE  # nobody in place for a while: skipped
             if vid is not None:
                 ev.vehicle, ev.started = vid, round(self.time, 3)

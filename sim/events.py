@@ -1,9 +1,12 @@
 """Scripted traffic events of the hard scenarios: real driver commands at seeded times.
 
 An :class:`EventPlan` says which event a scenario stages (``brake``: the ego's leader brakes
-hard; ``cut-in``: a driver beside the ego, alongside or up to 20 m ahead, changes into the ego's
-lane at once)
-and how often. :func:`schedule` turns it into event times from the episode's seed, so every
+hard; ``cut-in``: a driver beside the ego and ahead of it changes into the ego's lane at once)
+and how often. A cut-in is staged only where it is survivable: the driver's rear is at least
+:func:`survivable_gap` ahead of the ego's front, the gap in which the ego, braking at
+``EventPlan.survivable_decel`` from the moment the driver starts to move, stops closing in
+before it touches (the driver keeps its speed). An ego that foresees the event has that
+way out; one that notices it late may not. :func:`schedule` turns it into event times from the episode's seed, so every
 mode and K sees the same events. From each event time on (for up to ``EVENT_PATIENCE`` s) the env
 looks for the vehicle that the event needs (:func:`pick_target`) from the geometry around the ego and hands the command to its
 backend: highway-env sets the driver's IDM target speed / lane (lane changes forced, MOBIL off
@@ -33,6 +36,8 @@ class EventPlan:
     duration: float = 2.5
     brake_speed: float = 0.0  # m/s the braking leader slows down to
     decel: float = 6.0  # m/s^2 of the braking leader
+    survivable_decel: float = 5.0  # m/s^2 (cut-in): the ego's braking that avoids the cut-in driver
+    max_gap: float = 20.0  # m (cut-in): the farthest ahead a cut-in driver may be
 
 
 @dataclass
@@ -56,20 +61,32 @@ def schedule(plan: EventPlan, seed: int, duration: float) -> list[Event]:
     return out
 
 
-def pick_target(kind: str, ego: np.ndarray, ids: np.ndarray, states: np.ndarray, busy: set[int]) -> int | None:
+MIN_CUT_IN_GAP = 1.0  # m: never staged alongside (a side-swipe says nothing about prediction)
+
+
+def survivable_gap(ego_speed, speed, decel: float) -> np.ndarray:
+    """Gap (m) in which an ego at ``ego_speed`` braking at ``decel`` stops closing in on a driver at
+    ``speed`` ahead: (closing speed)^2 / (2 decel), and at least MIN_CUT_IN_GAP."""
+    closing = np.maximum(np.asarray(ego_speed, float) - np.asarray(speed, float), 0.0)
+    return np.maximum(closing**2 / (2.0 * decel), MIN_CUT_IN_GAP)
+
+
+def pick_target(kind: str, ego: np.ndarray, ids: np.ndarray, states: np.ndarray, busy: set[int],
+                plan: EventPlan | None = None) -> int | None:
     """The vehicle an event needs, or None: for ``brake`` the nearest leader 6-60 m ahead in the ego's
-    corridor; for ``cut-in`` the nearest driver in a lane beside the ego whose rear is at most 20 m
-    ahead of the ego's front (down to 1 m behind it: alongside)."""
+    corridor; for ``cut-in`` the nearest driver in a lane beside the ego whose rear is between
+    :func:`survivable_gap` and ``plan.max_gap`` ahead of the ego's front."""
     if len(ids) == 0:
         return None
+    plan = plan or EventPlan(kind)
     lon, lat = to_ego_frame(ego, states[:, :2]).T
     gap = lon - (ego[4] + states[:, 4]) / 2  # signed: < 0 once its rear is behind the ego's front
     free = np.array([int(v) not in busy for v in ids])
     if kind == "brake":
         ok = free & (np.abs(lat) < 1.8) & (gap > 6.0) & (gap < 60.0)
     else:
-        ok = free & (np.abs(lat) > 2.2) & (np.abs(lat) < 5.5) & (gap > -1.0) & (gap < 20.0) \
-            & (states[:, 3] > 0.6 * ego[3])
+        need = survivable_gap(ego[3], states[:, 3], plan.survivable_decel)
+        ok = free & (np.abs(lat) > 2.2) & (np.abs(lat) < 5.5) & (gap >= need) & (gap < plan.max_gap)
     if not ok.any():
         return None
     i = np.flatnonzero(ok)[np.argmin(gap[ok])]

@@ -10,8 +10,10 @@ Observation (V = ``max_vehicles``, L = ``n_lanes``, P = ``lane_points``):
   observation stays inside its Box); users turn ``mask == 0`` into NaN for the predictor.
 - ``lanes`` float32[L, P, 2]: centrelines sampled every ``lane_step`` m from 30 m behind to
   120 m ahead of the ego's projection, in the direction of travel, ordered right -> left;
-  ``lane_widths`` float32[L]; ``lane_mask`` int8[L]; ``ego_lane`` int64[1]; ``speed_limit`` float32[1].
-  Junction scenarios pass the ego's route as ``route``: it is always included (it is the ego lane)
+  ``lane_widths`` float32[L]; ``lane_mask`` int8[L]; ``ego_lane`` int64[1]; ``speed_limit`` float32[1];
+  ``lane_ends`` float32[L]: metres from the ego's projection to where that lane ends while a
+  lane beside it goes on (a merge's acceleration lane; the end of the whole road does not
+  count), ``NO_LANE_END`` when it does not end so. Junction scenarios pass the ego's route as ``route``: it is always included (it is the ego lane)
   and other lanes only as its parallel neighbours.
 
 The history is kept at the 10 Hz step rate (16 snapshots) and read back every 5th one, so the
@@ -29,6 +31,8 @@ from common.timegrid import PAST_FRAMES, STEPS_PER_FRAME
 from sim.geometry import Lane
 
 LANE_BEHIND, LANE_AHEAD = 30.0, 120.0
+NO_LANE_END = 1e4  # lane_ends of a lane that goes on as far as the road
+LANE_END_MARGIN = 20.0  # m a neighbour must go on past a lane's end for that end to count
 
 
 def observation_space(max_vehicles: int, n_lanes: int, lane_points: int) -> spaces.Dict:
@@ -46,6 +50,7 @@ def observation_space(max_vehicles: int, n_lanes: int, lane_points: int) -> spac
         "lanes": spaces.Box(shape=(L, P, 2), **f),
         "lane_widths": spaces.Box(low=0.0, high=np.inf, shape=(L,), dtype=np.float32),
         "lane_mask": spaces.Box(low=0, high=1, shape=(L,), dtype=np.int8),
+        "lane_ends": spaces.Box(low=-np.inf, high=np.inf, shape=(L,), dtype=np.float32),
         "ego_lane": spaces.Box(low=0, high=max(L - 1, 0), shape=(1,), dtype=np.int64),
         "speed_limit": spaces.Box(low=0.0, high=np.inf, shape=(1,), dtype=np.float32),
     })
@@ -143,6 +148,7 @@ def lanes_observation(lanes: list[Lane], ego: np.ndarray, n_lanes: int, lane_poi
     obs = {
         "lanes": np.zeros((n_lanes, lane_points, 2), np.float32),
         "lane_widths": np.zeros(n_lanes, np.float32), "lane_mask": np.zeros(n_lanes, np.int8),
+        "lane_ends": np.full(n_lanes, NO_LANE_END, np.float32),
         "ego_lane": np.zeros(1, np.int64), "speed_limit": np.zeros(1, np.float32),
     }
     chosen, index = nearby_lanes(lanes, ego, n_lanes, route)
@@ -151,6 +157,10 @@ def lanes_observation(lanes: list[Lane], ego: np.ndarray, n_lanes: int, lane_poi
         obs["lanes"][i] = lane.sample(s + offsets)
         obs["lane_widths"][i] = lane.width
         obs["lane_mask"][i] = 1
+    remaining = [lane.length - s for lane, s, _ in chosen]
+    for i, left in enumerate(remaining):
+        if any(other > left + LANE_END_MARGIN for other in remaining):
+            obs["lane_ends"][i] = left
     if not chosen:
         return obs, None
     obs["ego_lane"][0] = index

@@ -50,3 +50,27 @@ def test_track_headings_and_still_vehicles():
     np.testing.assert_allclose(heads, 0.0, atol=1e-9)  # moving along +x
     still = np.repeat(nb.positions[:, None, None, :], 12, axis=2)
     np.testing.assert_allclose(adapters.track_headings(still, nb.positions, np.full(3, 0.7)), 0.7)
+
+
+def test_a_lane_that_ends_soon_is_not_a_lane_to_change_into():
+    import sim
+    from sim.lane_follower import lane_follow_action
+    from sim.observation import NO_LANE_END
+
+    env = sim.make("merge", seed=1)
+    obs, _ = env.reset(seed=1)
+    ends = []
+    for _ in range(120):  # along the main road, past the merge's acceleration lane
+        obs, *_ = env.step(lane_follow_action(obs))
+        ends.append(obs["lane_ends"][obs["lane_mask"] == 1].min())
+    env.close()
+    finite = [e for e in ends if e < NO_LANE_END]
+    assert finite and all(b < a for a, b in zip(finite, finite[1:]))  # the ramp's end comes closer
+
+    ref = adapters.reference({"ego": np.array([0, 0, 0, 20.0, 5, 2]), "speed_limit": np.array([30.0]),
+                              "lanes": np.zeros((3, 4, 2)), "lane_widths": np.full(3, 4.0), "ego_lane": np.array([1]),
+                              "lane_mask": np.array([1, 1, 1]), "lane_ends": np.array([100.0, 50.0, NO_LANE_END])})
+    assert ref.lane_mask.tolist() == [False, False, True]  # 20 m/s x 6 s = 120 m: lanes 0 and 1 end sooner
+    from planner.mpc import _drivable
+
+    assert _drivable(ref, 3).tolist() == [False, True, True]  # the ego's own lane always stays drivable

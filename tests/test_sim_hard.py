@@ -9,7 +9,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import sim
-from sim.events import EventPlan, pick_target, schedule
+from sim.events import EventPlan, pick_target, schedule, survivable_gap
 from sim.lane_follower import lane_follow_action
 
 
@@ -36,6 +36,20 @@ def test_targets_are_picked_from_the_geometry():
     assert pick_target("brake", ego, ids, states, set()) == 4
     assert pick_target("cut-in", ego, ids, states, set()) == 5
     assert pick_target("brake", ego, ids, states, {4}) is None
+
+
+def test_a_cut_in_is_staged_only_where_braking_can_avoid_it():
+    ego = np.array([0.0, 0.0, 0.0, 25.0, 5.0, 2.0])
+    plan = EventPlan("cut-in", survivable_decel=5.0)
+    assert survivable_gap(25.0, 15.0, 5.0) == pytest.approx(10.0) and survivable_gap(25.0, 30.0, 5.0) == 1.0
+
+    def pick(gap, speed):  # one driver in the lane to the left, its rear `gap` m ahead of the ego's front
+        states = np.array([[5.0 + gap, 3.6, 0.0, speed, 5.0, 2.0]])
+        return pick_target("cut-in", ego, np.array([7]), states, set(), plan)
+
+    assert pick(12.0, 15.0) == 7 and pick(8.0, 15.0) is None  # closing at 10 m/s needs 10 m at 5 m/s^2
+    assert pick(3.0, 25.0) == 7 and pick(-0.5, 25.0) is None  # never alongside
+    assert pick(plan.max_gap + 1.0, 25.0) is None
 
 
 def _drive(name, seed, steps=200):

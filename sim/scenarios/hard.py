@@ -1,11 +1,12 @@
 """The hard scenarios: traffic events that prediction must foresee, from the seed (:mod:`sim.events`).
 
 ==================  ==================================================================
-cut-in              highway: every 4-7 s a driver beside the ego, alongside to 20 m ahead, cuts in
-braking             highway: every 4-7 s the ego's leader brakes to a standstill for 2.5 s
+cut-in              highway: every 4-7 s a driver beside the ego, 1-20 m ahead, cuts in (only
+                    where braking at 5 m/s^2 from its first move avoids it, sim.events)
+braking             highway: every 4-7 s the ego's leader brakes toward a standstill for 2.5 s
 merge-dense         merge at twice the traffic, every driver aggressive
-sumo-cut-in         sumo-highway with the cut-ins (SUMO changeLane, safety checks off)
-sumo-braking        sumo-highway with the braking leaders (SUMO slowDown at 6 m/s^2)
+sumo-cut-in         sumo-highway with cut-ins every 3-5 s (SUMO changeLane, safety checks off)
+sumo-braking        sumo-highway with leaders braking at 8 m/s^2 for 2 s, every 3-5 s (SUMO slowDown)
 ==================  ==================================================================
 
 Each is its parent scenario plus events; all options of the parent apply. Their calibration
@@ -21,6 +22,10 @@ from sim.scenarios.sumo_highway import SumoHighway
 
 CUT_IN = EventPlan("cut-in", first=(2.0, 4.0), every=(4.0, 7.0), duration=3.0)
 BRAKING = EventPlan("brake", first=(2.0, 4.0), every=(4.0, 7.0), duration=2.5, brake_speed=0.0, decel=6.0)
+# SUMO's drivers keep larger gaps and change lanes more gently than highway-env's: more frequent
+# events, and leaders that brake as hard as a car can (SUMO's emergency deceleration is 9 m/s^2)
+SUMO_CUT_IN = EventPlan("cut-in", first=(2.0, 3.0), every=(3.0, 5.0), duration=3.0)
+SUMO_BRAKING = EventPlan("brake", first=(2.0, 3.0), every=(3.0, 5.0), duration=2.0, brake_speed=0.0, decel=8.0)
 
 
 def _hard(cls_name: str, base: type, name: str, plan: EventPlan | None, **config) -> type:
@@ -35,5 +40,5 @@ CutIn = _hard("CutIn", Highway, "cut-in", CUT_IN)
 Braking = _hard("Braking", Highway, "braking", BRAKING)
 MergeDense = _hard("MergeDense", Merge, "merge-dense", None, density=2.0, mix="aggressive",
                    duration=Merge.scenario_config["duration"])
-SumoCutIn = _hard("SumoCutIn", SumoHighway, "sumo-cut-in", CUT_IN)
-SumoBraking = _hard("SumoBraking", SumoHighway, "sumo-braking", BRAKING)
+SumoCutIn = _hard("SumoCutIn", SumoHighway, "sumo-cut-in", SUMO_CUT_IN)
+SumoBraking = _hard("SumoBraking", SumoHighway, "sumo-braking", SUMO_BRAKING)
