@@ -81,8 +81,11 @@ def retry_seed(seed: int, attempt: int) -> int:
 
 
 def scenario_error(log: EpisodeLog) -> bool:
-    """A collision within the first EARLY_COLLISION_S: the scenario's fault, before the agent could act."""
-    return bool(log.last.get("collision")) and log.steps * SIM_DT <= EARLY_COLLISION_S + 1e-9
+    """A collision within the first EARLY_COLLISION_S that is not the ego's fault: the scenario's, before the
+    agent could act. An early at-fault one is the agent's own doing (every start leaves at least 2 s to
+    collision, :mod:`sim.start`), e.g. a plan that swerves into a neighbour at once, and it counts."""
+    return (bool(log.last.get("collision")) and not log.last.get("at_fault")
+            and log.steps * SIM_DT <= EARLY_COLLISION_S + 1e-9)
 
 
 def _drive(scenario: str, seed: int, sim_options: dict, agent, max_steps: int | None,
@@ -100,8 +103,8 @@ def _drive(scenario: str, seed: int, sim_options: dict, agent, max_steps: int | 
 def run_episode(spec_dict: dict, caches: AgentCaches | None = None, observers: Iterable[Observer] = ()) -> dict:
     """Run one episode described by ``EpisodeSpec(**spec_dict)``; returns its jsonl row.
 
-    A start that collides within EARLY_COLLISION_S is a scenario error: it is discarded and the
-    episode rerun on :func:`retry_seed` (the same for every mode, so pairs stay paired as long as
+    A start that collides within EARLY_COLLISION_S, the ego not at fault, is a scenario error: it is
+    discarded and the episode rerun on :func:`retry_seed` (the same for every mode, so pairs stay paired as long as
     the early collision does not depend on the mode); the row lists the discarded seeds. After
     SCENARIO_ATTEMPTS such starts the row's status is ``scenario_error`` (never a collision).
     ``spec.record`` adds a GIF recorder (:class:`benchmarks.recorder.GifRecorder`) to the observers.

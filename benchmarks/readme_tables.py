@@ -12,8 +12,8 @@ A generated block in the README::
 Tables: ``soak`` (a reliability run's totals), ``kills`` (a kill-trial run), ``sublane`` (SUMO
 steps/s with and without the sublane model), ``matrix`` (at-fault
 collisions per scenario and mode at the run's primary K: n/N, rate, Wilson 95 % interval, all
-collisions in parentheses) and ``paired`` (controlled vs random at-fault collisions on the same
-seeds, exact McNemar).
+collisions in parentheses), ``paired`` (controlled vs random at-fault collisions on the same
+seeds, exact McNemar) and ``calibration`` (the hard scenarios against their bands, CALIBRATION_BANDS).
 """
 
 from __future__ import annotations
@@ -60,6 +60,46 @@ def paired(results: dict) -> str:
     return "\n".join(out) + "\n"
 
 
+# at-fault collision rate a hard scenario must show per mode: (lowest, highest); the sampled modes
+# lie between the oracle and the worse of cv and static
+CALIBRATION_BANDS = {Mode.STATIC: (0.25, 1.0), Mode.CV: (0.15, 1.0), Mode.ORACLE: (0.0, 0.03)}
+
+
+def _band_misses(by: dict, scenario: str) -> list[str]:
+    """What a scenario misses of CALIBRATION_BANDS (point estimates), e.g. ["static 0.18 < 0.25"]."""
+    misses = []
+    for mode, (lo, hi) in CALIBRATION_BANDS.items():
+        r = by.get((scenario, mode.value))
+        if r is None or r["at_fault_rate"] is None:
+            misses.append(f"no {mode.value}")
+        elif not lo <= r["at_fault_rate"] <= hi:
+            misses.append(f"{mode.value} {r['at_fault_rate']:.2f} {'<' if r['at_fault_rate'] < lo else '>'} "
+                          f"{lo if r['at_fault_rate'] < lo else hi:.2f}")
+    bounds = [by.get((scenario, m.value)) for m in (Mode.ORACLE, Mode.CV, Mode.STATIC)]
+    if all(b is not None and b["at_fault_rate"] is not None for b in bounds):
+        low, high = bounds[0]["at_fault_rate"], max(bounds[1]["at_fault_rate"], bounds[2]["at_fault_rate"])
+        for m in (Mode.CONTROLLED, Mode.RANDOM):
+            r = by.get((scenario, m.value))
+            if r is not None and r["at_fault_rate"] is not None and not low <= r["at_fault_rate"] <= high:
+                misses.append(f"{m.value} {r['at_fault_rate']:.2f} outside [{low:.2f}, {high:.2f}]")
+    return misses
+
+
+def calibration(results: dict) -> str:
+    """Per hard scenario: the at-fault rate of each mode and whether CALIBRATION_BANDS are met."""
+    rows = primary_rows(results)
+    modes = present_modes(rows)
+    by = {(r["scenario"], r["mode"]): r for r in rows}
+    bands = ", ".join(f"{m.value} {'≤ ' + format(hi, '.0%') if lo == 0 else '≥ ' + format(lo, '.0%')}"
+                      for m, (lo, hi) in CALIBRATION_BANDS.items())
+    out = ["| scenario | " + " | ".join(modes) + f" | bands ({bands}) |", "|---|" + "---|" * len(modes) + "---|"]
+    for s in dict.fromkeys(r["scenario"] for r in rows):
+        misses = _band_misses(by, s)
+        out.append(f"| {s} | " + " | ".join(_rate(by[(s, m)]) if (s, m) in by else "–" for m in modes)
+                   + f" | {'met' if not misses else 'missed: ' + '; '.join(misses)} |")
+    return "\n".join(out) + "\n"
+
+
 def soak(results: dict) -> str:
     """Totals of a reliability soak: episodes, errors, collisions, simulator claims not confirmed."""
     rows = results["rows"]
@@ -91,7 +131,8 @@ def sublane(rows: list) -> str:
     return "\n".join(out) + "\n"
 
 
-TABLES = {"matrix": matrix, "paired": paired, "soak": soak, "kills": kills, "sublane": sublane}
+TABLES = {"matrix": matrix, "paired": paired, "calibration": calibration, "soak": soak, "kills": kills,
+          "sublane": sublane}
 
 
 def render(text: str, root: Path = REPO) -> str:

@@ -10,7 +10,7 @@ way out; one that notices it late may not. :func:`schedule` turns it into event 
 mode and K sees the same events. From each event time on (for up to ``EVENT_PATIENCE`` s) the env
 looks for the vehicle that the event needs (:func:`pick_target`) from the geometry around the ego and hands the command to its
 backend: highway-env sets the driver's IDM target speed / lane (lane changes forced, MOBIL off
-for the event), SUMO uses ``slowDown`` / ``changeLane`` with its safety checks off. Nothing is
+for the event), SUMO uses ``slowDown`` (its deceleration limit raised) / ``changeSublane`` with its safety checks off. Nothing is
 replayed: the drivers' own models carry the event out. ``info["events"]`` lists what fired.
 """
 
@@ -37,7 +37,7 @@ class EventPlan:
     brake_speed: float = 0.0  # m/s the braking leader slows down to
     decel: float = 6.0  # m/s^2 of the braking leader
     survivable_decel: float = 5.0  # m/s^2 (cut-in): the ego's braking that avoids the cut-in driver
-    max_gap: float = 20.0  # m (cut-in): the farthest ahead a cut-in driver may be
+    max_gap: float | None = None  # m: the farthest ahead a target may be (None: 60 for a leader, 20 for a cut-in)
 
 
 @dataclass
@@ -73,9 +73,10 @@ def survivable_gap(ego_speed, speed, decel: float) -> np.ndarray:
 
 def pick_target(kind: str, ego: np.ndarray, ids: np.ndarray, states: np.ndarray, busy: set[int],
                 plan: EventPlan | None = None) -> int | None:
-    """The vehicle an event needs, or None: for ``brake`` the nearest leader 6-60 m ahead in the ego's
-    corridor; for ``cut-in`` the nearest driver in a lane beside the ego whose rear is between
-    :func:`survivable_gap` and ``plan.max_gap`` ahead of the ego's front."""
+    """The vehicle an event needs, or None: for ``brake`` the nearest leader 6 m to ``plan.max_gap``
+    (default 60 m) ahead in the ego's corridor; for ``cut-in`` the nearest driver in a lane beside the
+    ego whose rear is between :func:`survivable_gap` and ``plan.max_gap`` (default 20 m) ahead of the
+    ego's front."""
     if len(ids) == 0:
         return None
     plan = plan or EventPlan(kind)
@@ -83,10 +84,10 @@ def pick_target(kind: str, ego: np.ndarray, ids: np.ndarray, states: np.ndarray,
     gap = lon - (ego[4] + states[:, 4]) / 2  # signed: < 0 once its rear is behind the ego's front
     free = np.array([int(v) not in busy for v in ids])
     if kind == "brake":
-        ok = free & (np.abs(lat) < 1.8) & (gap > 6.0) & (gap < 60.0)
+        ok = free & (np.abs(lat) < 1.8) & (gap > 6.0) & (gap < (plan.max_gap or 60.0))
     else:
         need = survivable_gap(ego[3], states[:, 3], plan.survivable_decel)
-        ok = free & (np.abs(lat) > 2.2) & (np.abs(lat) < 5.5) & (gap >= need) & (gap < plan.max_gap)
+        ok = free & (np.abs(lat) > 2.2) & (np.abs(lat) < 5.5) & (gap >= need) & (gap < (plan.max_gap or 20.0))
     if not ok.any():
         return None
     i = np.flatnonzero(ok)[np.argmin(gap[ok])]

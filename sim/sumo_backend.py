@@ -277,14 +277,14 @@ class SumoScenario(DrivingEnv):
             ids, states = self._traffic()
             speed = float(states[ids == ev.vehicle][0, 3]) if (ids == ev.vehicle).any() else 0.0
             slow = max(plan.brake_speed, speed - plan.decel * plan.duration)
-            self._commands.append(("brake", sid, [slow, plan.duration]))
+            self._commands.append(("brake", sid, [slow, plan.duration, plan.decel]))
         elif self.ego_in_sumo is not None:
             lane = int(str(self.ego_in_sumo[2]).rsplit("_", 1)[-1])
             self._commands.append(("cut-in", sid, [lane, plan.duration]))
 
     def _event_end(self, ev) -> None:
         sid = self._sumo_id(ev.vehicle)
-        if sid is not None and ev.kind == "cut-in":
+        if sid is not None:
             self._commands.append(("restore", sid, []))
 
     def _fork(self) -> SumoScenario:

@@ -60,18 +60,32 @@ def _add_ego(traci, spec: dict) -> None:
     traci.vehicle.setLaneChangeMode(EGO, 0)
 
 
+_SAVED_DECEL: dict[str, float] = {}  # vehicle -> its own deceleration while a "brake" event overrides it
+
+
 def _command(traci, action: str, vid: str, args: list) -> None:
-    """A scripted event (sim.events): brake to args[0] m/s over args[1] s, or change into lane args[0] now."""
+    """A scripted event (sim.events): brake to args[0] m/s over args[1] s at up to args[2] m/s^2, or
+    change into lane args[0] now; "restore" hands the vehicle back to its own driver model."""
     v = traci.vehicle
     if action == "brake":
+        _SAVED_DECEL.setdefault(vid, v.getDecel(vid))
+        v.setDecel(vid, max(float(args[2]), _SAVED_DECEL[vid]))  # slowDown keeps within the vehicle's decel
         v.slowDown(vid, float(args[0]), float(args[1]))
     elif action == "cut-in":
         v.setLaneChangeMode(vid, 0)  # no safety checks: it changes lanes whoever is there
         v.setMaxSpeedLat(vid, 3.0)  # (sublane model) across a lane in ~1.2 s, not SUMO's leisurely 1 m/s
-        v.changeLane(vid, int(args[0]), float(args[1]))
+        v.setMinGapLat(vid, 0.0)
+        here = v.getLaneIndex(vid)
+        width = traci.lane.getWidth(v.getLaneID(vid))
+        # the sublane model's own command: straight across to the target lane's centre (changeLane
+        # stops half-way, at the lane border)
+        v.changeSublane(vid, (int(args[0]) - here) * width - v.getLateralLanePosition(vid))
     elif action == "restore":
         v.setLaneChangeMode(vid, 1621)  # SUMO's defaults
         v.setMaxSpeedLat(vid, 1.0)
+        v.setMinGapLat(vid, 0.6)
+        if vid in _SAVED_DECEL:
+            v.setDecel(vid, _SAVED_DECEL.pop(vid))
     else:
         raise ValueError(f"unknown command {action!r}")
 

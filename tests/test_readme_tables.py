@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from benchmarks.readme_tables import BLOCK, REPO, matrix, render
+from benchmarks.readme_tables import BLOCK, REPO, calibration, matrix, render
 
 
 def test_every_generated_block_matches_its_results_file():
@@ -26,3 +26,16 @@ def test_matrix_layout():
                                                     dict(row, mode="random", k=9)]}
     assert matrix(results).splitlines() == ["| scenario | controlled | cv |", "|---|---|---|",
                                             "| s | 1/10, 0.10 [0.02, 0.40] (3) | 1/10, 0.10 [0.02, 0.40] (3) |"]
+
+
+def test_calibration_says_which_band_a_scenario_misses():
+    def row(mode, n, scenario="s"):
+        return {"scenario": scenario, "mode": mode, "k": 5, "episodes": 100, "collisions": n, "at_fault_collisions": n,
+                "at_fault_rate": n / 100, "at_fault_ci_low": 0.0, "at_fault_ci_high": 1.0}
+
+    rows = [row("static", 30), row("cv", 20), row("oracle", 2), row("controlled", 10), row("random", 25),
+            row("static", 20, "t"), row("cv", 20, "t"), row("oracle", 5, "t"), row("random", 30, "t")]
+    lines = calibration({"config": {"primary_k": 5}, "rows": rows}).splitlines()
+    assert lines[0].startswith("| scenario | controlled | random | cv | static | oracle | bands (")
+    assert lines[2].endswith("| met |")
+    assert lines[3].endswith("| missed: static 0.20 < 0.25; oracle 0.05 > 0.03; random 0.30 outside [0.05, 0.20] |")

@@ -49,7 +49,7 @@ def test_a_cut_in_is_staged_only_where_braking_can_avoid_it():
 
     assert pick(12.0, 15.0) == 7 and pick(8.0, 15.0) is None  # closing at 10 m/s needs 10 m at 5 m/s^2
     assert pick(3.0, 25.0) == 7 and pick(-0.5, 25.0) is None  # never alongside
-    assert pick(plan.max_gap + 1.0, 25.0) is None
+    assert pick(21.0, 25.0) is None and pick(19.0, 25.0) == 7  # at most 20 m ahead by default
 
 
 def _drive(name, seed, steps=200):
@@ -66,7 +66,7 @@ def _drive(name, seed, steps=200):
     return info, trace
 
 
-@pytest.mark.parametrize("name, seed", [("braking", 1), ("sumo-braking", 2)])
+@pytest.mark.parametrize("name, seed", [("braking", 1), ("sumo-braking", 4)])
 def test_a_braking_leader_really_brakes(name, seed):
     info, trace = _drive(name, seed)
     assert info["events"], "a leader was in place for at least one event"
@@ -96,6 +96,6 @@ def test_a_cut_in_driver_really_changes_into_the_ego_lane(name, seed):
 
 
 def test_same_seed_same_events():
-    a, _ = _drive("sumo-braking", 2, steps=80)
-    b, _ = _drive("sumo-braking", 2, steps=80)
+    a, _ = _drive("sumo-braking", 4, steps=80)
+    b, _ = _drive("sumo-braking", 4, steps=80)
     assert a["events"] == b["events"] and a["events"]

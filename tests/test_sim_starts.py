@@ -47,8 +47,10 @@ def test_unsafe_vehicles_are_named():
 
 def test_an_early_collision_is_a_scenario_error():
     log = EpisodeLog({})
-    log.steps, log.last = 9, {"collision": True}
+    log.steps, log.last = 9, {"collision": True, "at_fault": False}
     assert scenario_error(log)
     log.steps = 11
+    assert not scenario_error(log)
+    log.steps, log.last = 6, {"collision": True, "at_fault": True}  # the ego swerved into someone: its own
     assert not scenario_error(log)
     assert retry_seed(5, 1) != retry_seed(5, 2) != 5 and retry_seed(5, 1) == retry_seed(5, 1)

@@ -2,11 +2,13 @@
 
 ==================  ==================================================================
 cut-in              highway: every 4-7 s a driver beside the ego, 1-20 m ahead, cuts in (only
-                    where braking at 5 m/s^2 from its first move avoids it, sim.events)
+                    where braking at 4 m/s^2 from its first move avoids it, sim.events)
 braking             highway: every 4-7 s the ego's leader brakes toward a standstill for 2.5 s
 merge-dense         merge at twice the traffic, every driver aggressive
-sumo-cut-in         sumo-highway with cut-ins every 3-5 s (SUMO changeLane, safety checks off)
-sumo-braking        sumo-highway with leaders braking at 8 m/s^2 for 2 s, every 3-5 s (SUMO slowDown)
+sumo-cut-in         sumo-highway at 2 x traffic, all aggressive, cut-ins every 3-5 s (survivable at
+                    5 m/s^2; SUMO changeSublane, no checks)
+sumo-braking        sumo-highway at 2 x traffic, all aggressive, every 3-5 s the ego's leader brakes
+                    at 8 m/s^2 for 2 s (SUMO slowDown, the driver's deceleration limit raised)
 ==================  ==================================================================
 
 Each is its parent scenario plus events; all options of the parent apply. Their calibration
@@ -20,10 +22,12 @@ from sim.scenarios.highway import Highway
 from sim.scenarios.merge import Merge
 from sim.scenarios.sumo_highway import SumoHighway
 
-CUT_IN = EventPlan("cut-in", first=(2.0, 4.0), every=(4.0, 7.0), duration=3.0)
+CUT_IN = EventPlan("cut-in", first=(2.0, 4.0), every=(4.0, 7.0), duration=3.0, survivable_decel=4.0)
 BRAKING = EventPlan("brake", first=(2.0, 4.0), every=(4.0, 7.0), duration=2.5, brake_speed=0.0, decel=6.0)
-# SUMO's drivers keep larger gaps and change lanes more gently than highway-env's: more frequent
-# events, and leaders that brake as hard as a car can (SUMO's emergency deceleration is 9 m/s^2)
+# SUMO's drivers keep larger gaps and change lanes more gently than highway-env's: twice the traffic,
+# all aggressive, more frequent events, leaders that brake as hard as a car can (SUMO's emergency
+# deceleration is 9 m/s^2), cut-ins survivable at 5 m/s^2 (highway-env's at 4: its planner falls back
+# more often there, and the oracle must survive)
 SUMO_CUT_IN = EventPlan("cut-in", first=(2.0, 3.0), every=(3.0, 5.0), duration=3.0)
 SUMO_BRAKING = EventPlan("brake", first=(2.0, 3.0), every=(3.0, 5.0), duration=2.0, brake_speed=0.0, decel=8.0)
 
@@ -40,5 +44,5 @@ CutIn = _hard("CutIn", Highway, "cut-in", CUT_IN)
 Braking = _hard("Braking", Highway, "braking", BRAKING)
 MergeDense = _hard("MergeDense", Merge, "merge-dense", None, density=2.0, mix="aggressive",
                    duration=Merge.scenario_config["duration"])
-SumoCutIn = _hard("SumoCutIn", SumoHighway, "sumo-cut-in", SUMO_CUT_IN)
-SumoBraking = _hard("SumoBraking", SumoHighway, "sumo-braking", SUMO_BRAKING)
+SumoCutIn = _hard("SumoCutIn", SumoHighway, "sumo-cut-in", SUMO_CUT_IN, density=2.0, mix="aggressive")
+SumoBraking = _hard("SumoBraking", SumoHighway, "sumo-braking", SUMO_BRAKING, density=2.0, mix="aggressive")
