@@ -12,6 +12,9 @@ Definitions (one pass over the split's windows, batched; evaluated agents = ``ev
   with a violating pair (``predictor.metrics.violation_rates``; ``violating_agents`` /
   ``_windows`` / ``_scenes`` the counts). ``per_level`` holds ``z`` and the ADE, FDE and
   mean velocity per level.
+* ``coverage[mode][K] = {minADE, minFDE, miss_rate}`` — every sampler at equal K
+  (K = 1, 3, 5, 9; :mod:`predictor.coverage`): K prior samples, the controlled set, the prior
+  mode, cv and static; a miss is minFDE_K > 2 m.
 * Encoder quality — each level's prediction is encoded by the posterior q(z | x, y_hat_i)
   (of ``--encoder-checkpoint`` when given: the cross-model test, that model's encoder with
   this checkpoint's decoder), one semantic latent drawn per agent, a Beta fitted per level:
@@ -26,7 +29,8 @@ and the settings ``checkpoint``, ``arch``, ``nz``, ``encoder_checkpoint``, ``sem
 ``predictor.figures``, their paths under ``plots``) adds ``traversal_<scene>.png``
 (``--scene`` or the first evaluated scene: its window with the most evaluated agents, drawn
 on the map raster, with metric- and ADE/FDE-vs-level panels) and ``beta_fits.png`` (the 9
-fits over all evaluated agents). Windows, counts and fractions
+fits over all evaluated agents) and ``coverage.png`` (minADE_K and miss rate against K per
+sampler). Windows, counts and fractions
 are over ``eval_mask`` agents; a window or scene counts when it holds one. ``--max-windows N``
 takes N windows spread evenly over the split. Results are reproducible for a fixed ``--seed``
 and ``--batch-size``. Data options (map patch, extent, use_map) come from the checkpoint's
@@ -51,6 +55,7 @@ from tqdm import tqdm
 
 from common import atomic
 from common.errors import InputError
+from predictor.coverage import coverage_latents, score_coverage, summarize_coverage
 from predictor.data.batch import eval_mask
 from predictor.metrics import (
     SEMANTIC_METRICS,
@@ -101,6 +106,8 @@ def evaluate_batch(model, encoder, batch: dict, semantic: Semantic, seed: int = 
                                          bq[..., semantic.dim:semantic.dim + 1], generator=gen_post)[..., 0])
     m = eval_mask(batch)
     out.update(gt_metric=gt_metric[m].numpy(), z_hat=torch.stack(z_hat, -1)[m].numpy())  # z_hat: [A, L]
+    gen_cov = torch.Generator().manual_seed(seed + 104_729)  # its own draws: the numbers above stay as they were
+    out.update(score_coverage(batch, model.decode(ctx, coverage_latents(alpha, beta_, semantic.dim, gen_cov))))
     return out
 
 
@@ -151,6 +158,7 @@ def summarize(res: dict[str, np.ndarray], levels: np.ndarray = TRAVERSAL_LEVELS)
             "mean_velocity": vel["level_mean_velocity"],
         },
         "beta_fits": enc["beta_fits"],
+        "coverage": summarize_coverage(res),
     })
     return report
 
@@ -274,7 +282,7 @@ def run(args) -> int:
                                       encoder_checkpoint=args.encoder_checkpoint, batch_size=args.batch_size,
                                       seed=args.seed, max_windows=args.max_windows, progress=not args.quiet)
     if args.plots:
-        from predictor.figures import plot_beta_fits, plot_traversal
+        from predictor.figures import plot_beta_fits, plot_coverage, plot_traversal
 
         out = Path(args.plots)
         model, info = load_model(args.checkpoint)
@@ -283,6 +291,7 @@ def run(args) -> int:
                                seed=args.seed)]
         if report["beta_fits"]:
             figs.append(plot_beta_fits(report, res, out))
+        figs.append(plot_coverage(report, out))
         report["plots"] = [str(f) for f in figs]
     write_json(args.out, report)
     print(f"{args.out}: minADE_5 {report['minADE_5']:.3f} m, minFDE_5 {report['minFDE_5']:.3f} m, "

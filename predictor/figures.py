@@ -131,6 +131,28 @@ def plot_beta_fits(report: dict, res: dict, out: Path) -> Path:
     return _save(fig, out / "beta_fits.png")
 
 
+def plot_coverage(report: dict, out: Path) -> Path:
+    """minADE_K and miss rate against K, one line per sampler (report["coverage"])."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_ade, ax_miss) = plt.subplots(1, 2, figsize=(10, 4))
+    for mode, by_k in report["coverage"].items():
+        ks = [int(k) for k in by_k]
+        style = dict(marker="o", lw=2) if len(set(v["minADE"] for v in by_k.values())) > 1 else dict(ls="--", lw=1)
+        ax_ade.plot(ks, [v["minADE"] for v in by_k.values()], label=mode, **style)
+        ax_miss.plot(ks, [v["miss_rate"] for v in by_k.values()], label=mode, **style)
+    for ax, what in ((ax_ade, "minADE_K (m)"), (ax_miss, "miss rate (minFDE_K > 2 m)")):
+        ax.set(xlabel="K (futures per agent)", ylabel=what, xticks=[int(k) for k in next(iter(report["coverage"].values()))])
+        ax.grid(alpha=0.3)
+    ax_ade.set_title(f"coverage at equal K ({report['n_agents']} agents, {report['split']})")
+    ax_miss.legend(fontsize=8, loc="upper right", framealpha=0.9)
+    fig.tight_layout()
+    return _save(fig, out / "coverage.png")
+
+
 def _save(fig, path: Path) -> Path:
     """Save a figure as PNG atomically (the temp file keeps the .png suffix) and close it."""
     import matplotlib.pyplot as plt

@@ -52,7 +52,14 @@ def test_evaluate_writes_every_key_and_figures(shared_data, tiny_run, tmp_path):
     assert rep["vr_minibatch"] == pytest.approx(rep["violating_windows"] / rep["n_windows"])
     assert rep["monotonic"] == bool(np.all(np.diff(rep["per_level"]["mean_velocity"]) > 0))
     assert rep["semantic_metric"] == "average_velocity" and rep["semantic_dim"] == 0
-    for name in ("traversal_scene-0006.png", "beta_fits.png"):
+    cov = rep["coverage"]
+    assert list(cov) == ["controlled", "random", "mode", "cv", "static"] and all(list(c) == ["1", "3", "5", "9"]
+                                                                                 for c in cov.values())
+    rnd = [cov["random"][k]["minADE"] for k in ("1", "3", "5", "9")]
+    assert all(b <= a for a, b in zip(rnd, rnd[1:]))  # nested prior draws: more samples never cover worse
+    assert cov["mode"]["1"] == cov["mode"]["9"] and cov["cv"]["1"] == cov["cv"]["9"]
+    assert all(0.0 <= c[k]["miss_rate"] <= 1.0 and c[k]["minADE"] <= c[k]["minFDE"] * 2 for c in cov.values() for k in c)
+    for name in ("traversal_scene-0006.png", "beta_fits.png", "coverage.png"):
         png = tmp_path / "plots" / name
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
 
@@ -149,6 +156,25 @@ class ConstantSpeedCVAE(TrajectoryCVAE):
 def few_batches(shared_data):
     ds = TrajectoryDataset(shared_data, "val", use_map=False, scenes=["scene-0001", "scene-0002", "scene-0006"])
     return [collate_windows([ds[i] for i in range(j, min(j + 8, len(ds)))]) for j in range(0, len(ds), 8)]
+
+
+def test_coverage_against_a_hand_case():
+    from predictor.coverage import baseline_futures, best_of, summarize_coverage
+
+    # one agent moving +1 m per 0.5 s frame along x, observed at frames 1..3 (frame 0 missing)
+    past = torch.tensor([[[[0.0, 0.0], [-2.0, 0.0], [-1.0, 0.0], [0.0, 0.0]]]])
+    batch = {"past": past, "past_mask": torch.tensor([[[False, True, True, True]]])}
+    fut = baseline_futures(batch)
+    t = torch.arange(1, 13, dtype=torch.float32)
+    assert torch.allclose(fut["cv"][0, 0, 0, :, 0], t) and torch.all(fut["static"] == 0)
+    gt = np.stack([np.arange(1, 13, dtype=float), np.zeros(12)], -1)  # the truth: constant velocity
+    pred = np.stack([gt + [0.0, 3.0], gt + [0.0, 1.0]])[None]  # two futures, 3 m and 1 m to the side
+    ade, fde = best_of(pred, gt[None])
+    assert ade[0] == pytest.approx(1.0) and fde[0] == pytest.approx(1.0)
+    res = {"cov_ade/random/1": np.array([3.0, 1.0]), "cov_fde/random/1": np.array([3.0, 1.0]),
+           "cov_ade/random/3": np.array([1.0, 1.0]), "cov_fde/random/3": np.array([1.5, 0.5])}
+    assert summarize_coverage(res) == {"random": {"1": {"minADE": 2.0, "minFDE": 2.0, "miss_rate": 0.5},
+                                                  "3": {"minADE": 1.0, "minFDE": 1.0, "miss_rate": 0.0}}}
 
 
 def test_known_answer_model(few_batches):

@@ -1,0 +1,105 @@
+"""Coverage at equal K: with the same number of futures, which sampler covers what really happens?
+
+For K in COVERAGE_K and every sampler the project offers, per evaluated agent, the best of its
+K futures against the truth: minADE_K, minFDE_K, and a miss when minFDE_K > MISS_M. The samplers
+are the prediction modes of :mod:`common.modes` that a predictor serves:
+
+* ``random`` — K draws from the prior (the paper's protocol; the first K of one set of
+  max(COVERAGE_K) draws, so K = 3 is a prefix of K = 5);
+* ``controlled`` — the semantic latent on ``Mode.CONTROLLED.default_levels(K)``, the other dims at
+  the prior mode, exactly as ``Predictor`` places them;
+* ``mode`` — the prior mode; ``cv`` — constant velocity from the last two observed frames;
+  ``static`` — frozen at the last observed position. These give one future whatever K is, so
+  their value is the same at every K.
+
+``report["coverage"][mode][K] = {"minADE", "minFDE", "miss_rate"}`` (K as a string key in JSON).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from common.modes import Mode
+from common.timegrid import FRAME_DT, FUTURE_FRAMES
+from predictor.data.batch import eval_mask
+from predictor.metrics import displacement_errors
+from predictor.model import beta as beta_latent
+
+COVERAGE_K = (1, 3, 5, 9)
+MISS_M = 2.0  # m: a miss when the best of the K final positions is farther than this
+
+
+def coverage_latents(alpha: torch.Tensor, beta_: torch.Tensor, dim: int, gen: torch.Generator) -> torch.Tensor:
+    """Latents [B, N, S, nz] of the model samplers, in :func:`coverage_slices` order."""
+    mode = beta_latent.mode(alpha, beta_)  # [B, N, nz]
+    parts = [beta_latent.rsample(alpha, beta_, n=max(COVERAGE_K), generator=gen)]  # random
+    for k in COVERAGE_K:  # controlled
+        z = mode.unsqueeze(2).repeat(1, 1, k, 1)
+        z[..., dim] = torch.as_tensor(Mode.CONTROLLED.default_levels(k), dtype=z.dtype)
+        parts.append(z)
+    parts.append(mode.unsqueeze(2))  # mode
+    return torch.cat(parts, dim=2)
+
+
+def coverage_slices() -> dict[tuple[str, int], slice]:
+    """Where each (sampler, K) set lies along the sample axis of :func:`coverage_latents`."""
+    out, start = {}, max(COVERAGE_K)
+    for k in COVERAGE_K:
+        out[(Mode.RANDOM.value, k)] = slice(0, k)
+        out[(Mode.CONTROLLED.value, k)] = slice(start, start + k)
+        start += k
+    for k in COVERAGE_K:
+        out[(Mode.MODE.value, k)] = slice(start, start + 1)
+    return out
+
+
+def baseline_futures(batch: dict) -> dict[str, torch.Tensor]:
+    """The model-free samplers' futures [B, N, 1, 12, 2]: cv from the last two observed frames, static."""
+    past, mask = batch["past"], batch["past_mask"]  # [B, N, 4, 2], [B, N, 4]
+    idx = torch.arange(past.shape[-2])
+    seen = torch.where(mask, idx, -1)
+    i1 = seen.max(-1).values.clamp(min=0)  # the latest observed frame
+    i0 = torch.where(mask & (idx < i1.unsqueeze(-1)), idx, -1).max(-1).values  # the one before it
+    p1 = past.gather(-2, i1[..., None, None].expand(*i1.shape, 1, 2)).squeeze(-2)
+    p0 = past.gather(-2, i0.clamp(min=0)[..., None, None].expand(*i0.shape, 1, 2)).squeeze(-2)
+    vel = torch.where((i0 >= 0).unsqueeze(-1), (p1 - p0) / ((i1 - i0).clamp(min=1).unsqueeze(-1) * FRAME_DT), 0.0)
+    t = FRAME_DT * torch.arange(1, FUTURE_FRAMES + 1, dtype=past.dtype)
+    cv = p1.unsqueeze(-2) + t[:, None] * vel.unsqueeze(-2)  # [B, N, 12, 2]
+    static = p1.unsqueeze(-2).expand_as(cv)
+    return {Mode.CV.value: cv.unsqueeze(2), Mode.STATIC.value: static.unsqueeze(2)}
+
+
+def best_of(pred: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """minADE and minFDE per agent over the K futures: pred [A, K, 12, 2], gt [A, 12, 2] -> [A], [A]."""
+    ade, fde = displacement_errors(pred, gt[:, None])
+    return ade.min(1), fde.min(1)
+
+
+def score_coverage(batch: dict, decoded: torch.Tensor) -> dict[str, np.ndarray]:
+    """Per evaluated agent, ``cov_ade/<mode>/<K>`` and ``cov_fde/<mode>/<K>`` from the decodes of
+    :func:`coverage_latents` [B, N, S, 12, 2] and the model-free samplers."""
+    m = eval_mask(batch)
+    gt = batch["fut"][m].cpu().numpy()
+    out = {}
+    for (mode, k), sl in coverage_slices().items():
+        out[f"cov_ade/{mode}/{k}"], out[f"cov_fde/{mode}/{k}"] = best_of(decoded[:, :, sl][m].cpu().numpy(), gt)
+    for mode, fut in baseline_futures(batch).items():
+        ade, fde = best_of(fut[m].cpu().numpy(), gt)
+        for k in COVERAGE_K:
+            out[f"cov_ade/{mode}/{k}"], out[f"cov_fde/{mode}/{k}"] = ade, fde
+    return out
+
+
+def summarize_coverage(res: dict[str, np.ndarray]) -> dict[str, dict[str, dict[str, float]]]:
+    """``coverage[mode][K] = {minADE, minFDE, miss_rate}`` from the per-agent arrays."""
+    cov: dict[str, dict[str, dict[str, float]]] = {}
+    for key in res:
+        if not key.startswith("cov_ade/"):
+            continue
+        _, mode, k = key.split("/")
+        fde = res[f"cov_fde/{mode}/{k}"]
+        cov.setdefault(mode, {})[k] = {"minADE": float(res[key].mean()), "minFDE": float(fde.mean()),
+                                       "miss_rate": float((fde > MISS_M).mean())}
+    order = [m.value for m in Mode if m.value in cov]
+    return {m: dict(sorted(cov[m].items(), key=lambda kv: int(kv[0]))) for m in order}
