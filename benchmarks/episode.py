@@ -88,7 +88,7 @@ def scenario_error(log: EpisodeLog) -> bool:
             and log.steps * SIM_DT <= EARLY_COLLISION_S + 1e-9)
 
 
-def _drive(scenario: str, seed: int, sim_options: dict, agent, max_steps: int | None,
+def drive(scenario: str, seed: int, sim_options: dict, agent, max_steps: int | None,
            observers: list[Observer]) -> EpisodeLog:
     """One rollout of ``agent`` on a fresh env of ``scenario`` (closed afterwards)."""
     import sim
@@ -125,7 +125,7 @@ def run_episode(spec_dict: dict, caches: AgentCaches | None = None, observers: I
         seed = retry_seed(spec.seed, attempt) if attempt else spec.seed
         if recorder is not None:
             recorder.frames.clear()
-        log = _drive(spec.scenario, seed, spec.sim_options, agent, spec.max_steps, observers)
+        log = drive(spec.scenario, seed, spec.sim_options, agent, spec.max_steps, observers)
         if not scenario_error(log):
             break
         discarded.append(seed)
@@ -150,7 +150,7 @@ def run_agent(scenario: str, agent, seed: int = 0, max_steps: int | None = None,
     spec = EpisodeSpec(scenario=scenario, mode=str(label), k=1, episode=episode, seed=int(seed),
                        max_steps=max_steps, sim_options=dict(sim_options), agent=type(agent).__qualname__)
     t_start = time.perf_counter()
-    log = _drive(scenario, spec.seed, spec.sim_options, agent, max_steps, list(observers))
+    log = drive(scenario, spec.seed, spec.sim_options, agent, max_steps, list(observers))
     return episode_row(spec, log, time.perf_counter() - t_start)
 
 

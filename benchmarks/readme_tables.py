@@ -13,7 +13,8 @@ Tables: ``soak`` (a reliability run's totals), ``kills`` (a kill-trial run), ``s
 steps/s with and without the sublane model), ``matrix`` (at-fault
 collisions per scenario and mode at the run's primary K: n/N, rate, Wilson 95 % interval, all
 collisions in parentheses), ``paired`` (controlled vs random at-fault collisions on the same
-seeds, exact McNemar) and ``calibration`` (the hard scenarios against their bands, CALIBRATION_BANDS).
+seeds, exact McNemar), ``calibration`` (the hard scenarios against their bands, CALIBRATION_BANDS) and
+``coverage`` (an evaluate report's coverage at equal K).
 """
 
 from __future__ import annotations
@@ -101,13 +102,16 @@ def calibration(results: dict) -> str:
 
 
 def soak(results: dict) -> str:
-    """Totals of a reliability soak: episodes, errors, collisions, simulator claims not confirmed."""
+    """Totals of a reliability soak: episodes, errors, scenario errors, collisions, unconfirmed simulator claims."""
     rows = results["rows"]
     ok = sum(r["episodes"] for r in rows)
-    out = ["| episodes | scenarios x modes | unhandled errors | collisions (box overlap) | "
-           "episodes with an unconfirmed simulator claim | wall time |", "|---:|---:|---:|---:|---:|---:|"]
-    out.append(f"| {ok + sum(r['errors'] for r in rows)} | {len({r['scenario'] for r in rows})} x "
-               f"{len({r['mode'] for r in rows})} | {sum(r['errors'] for r in rows)} | {sum(r['collisions'] for r in rows)} | "
+    total = ok + sum(r["errors"] + r.get("scenario_errors", 0) for r in rows)
+    out = ["| episodes | scenarios x modes | unhandled errors | scenario errors (starts discarded) | "
+           "collisions (box overlap) | episodes with an unconfirmed simulator claim | wall time |",
+           "|---:|---:|---:|---:|---:|---:|---:|"]
+    out.append(f"| {total} | {len({r['scenario'] for r in rows})} x {len({r['mode'] for r in rows})} | "
+               f"{sum(r['errors'] for r in rows)} | {sum(r.get('scenario_errors', 0) for r in rows)} "
+               f"({sum(r.get('discarded_starts', 0) for r in rows)}) | {sum(r['collisions'] for r in rows)} | "
                f"{sum(r.get('unconfirmed_collision_claims', 0) for r in rows)} | {results['config']['wall_s']:.0f} s |")
     return "\n".join(out) + "\n"
 
@@ -131,7 +135,18 @@ def sublane(rows: list) -> str:
     return "\n".join(out) + "\n"
 
 
-TABLES = {"matrix": matrix, "paired": paired, "calibration": calibration, "soak": soak, "kills": kills,
+def coverage(report: dict) -> str:
+    """``prefcvae evaluate``'s coverage at equal K: minADE_K / minFDE_K (m), miss rate, per sampler."""
+    cov = report["coverage"]
+    ks = list(next(iter(cov.values())))
+    out = ["| sampler | " + " | ".join(f"K = {k}" for k in ks) + " |", "|---|" + "---|" * len(ks)]
+    for mode, by_k in cov.items():
+        out.append(f"| {mode} | " + " | ".join(f"{v['minADE']:.3f} / {v['minFDE']:.3f}, miss {v['miss_rate']:.2f}"
+                                            for v in by_k.values()) + " |")
+    return "\n".join(out) + "\n"
+
+
+TABLES = {"coverage": coverage, "matrix": matrix, "paired": paired, "calibration": calibration, "soak": soak, "kills": kills,
           "sublane": sublane}
 
 

@@ -147,6 +147,11 @@ def plot_coverage(report: dict, out: Path) -> Path:
     for ax, what in ((ax_ade, "minADE_K (m)"), (ax_miss, "miss rate (minFDE_K > 2 m)")):
         ax.set(xlabel="K (futures per agent)", ylabel=what, xticks=[int(k) for k in next(iter(report["coverage"].values()))])
         ax.grid(alpha=0.3)
+    ax_ade.set_yscale("log")  # static is far above the rest
+    from matplotlib.ticker import FormatStrFormatter
+
+    ax_ade.yaxis.set_major_formatter(FormatStrFormatter("%g"))
+    ax_ade.yaxis.set_minor_formatter(FormatStrFormatter("%g"))
     ax_ade.set_title(f"coverage at equal K ({report['n_agents']} agents, {report['split']})")
     ax_miss.legend(fontsize=8, loc="upper right", framealpha=0.9)
     fig.tight_layout()
