@@ -57,6 +57,21 @@ DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "nuscenes
 MODES = tuple(m for m in Mode if not m.needs_simulator)  # the modes a predictor serves, in common.modes order
 
 
+def baseline_futures(filled: np.ndarray, mask: np.ndarray, mode: Mode, k: int) -> np.ndarray:
+    """The model-free modes' futures [A, k, 12, 2] from gap-filled histories [A, 4, 2] (``fill_missing``):
+    ``cv`` goes on at the velocity of the last two observed frames (``mask`` [A, 4]), ``static`` stays."""
+    now = filled[:, -1]  # [A, 2]
+    vel = np.zeros_like(now)
+    if mode is Mode.CV:
+        for a in range(len(filled)):
+            obs = np.flatnonzero(mask[a])
+            if len(obs) >= 2:
+                vel[a] = (filled[a, obs[-1]] - filled[a, obs[-2]]) / ((obs[-1] - obs[-2]) * FRAME_DT)
+    steps = np.arange(1, FUTURE_FRAMES + 1) * FRAME_DT  # [12]
+    fut = now[:, None] + vel[:, None] * steps[:, None]  # [A, 12, 2]
+    return np.repeat(fut[:, None], k, axis=1)
+
+
 class Predictor:
     """Batched predictions from a trained checkpoint (or the cv/static baselines only)."""
 
@@ -102,24 +117,12 @@ class Predictor:
             mask = inp.mask[use]
             filled = fill_missing(inp.history[use], mask)
             if not mode.needs_model:
-                out[use] = self._baseline(filled, mask, mode, inp.k)
+                out[use] = baseline_futures(filled, mask, mode, inp.k)
             else:
                 head = headings_from_history(filled, mask) if inp.headings is None else inp.headings[use]
                 levels_ = None if inp.levels is None else np.broadcast_to(inp.levels, (len(inp.history), inp.k))[use]
                 out[use] = self._model_predict(filled, mask, head, inp.sizes[use], mode, inp.k, levels_, seed)
         return out
-
-    def _baseline(self, filled, mask, mode: Mode, k: int) -> np.ndarray:
-        now = filled[:, -1]  # [A, 2]
-        vel = np.zeros_like(now)
-        if mode is Mode.CV:
-            for a in range(len(filled)):
-                obs = np.flatnonzero(mask[a])
-                if len(obs) >= 2:
-                    vel[a] = (filled[a, obs[-1]] - filled[a, obs[-2]]) / ((obs[-1] - obs[-2]) * FRAME_DT)
-        steps = np.arange(1, FUTURE_FRAMES + 1) * FRAME_DT  # [12]
-        fut = now[:, None] + vel[:, None] * steps[:, None]  # [A, 12, 2]
-        return np.repeat(fut[:, None], k, axis=1)
 
     def _batch(self, groups: list[np.ndarray], filled, mask, head, size) -> tuple[dict, np.ndarray]:
         """One window per interaction group, each recentred on its agents' mean current position.

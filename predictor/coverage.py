@@ -8,9 +8,9 @@ are the prediction modes of :mod:`common.modes` that a predictor serves:
   max(COVERAGE_K) draws, so K = 3 is a prefix of K = 5);
 * ``controlled`` — the semantic latent on ``Mode.CONTROLLED.default_levels(K)``, the other dims at
   the prior mode, exactly as ``Predictor`` places them;
-* ``mode`` — the prior mode; ``cv`` — constant velocity from the last two observed frames;
-  ``static`` — frozen at the last observed position. These give one future whatever K is, so
-  their value is the same at every K.
+* ``mode`` — the prior mode; ``cv`` and ``static`` — the Predictor's model-free baselines
+  (:func:`predictor.api.baseline_futures` on the gap-filled history). These give one future
+  whatever K is, so their value is the same at every K.
 
 ``report["coverage"][mode][K] = {"minADE", "minFDE", "miss_rate"}`` (K as a string key in JSON).
 """
@@ -21,8 +21,9 @@ import numpy as np
 import torch
 
 from common.modes import Mode
-from common.timegrid import FRAME_DT, FUTURE_FRAMES
+from predictor.api import baseline_futures
 from predictor.data.batch import eval_mask
+from predictor.inputs import fill_missing
 from predictor.metrics import displacement_errors
 from predictor.model import beta as beta_latent
 
@@ -54,22 +55,6 @@ def coverage_slices() -> dict[tuple[str, int], slice]:
     return out
 
 
-def baseline_futures(batch: dict) -> dict[str, torch.Tensor]:
-    """The model-free samplers' futures [B, N, 1, 12, 2]: cv from the last two observed frames, static."""
-    past, mask = batch["past"], batch["past_mask"]  # [B, N, 4, 2], [B, N, 4]
-    idx = torch.arange(past.shape[-2])
-    seen = torch.where(mask, idx, -1)
-    i1 = seen.max(-1).values.clamp(min=0)  # the latest observed frame
-    i0 = torch.where(mask & (idx < i1.unsqueeze(-1)), idx, -1).max(-1).values  # the one before it
-    p1 = past.gather(-2, i1[..., None, None].expand(*i1.shape, 1, 2)).squeeze(-2)
-    p0 = past.gather(-2, i0.clamp(min=0)[..., None, None].expand(*i0.shape, 1, 2)).squeeze(-2)
-    vel = torch.where((i0 >= 0).unsqueeze(-1), (p1 - p0) / ((i1 - i0).clamp(min=1).unsqueeze(-1) * FRAME_DT), 0.0)
-    t = FRAME_DT * torch.arange(1, FUTURE_FRAMES + 1, dtype=past.dtype)
-    cv = p1.unsqueeze(-2) + t[:, None] * vel.unsqueeze(-2)  # [B, N, 12, 2]
-    static = p1.unsqueeze(-2).expand_as(cv)
-    return {Mode.CV.value: cv.unsqueeze(2), Mode.STATIC.value: static.unsqueeze(2)}
-
-
 def best_of(pred: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """minADE and minFDE per agent over the K futures: pred [A, K, 12, 2], gt [A, 12, 2] -> [A], [A]."""
     ade, fde = displacement_errors(pred, gt[:, None])
@@ -78,16 +63,18 @@ def best_of(pred: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def score_coverage(batch: dict, decoded: torch.Tensor) -> dict[str, np.ndarray]:
     """Per evaluated agent, ``cov_ade/<mode>/<K>`` and ``cov_fde/<mode>/<K>`` from the decodes of
-    :func:`coverage_latents` [B, N, S, 12, 2] and the model-free samplers."""
+    :func:`coverage_latents` [B, N, S, 12, 2] and the model-free baselines."""
     m = eval_mask(batch)
     gt = batch["fut"][m].cpu().numpy()
     out = {}
     for (mode, k), sl in coverage_slices().items():
         out[f"cov_ade/{mode}/{k}"], out[f"cov_fde/{mode}/{k}"] = best_of(decoded[:, :, sl][m].cpu().numpy(), gt)
-    for mode, fut in baseline_futures(batch).items():
-        ade, fde = best_of(fut[m].cpu().numpy(), gt)
+    mask = batch["past_mask"][m].cpu().numpy()
+    filled = fill_missing(batch["past"][m].cpu().numpy(), mask)
+    for mode in (Mode.CV, Mode.STATIC):  # the Predictor's own baselines
+        ade, fde = best_of(baseline_futures(filled, mask, mode, 1), gt)
         for k in COVERAGE_K:
-            out[f"cov_ade/{mode}/{k}"], out[f"cov_fde/{mode}/{k}"] = ade, fde
+            out[f"cov_ade/{mode.value}/{k}"], out[f"cov_fde/{mode.value}/{k}"] = ade, fde
     return out
 
 

@@ -159,14 +159,18 @@ def few_batches(shared_data):
 
 
 def test_coverage_against_a_hand_case():
-    from predictor.coverage import baseline_futures, best_of, summarize_coverage
+    from common.modes import Mode
+    from predictor.api import baseline_futures
+    from predictor.coverage import best_of, summarize_coverage
+    from predictor.inputs import fill_missing
 
     # one agent moving +1 m per 0.5 s frame along x, observed at frames 1..3 (frame 0 missing)
-    past = torch.tensor([[[[0.0, 0.0], [-2.0, 0.0], [-1.0, 0.0], [0.0, 0.0]]]])
-    batch = {"past": past, "past_mask": torch.tensor([[[False, True, True, True]]])}
-    fut = baseline_futures(batch)
-    t = torch.arange(1, 13, dtype=torch.float32)
-    assert torch.allclose(fut["cv"][0, 0, 0, :, 0], t) and torch.all(fut["static"] == 0)
+    past = np.array([[[0.0, 0.0], [-2.0, 0.0], [-1.0, 0.0], [0.0, 0.0]]])
+    mask = np.array([[False, True, True, True]])
+    filled = fill_missing(past, mask)
+    t = np.arange(1, 13, dtype=float)
+    np.testing.assert_allclose(baseline_futures(filled, mask, Mode.CV, 1)[0, 0, :, 0], t)
+    assert np.all(baseline_futures(filled, mask, Mode.STATIC, 1) == 0)
     gt = np.stack([np.arange(1, 13, dtype=float), np.zeros(12)], -1)  # the truth: constant velocity
     pred = np.stack([gt + [0.0, 3.0], gt + [0.0, 1.0]])[None]  # two futures, 3 m and 1 m to the side
     ade, fde = best_of(pred, gt[None])
