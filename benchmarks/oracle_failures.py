@@ -3,20 +3,23 @@
     python -m benchmarks.oracle_failures results/calibration [--json out.json]
 
 The oracle is given the simulator's own future, so what makes it collide is the planner. For every
-at-fault oracle collision in ``DIR/episodes.jsonl`` the episode is rerun from its row (same seed,
-options and K; the closed loop is deterministic on one machine, and the rerun says whether the
-collision came back) and the plans of its last ``WINDOW_S`` seconds are counted by status
+at-fault oracle collision in ``DIR/episodes.jsonl`` the episode is rerun from the run's own spec
+(:func:`benchmarks.closed_loop.specs` of its ``results.json`` config, on the seed the row used;
+the closed loop is deterministic on one machine, and the rerun says whether the collision came
+back) and the plans of its last ``WINDOW_S`` seconds are counted by status
 (``ok`` or the fallback's cause: ``solver_failed``, ``slack_violation``, ``time_budget``, ...).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from collections import Counter
 from pathlib import Path
 
+from benchmarks.closed_loop import specs
 from benchmarks.episode import EpisodeSpec, drive, make_agent
 from benchmarks.episode_store import read_jsonl
 from benchmarks.mpc_agent import AgentCaches
@@ -27,14 +30,10 @@ from common.timegrid import SIM_DT
 WINDOW_S = 1.5
 
 
-def diagnose(row: dict, config: dict, caches: AgentCaches) -> dict:
-    """Rerun one episode row of a run with this ``config``; the plan statuses of its last WINDOW_S s and
-    whether it collided again."""
-    fields = {f: row[f] for f in ("scenario", "mode", "k", "episode", "checkpoint")}
-    spec = EpisodeSpec(**fields, seed=row.get("seed_used", row["seed"]), max_steps=config["max_steps"],
-                       predict_every=config["predict_every"], plan_every=config["plan_every"],
-                       predict_agents=config["predict_agents"], speed_factor=config["speed_factor"],
-                       sim_options=dict(config["sim_options"]), planner_options=dict(config["planner_options"]))
+def diagnose(row: dict, spec: EpisodeSpec, caches: AgentCaches) -> dict:
+    """Rerun one episode row from its spec (on the seed it really used); the plan statuses of its last
+    WINDOW_S s and whether it collided again."""
+    spec = dataclasses.replace(spec, seed=row.get("seed_used", row["seed"]), record=None)
     agent = make_agent(spec, caches)
     plans: list[tuple[float, str]] = []
 
@@ -58,9 +57,10 @@ def main(argv: list[str] | None = None) -> int:
     rows = [r for r in read_jsonl(args.run / "episodes.jsonl")
             if r.get("status") == "ok" and r["mode"] == Mode.ORACLE.value and r.get("at_fault")]
     config = json.loads((args.run / "results.json").read_text())["config"]
+    by_key = {spec.key: spec for spec in specs(config, args.run)}  # what the run itself ran
     caches, found = AgentCaches(), []
     for row in rows:
-        found.append(diagnose(row, config, caches))
+        found.append(diagnose(row, by_key[row["key"]], caches))
         f = found[-1]
         print(f"{f['key']}: {f['collision_kind']} at {f['time_s']} s, reproduced {f['reproduced']}, "
               f"plans in the last {WINDOW_S:g} s {f['last_plans']}")

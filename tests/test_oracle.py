@@ -98,13 +98,13 @@ def test_the_wrapper_gives_the_future_of_a_lane_following_ego():
 
 
 def test_oracle_failures_reruns_an_episode_and_counts_its_last_plans():
+    from benchmarks.episode import EpisodeSpec
     from benchmarks.mpc_agent import AgentCaches
     from benchmarks.oracle_failures import diagnose
 
-    row = {"key": "cut-in|oracle|k5|e0", "scenario": "cut-in", "mode": "oracle", "k": 5, "episode": 0,
-           "checkpoint": None, "seed": 3, "collision_kind": None}
-    config = {"max_steps": 20, "predict_every": 5, "plan_every": 2, "predict_agents": 8, "speed_factor": 1.0,
-              "sim_options": {"duration": 20.0}, "planner_options": {}}
-    found = diagnose(row, config, AgentCaches())
+    row = {"key": "cut-in|oracle|k5|e0", "seed": 3, "collision_kind": None}
+    spec = EpisodeSpec(scenario="cut-in", mode="oracle", k=5, episode=0, seed=999, max_steps=20,
+                       sim_options={"duration": 20.0})
+    found = diagnose(row, spec, AgentCaches())
     assert found["time_s"] == 2.0 and not found["reproduced"]
     assert found["last_plans"] == {"ok": 7}  # plans at 0.6, 0.8, ..., 1.8 s: the last 1.5 s of a 2 s episode
