@@ -40,14 +40,22 @@ def _rate(r: dict) -> str:
     return text if text == "–" else f"{text} ({r['collisions']})"
 
 
-def matrix(results: dict) -> str:
+def _mode_table(results: dict, extra: tuple[str, object] | None = None) -> str:
+    """Scenarios x modes at the run's primary K (:func:`_rate` cells); ``extra`` = (header, fn(by, scenario))
+    adds a last column."""
     rows = primary_rows(results)
     modes = present_modes(rows)
     by = {(r["scenario"], r["mode"]): r for r in rows}
-    out = ["| scenario | " + " | ".join(modes) + " |", "|---|" + "---|" * len(modes)]
+    head = modes + ([extra[0]] if extra else [])
+    out = ["| scenario | " + " | ".join(head) + " |", "|---|" + "---|" * len(head)]
     for s in dict.fromkeys(r["scenario"] for r in rows):
-        out.append(f"| {s} | " + " | ".join(_rate(by[(s, m)]) if (s, m) in by else "–" for m in modes) + " |")
+        cells = [_rate(by[(s, m)]) if (s, m) in by else "–" for m in modes] + ([extra[1](by, s)] if extra else [])
+        out.append(f"| {s} | " + " | ".join(cells) + " |")
     return "\n".join(out) + "\n"
+
+
+def matrix(results: dict) -> str:
+    return _mode_table(results)
 
 
 def paired(results: dict) -> str:
@@ -88,17 +96,14 @@ def _band_misses(by: dict, scenario: str) -> list[str]:
 
 def calibration(results: dict) -> str:
     """Per hard scenario: the at-fault rate of each mode and whether CALIBRATION_BANDS are met."""
-    rows = primary_rows(results)
-    modes = present_modes(rows)
-    by = {(r["scenario"], r["mode"]): r for r in rows}
     bands = ", ".join(f"{m.value} {'≤ ' + format(hi, '.0%') if lo == 0 else '≥ ' + format(lo, '.0%')}"
                       for m, (lo, hi) in CALIBRATION_BANDS.items())
-    out = ["| scenario | " + " | ".join(modes) + f" | bands ({bands}) |", "|---|" + "---|" * len(modes) + "---|"]
-    for s in dict.fromkeys(r["scenario"] for r in rows):
-        misses = _band_misses(by, s)
-        out.append(f"| {s} | " + " | ".join(_rate(by[(s, m)]) if (s, m) in by else "–" for m in modes)
-                   + f" | {'met' if not misses else 'missed: ' + '; '.join(misses)} |")
-    return "\n".join(out) + "\n"
+
+    def verdict(by: dict, scenario: str) -> str:
+        misses = _band_misses(by, scenario)
+        return "met" if not misses else "missed: " + "; ".join(misses)
+
+    return _mode_table(results, (f"bands ({bands})", verdict))
 
 
 def soak(results: dict) -> str:
