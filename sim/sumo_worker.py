@@ -60,7 +60,9 @@ def _add_ego(traci, spec: dict) -> None:
     traci.vehicle.setLaneChangeMode(EGO, 0)
 
 
-_SAVED_DECEL: dict[str, float] = {}  # vehicle -> its own deceleration while a "brake" event overrides it
+# vehicle -> its own deceleration while a "brake" event overrides it (a vehicle that leaves mid-event
+# keeps its entry until the next "load")
+_SAVED_DECEL: dict[str, float] = {}
 
 
 def _command(traci, action: str, vid: str, args: list) -> None:
@@ -150,6 +152,7 @@ def serve(conn, started: bool = False) -> None:
             break
         try:
             if cmd == "load":
+                _SAVED_DECEL.clear()  # vehicle ids repeat from one simulation to the next
                 if started:
                     traci.load(payload[1:])
                 else:
