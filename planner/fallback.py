@@ -1,4 +1,5 @@
-"""Fallback plans when the MPC cannot be trusted: the previous plan shifted, or hard braking along the lane."""
+"""Fallback plans when the MPC cannot be trusted: the previous plan shifted, or braking along the lane (as gently
+as the situation allows; ``MPCPlanner._fallback`` picks the level)."""
 
 from __future__ import annotations
 
@@ -37,6 +38,14 @@ def advance_arc(line: Polyline, s: float, before, after) -> float:
     """Arc length after moving from point ``before`` to ``after`` (first order, along the tangent at s)."""
     _, (yaw,) = line.at(s)
     return s + (after[0] - before[0]) * math.cos(yaw) + (after[1] - before[1]) * math.sin(yaw)
+
+
+BRAKE_FRACTIONS = (0.0, 0.25, 0.5, 0.75, 1.0)  # of the hardest braking: from holding the speed to a full stop
+
+
+def brake_levels(max_decel: float) -> list[float]:
+    """The decelerations (m/s^2) the braking fallback tries, gentlest first."""
+    return [f * max_decel for f in BRAKE_FRACTIONS]
 
 
 def brake_plan(state: np.ndarray, line: Polyline | None, n: int, dt: float, wheelbase: float,

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 import time
+from functools import partial
 
 import numpy as np
 
@@ -151,15 +152,20 @@ class MPCPlanner:
 
     def _select_or_fall_back(self, t0: float, cands: list[Candidate], state: np.ndarray, ego_lane: int,
                              lines: list[Polyline | None], scene: Scene) -> Plan:
-        """The chosen candidate as the plan (and the committed lane), else a fallback saying why."""
+        """The chosen candidate as the plan (and the committed lane), else :meth:`_fallback` saying why."""
         cfg = self.cfg
         best = self._choose(cands)
         slack = best.slack if best is not None else min((c.slack for c in cands), default=np.inf)
         if cfg.time_budget_ms is not None and _ms(t0) > cfg.time_budget_ms:
-            return self._fallback("time_budget", state, scene, lines, ego_lane, t0, slack)
+            return self._fallback("time_budget", state, scene, lines, ego_lane, t0, slack, [])
         if best is None:
-            worst = "slack_violation" if any(c.status == "slack_violation" for c in cands) else "solver_failed"
-            return self._fallback(worst, state, scene, lines, ego_lane, t0, slack)
+            if _cut_through(state, scene, self.disc_offsets, cfg.dt):
+                cause = "infeasible_start"
+            elif any(c.status == "slack_violation" for c in cands):
+                cause = "slack_violation"
+            else:
+                cause = "solver_failed"
+            return self._fallback(cause, state, scene, lines, ego_lane, t0, slack, [c for c in cands if c.usable])
         self._target = best.lane
         controls = best.z[1:, 4:6].copy()  # the control applied over step k is (a, steer) of z_{k+1}
         return self._finish(Plan(controls=controls, states=best.z[:, :4].copy(), status="ok", solve_ms=_ms(t0),
@@ -297,9 +303,16 @@ class MPCPlanner:
         for _ in range(2):  # the second pass re-fills the slots around the first solution
             slots = fill_slots(lay.split(x0)[0][1:], scene.centers, scene.headings, scene.axes,
                                self.disc_offsets, lay.c, scene.far)
+            judge = partial(self._rolled_out, init=init, slots=slots, ref_k=ref_k)
             p = lay.pack(init, v_des, ref_k, slots)
             x0 = feasible_slacks(x0, lay, slots, ref_k, self.disc_offsets, 0.5 * cfg.ego_width)
-            cand = self.nlp.solve(lane, x0, lam, p, lbx, ubx)
+            cand = self.nlp.solve(lane, x0, lam, p, lbx, ubx, judge=judge)
+            if cand.status != "ok" and lam is not None and cfg.cold_rescue:
+                self._warm.pop(lane, None)  # start over from the roll-out guess, as after a reset
+                guess, _ = self._initial_guess(lane, init, lines[lane], v_des, scene)
+                guess = feasible_slacks(guess, lay, slots, ref_k, self.disc_offsets, 0.5 * cfg.ego_width)
+                rescued = self.nlp.solve(lane, guess, None, p, lbx, ubx, judge=judge)
+                cand = rescued if rescued.status == "ok" or not cand.usable else cand
             if cand.status != "ok":
                 return cand
             worst = -float(np.min(clearance(cand.z[1:], scene.centers, scene.headings, scene.axes,
@@ -310,6 +323,27 @@ class MPCPlanner:
             x0, lam = cand.x, cand.multipliers
         cand.status = "slack_violation"  # a sample outside the slots is still hit
         return cand
+
+    def _rolled_out(self, cand: Candidate, init: np.ndarray, slots: np.ndarray, ref_k: np.ndarray) -> Candidate:
+        """An unconverged iterate judged by what its controls do: the states rolled out from ``init`` under
+        them (the NLP's own model) and the slacks those states need: ``ok`` when they need at most slack_tol,
+        else still ``solver_failed`` (no warm start for the next call) but ``usable``: a dynamically exact plan
+        that :meth:`_fallback` weighs against the fallbacks. Other candidates pass unchanged."""
+        if cand.status != "solver_failed" or not np.isfinite(cand.x).all():
+            return cand
+        cfg, lay = self.cfg, self.layout
+        z, w = lay.split(cand.x)
+        z = z.copy()
+        z[:, :4] = simulate(init[:4], z[1:, 4:6], cfg.dt, cfg.wheelbase, substeps=1)
+        z[:, 6:8] = 0.0
+        w = w.copy()
+        w[:, 2:4] = 0.0
+        x = feasible_slacks(lay.join(z, w), lay, slots, ref_k, self.disc_offsets, 0.5 * cfg.ego_width)
+        z, _ = lay.split(x)
+        slack = float(np.max(z[1:, 6:8])) - 1e-3
+        return Candidate(lane=cand.lane, z=z, x=x, lam_g=cand.lam_g, cost=cand.cost, slack=max(slack, 0.0),
+                         status="ok" if slack <= cfg.slack_tol else "solver_failed", lam_x=cand.lam_x,
+                         resumable=cand.resumable, usable=True)
 
     def _candidate_lanes(self, ref: Reference, lines: list[Polyline | None], drivable: np.ndarray) -> list[int]:
         """The committed target first, then the ego lane and its drivable neighbours."""
@@ -340,25 +374,49 @@ class MPCPlanner:
     # ---------------------------------------------------------------- fallback
 
     def _fallback(self, status: str, ego: np.ndarray, scene: Scene, lines: list[Polyline | None],
-                  ego_lane: int, t0: float, slack: float) -> Plan:
-        """The previous plan shifted if still clear of the latest predictions, else brake along the lane."""
+                  ego_lane: int, t0: float, slack: float, soft: list[Candidate]) -> Plan:
+        """No candidate clears every sample (``status`` says why). In this order:
+
+        1. the previous plan shifted, when it is still clear of every sample (``previous``);
+        2. the gentlest of the braking plans along the lane (:func:`planner.fallback.brake_levels`:
+           from holding the speed to ``brake_decel``) that is clear of every sample, the followers'
+           included (``brake``): it brakes no harder than the situation needs, and not into the traffic
+           behind when a gentler stop is clear;
+        3. nothing is clear: the least violating (ellipse measure, :func:`planner.obstacles.clearance`)
+           of the braking plans and the MPC's own dynamically exact ``soft`` candidates. An MPC plan
+           wins ties and is returned as a plan, not a fallback: status ``soft``.
+        """
         cfg = self.cfg
         target = self._target if self._target is not None else ego_lane
         if self._last is not None:
             controls = fallback.shifted_controls(self._last.controls)
             states = simulate(ego, controls, cfg.dt, cfg.wheelbase)
-            if self._is_clear(states, scene):
+            if self._violation(states, scene) <= 0.0:
                 return self._finish(Plan(controls=controls, states=states, status=status, solve_ms=_ms(t0),
                                          slack=slack, fallback=True, target_lane=self._last.target_lane,
                                          fallback_mode="previous"))
-        controls, states = fallback.brake_plan(ego, lines[ego_lane], cfg.horizon, cfg.dt, cfg.wheelbase,
-                                               cfg.brake_decel, cfg.steer_bound)
+        brakes = [fallback.brake_plan(ego, lines[ego_lane], cfg.horizon, cfg.dt, cfg.wheelbase, decel, cfg.steer_bound)
+                  for decel in fallback.brake_levels(cfg.brake_decel)]
+        brake_violation = [self._violation(states, scene) for _, states in brakes]
+        clear = [i for i, v in enumerate(brake_violation) if v <= 0.0]
+        pick = clear[0] if clear else int(np.argmin(brake_violation))
+        if not clear and soft:
+            violation = [self._violation(c.z[:, :4], scene) for c in soft]
+            best = int(np.argmin(violation))
+            if violation[best] <= brake_violation[pick]:
+                c = soft[best]
+                self._target = c.lane
+                return self._finish(Plan(controls=c.z[1:, 4:6].copy(), states=c.z[:, :4].copy(), status="soft",
+                                         solve_ms=_ms(t0), slack=max(c.slack, violation[best]), fallback=False,
+                                         target_lane=c.lane, cost=c.cost))
+        controls, states = brakes[pick]
         return self._finish(Plan(controls=controls, states=states, status=status, solve_ms=_ms(t0), slack=slack,
                                  fallback=True, target_lane=target, fallback_mode="brake"))
 
-    def _is_clear(self, states: np.ndarray, scene: Scene) -> bool:
-        """True when the states [N+1, 4] keep every disc outside every selected sample's ellipse."""
-        return bool((clearance(states[1:], scene.centers, scene.headings, scene.axes, self.disc_offsets) >= 0).all())
+    def _violation(self, states: np.ndarray, scene: Scene) -> float:
+        """How far the states [N+1, 4] reach into the worst selected sample's ellipse (0 = clear of all)."""
+        return max(0.0, -float(np.min(clearance(states[1:], scene.centers, scene.headings, scene.axes,
+                                                self.disc_offsets))))
 
     def _finish(self, plan: Plan) -> Plan:
         """Remember the plan (for the shifted fallback and the control-rate limits)."""
@@ -381,6 +439,16 @@ def _drivable(reference: Reference, n_lanes: int) -> np.ndarray:
                 else np.asarray(reference.lane_mask).astype(bool))
     drivable[int(reference.ego_lane)] = True
     return drivable
+
+
+def _cut_through(state: np.ndarray, scene: Scene, offsets: np.ndarray, dt: float) -> bool:
+    """True when a sample already covers where the ego is one step on (at its speed and heading): no
+    control moves the ego far enough in one step, so no plan can clear it (an infeasible start)."""
+    if scene.centers.shape[0] == 0:
+        return False
+    step = state[:2] + dt * state[3] * np.array([np.cos(state[2]), np.sin(state[2])])
+    pose = np.array([[step[0], step[1], state[2], state[3]]])
+    return bool(clearance(pose, scene.centers[:, :, :1], scene.headings[:, :, :1], scene.axes, offsets)[0] < 0.0)
 
 
 def _clip(v: float, lo: float, hi: float) -> float:

@@ -23,6 +23,7 @@ import numpy as np
 
 from common import kinematics
 
+from .compiled import compiled
 from .obstacles import ego_discs
 from .types import PlannerConfig
 
@@ -215,8 +216,6 @@ def solver_options(cfg: PlannerConfig, eq: list[bool], lay: Layout, max_iter: in
     if max_iter is None:
         max_iter = cfg.sqp_max_iter if cfg.solver == "sqp" else cfg.max_iter
     common = {"expand": True, "print_time": False, "error_on_fail": False}
-    if cfg.jit:
-        common.update(jit=True, compiler="shell", jit_options={"flags": ["-O1"], "verbose": False})
     if cfg.solver == "ipopt":
         opts = {**common, "ipopt": {
             "print_level": 0, "sb": "yes", "tol": cfg.tol, "max_iter": max_iter,
@@ -279,12 +278,22 @@ class Solvers:
 
 
 def make_solver(cfg: PlannerConfig) -> Solvers:
-    """Build the nlpsol Functions once (one for all three roles unless the solver is sqp)."""
+    """Build the nlpsol Functions once (one for all three roles unless the solver is sqp); with ``cfg.jit``
+    their functions come compiled from the disk cache (:mod:`planner.compiled`)."""
     nlp, lay, lbg, ubg, eq = build_nlp(cfg)
     plugin, opts = solver_options(cfg, eq, lay)
-    cold = warm = retry = ca.nlpsol("mpc", plugin, nlp, opts)
+    cold = ca.nlpsol("mpc", plugin, nlp, opts)
+    g = ca.Function("mpc_g", [nlp["x"], nlp["p"]], [nlp["g"]]).expand()
+    cache = {}
+    if cfg.jit:
+        funcs = compiled({**cold.cache(), "mpc_g": g})
+        if funcs is not None:
+            g = funcs.pop("mpc_g")
+            cache = {"cache": funcs}
+            cold = ca.nlpsol("mpc", plugin, nlp, {**opts, **cache})
+    warm = retry = cold
     if cfg.solver == "sqp":
-        warm = ca.nlpsol("mpc_rti", plugin, nlp, solver_options(cfg, eq, lay, max_iter=cfg.sqp_iter)[1])
-        retry = ca.nlpsol("mpc_retry", plugin, nlp, solver_options(cfg, eq, lay, max_iter=cfg.sqp_retry_iter)[1])
-    g = ca.Function("g", [nlp["x"], nlp["p"]], [nlp["g"]]).expand()
+        warm = ca.nlpsol("mpc_rti", plugin, nlp, {**solver_options(cfg, eq, lay, max_iter=cfg.sqp_iter)[1], **cache})
+        retry = ca.nlpsol("mpc_retry", plugin, nlp,
+                          {**solver_options(cfg, eq, lay, max_iter=cfg.sqp_retry_iter)[1], **cache})
     return Solvers(warm, retry, cold, g, lay, lbg, ubg, np.asarray(eq, bool))

@@ -40,6 +40,7 @@ class Candidate:
     status: str  # "ok" | "solver_failed" | "slack_violation"
     lam_x: np.ndarray | None = None  # bound multipliers (IPOPT's warm start needs them as well as lam_g)
     resumable: bool = False  # an unfinished sqp iterate worth continuing from
+    usable: bool = False  # z is a dynamically exact plan (a converged solve, or an iterate's controls rolled out)
 
     @property
     def multipliers(self) -> dict:
@@ -57,21 +58,24 @@ class NLPRunner:
         self.cfg, self.solvers = cfg, solvers
 
     def solve(self, lane: int, x0: np.ndarray, lam: dict | None, p: np.ndarray,
-              lbx: np.ndarray, ubx: np.ndarray) -> Candidate:
+              lbx: np.ndarray, ubx: np.ndarray, judge=None) -> Candidate:
         """Solve the NLP from x0; a CasADi error is a failed solve, never an exception.
 
         sqp, from a warm start (``lam`` given): ``cfg.sqp_iter`` real-time iterations; an
         iterate whose dynamics and constraint rows hold to ``cfg.sqp_gap_tol`` is taken as the
         solution (then checked against every sample like any other), one that does not gets
         ``cfg.sqp_retry_iter`` more. From scratch: up to ``cfg.sqp_max_iter`` iterations.
+        ``judge(candidate) -> candidate`` rules on every result before it is kept or retried
+        (the planner rolls an unconverged iterate's controls out, :meth:`MPCPlanner._rolled_out`).
         """
         s = self.solvers
+        judge = judge or (lambda c: c)
         if lam is None or self.cfg.solver != "sqp":
-            return self.solve_once(s.cold, lane, x0, lam, p, lbx, ubx)
+            return judge(self.solve_once(s.cold, lane, x0, lam, p, lbx, ubx))
         cand = self.solve_once(s.warm, lane, x0, lam, p, lbx, ubx)
         if cand.status == "solver_failed" and cand.resumable:
             cand = self.solve_once(s.retry, lane, cand.x, cand.multipliers, p, lbx, ubx)
-        return cand
+        return judge(cand)
 
     def solve_once(self, solver, lane: int, x0: np.ndarray, lam: dict | None, p: np.ndarray,
                    lbx: np.ndarray, ubx: np.ndarray) -> Candidate:
@@ -98,7 +102,8 @@ class NLPRunner:
         slack = float(np.max(z[1:, 6:8])) if finite else np.inf
         status = "ok" if ok and slack <= cfg.slack_tol else ("slack_violation" if ok else "solver_failed")
         return Candidate(lane=lane, z=z, x=x, lam_g=np.asarray(sol["lam_g"]).ravel(), cost=float(sol["f"]),
-                         slack=slack, status=status, lam_x=np.asarray(sol["lam_x"]).ravel(), resumable=resumable)
+                         slack=slack, status=status, lam_x=np.asarray(sol["lam_x"]).ravel(), resumable=resumable,
+                         usable=ok)
 
     def infeasibility(self, x: np.ndarray, p: np.ndarray) -> float:
         """Largest violation of the NLP's rows at x (dynamics gaps, initial state, path rows with their slacks)."""

@@ -134,9 +134,12 @@ class PlannerConfig:
     sqp_retry_iter: int = 4
     sqp_max_iter: int = 20
     sqp_gap_tol: float = 1e-2
-    # compile the NLP's functions with gcc (CasADi jit): ~30 % less solve time, but every new planner
-    # then spends seconds (~30 s on a loaded machine) compiling, so off by default
-    jit: bool = False
+    # a warm-started solve that finds no clear plan is solved once more from scratch (the roll-out guess)
+    cold_rescue: bool = True
+    # the NLP's functions compiled to machine code once per machine and problem structure, cached on disk
+    # (planner.compiled): ~20 % less solve time, identical plans; the first planner of a structure waits
+    # about a minute for the compiler. PREFCVAE_JIT=0 in the environment turns it off (the tests do)
+    jit: bool = True
     solver_options: dict = field(default_factory=dict)  # merged into the solver's own options
 
 

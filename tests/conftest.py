@@ -11,6 +11,9 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = Path(os.environ.get("PREFCVAE_DATA", REPO.parent / "shared" / "data" / "nuscenes_pred"))
 
+# the suite builds many small planners: compiling each (planner.compiled) would cost a minute apiece;
+# tests/test_planner_compiled.py turns it back on for its own small planner
+os.environ.setdefault("PREFCVAE_JIT", "0")
 torch.set_num_threads(1)  # tests share 2 cores; keeps timings and results stable
 
 

@@ -30,7 +30,7 @@ def test_start_inside_an_obstacle_gives_a_braking_fallback(planner):
     lanes = straight_road()
     plan = planner.plan(EgoState(0.0, 4.0, 0.0, 10.0), reference(lanes, 1), car_at(1.0, 4.0))
     assert plan.fallback and plan.fallback_mode == "brake"
-    assert plan.status in ("slack_violation", "solver_failed")
+    assert plan.status == "infeasible_start"  # the car covers where the ego will be in 0.2 s
     assert plan.slack > planner.cfg.slack_tol
     assert plan.controls.shape == (planner.cfg.horizon, 2) and plan.states.shape == (planner.cfg.horizon + 1, 4)
     assert plan.controls[0, 0] < -5.0  # brakes hard
