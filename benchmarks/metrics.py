@@ -78,6 +78,7 @@ def planning(log: EpisodeLog) -> dict:
         "solve_ms_median": finite(percentile(solve, 50)),
         "solve_ms_p95": finite(percentile(solve, 95)),
         "fallbacks": int(st.get("fallbacks", 0)),
+        "plan_statuses": {str(k): int(v) for k, v in (st.get("plan_statuses") or {}).items()},
         "predictions": len(predict),
         "predict_ms_median": finite(percentile(predict, 50)),
         "predict_non_finite": int(st.get("predict_non_finite", 0)),

@@ -140,6 +140,7 @@ class PredictionMPCAgent:
         self.solve_ms: list[float] = []
         self.predict_ms: list[float] = []
         self.fallbacks, self.non_finite = 0, 0
+        self.plan_statuses: dict[str, int] = {}  # Plan.status -> plans: ok, soft, or the fallback's cause
         self.last_frame: dict | None = None
 
     def _predict(self, nb: adapters.Neighbours) -> np.ndarray:
@@ -201,6 +202,7 @@ class PredictionMPCAgent:
             self.plan_step = step
             self.solve_ms.append(float(self.plan.solve_ms))
             self.fallbacks += int(bool(self.plan.fallback))
+            self.plan_statuses[self.plan.status] = self.plan_statuses.get(self.plan.status, 0) + 1
             self.last_frame = {"obs": obs, "plan": self.plan, "tracks": tracks, "levels": self.levels,
                                "mode": self.mode, "time": now}
         idx = self._control_index(step - self.plan_step)
@@ -209,4 +211,4 @@ class PredictionMPCAgent:
 
     def episode_stats(self) -> dict:
         return {"solve_ms": self.solve_ms, "fallbacks": self.fallbacks, "predict_ms": self.predict_ms,
-                "predict_non_finite": self.non_finite}
+                "predict_non_finite": self.non_finite, "plan_statuses": dict(self.plan_statuses)}

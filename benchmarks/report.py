@@ -32,7 +32,7 @@ ROW_FIELDS = [
     "progress_m", "progress_m_ci_low", "progress_m_ci_high", "min_ttc_s_p5", "min_ttc_s_median",
     "min_distance_m", "min_distance_m_ci_low", "min_distance_m_ci_high", "near_miss_rate",
     "near_miss_events_mean", "offroad_rate", "jerk_rms", "jerk_rms_ci_low", "jerk_rms_ci_high",
-    "solve_ms_median", "solve_ms_p95", "fallback_rate", "predict_ms_median", "predict_ms_p95",
+    "solve_ms_median", "solve_ms_p95", "fallback_rate", "fallback_causes", "soft_rate", "predict_ms_median", "predict_ms_p95",
     "aggressiveness_met", "collision_partner_styles", "unconfirmed_collision_claims", "checkpoint",
 ]
 PAIRED_FIELDS = ["scenario", "k", "pairs", "controlled_collisions", "random_collisions", "controlled_at_fault",
@@ -91,6 +91,14 @@ def cell_row(scenario: str, mode: str, k: int, rows: list[dict]) -> dict:
     out["solve_ms_median"], out["solve_ms_p95"] = _num(percentile(solves, 50), 2), _num(percentile(solves, 95), 2)
     plans = sum(r["plans"] for r in ok)
     out["fallback_rate"] = _num(sum(r["fallbacks"] for r in ok) / plans) if plans else None
+    statuses: dict[str, int] = defaultdict(int)
+    for r in ok:
+        for status, count in (r.get("plan_statuses") or {}).items():
+            statuses[status] += count
+    # per cause, the share of all plans (the planner's statuses: planner.types.Plan.status)
+    out["fallback_causes"] = {c: _num(n / plans) for c, n in sorted(statuses.items())
+                              if c not in ("ok", "soft")} if plans else {}
+    out["soft_rate"] = _num(statuses.get("soft", 0) / plans) if plans and statuses else None
     out["predict_ms_median"], out["predict_ms_p95"] = _num(percentile(preds, 50), 2), _num(percentile(preds, 95), 2)
     out["aggressiveness_met"] = _num(mean_interval([r.get("aggressiveness_met") for r in ok])[0])
     partners: dict[str, int] = defaultdict(int)
@@ -169,6 +177,18 @@ def _fmt(x, nd=2) -> str:
     return "–" if x is None else f"{x:.{nd}f}"
 
 
+CAUSE_SHORT = {"solver_failed": "solve", "slack_violation": "slack", "time_budget": "time",
+               "infeasible_start": "start"}
+
+
+def fallback_text(r: dict) -> str:
+    """The fallback rate, then its causes (a share of all plans each), e.g. ``0.020 (solve 0.015, start 0.005)``."""
+    if r.get("fallback_rate") is None:
+        return "–"
+    causes = [f"{CAUSE_SHORT.get(c, c)} {v:.3f}" for c, v in (r.get("fallback_causes") or {}).items() if v]
+    return f"{r['fallback_rate']:.3f}" + (f" ({', '.join(causes)})" if causes else "")
+
+
 def rate_text(r: dict, what: str = "collision") -> str:
     """``n/N, rate [low, high]`` of all collisions (``what="collision"``) or the at-fault ones (``"at_fault"``)."""
     if r[f"{what}_rate"] is None:
@@ -187,7 +207,7 @@ def markdown(results: dict) -> str:
               f"wall time {_fmt(cfg.get('wall_s'), 0)} s, machine: {cfg.get('machine', '?')}\n\n")
     buf.write(f"## Collision rate per scenario and mode (K = {k0}, Wilson 95 % interval)\n\n")
     buf.write("| scenario | mode | K | episodes | errors | at-fault collisions [95 % CI] | all collisions [95 % CI] | "
-              "near-miss | off-road | speed m/s | progress m | min TTC p5 s | jerk m/s³ | solve ms med/p95 | fallback | "
+              "near-miss | off-road | speed m/s | progress m | min TTC p5 s | jerk m/s³ | solve ms med/p95 | fallback (causes) | "
               "predict ms |\n")
     buf.write("|" + "---|" * 16 + "\n")
     for r in primary_rows(results):
@@ -195,7 +215,7 @@ def markdown(results: dict) -> str:
                   f"{rate_text(r, 'at_fault')} | {rate_text(r)} | "
                   f"{_fmt(r['near_miss_rate'])} | {_fmt(r['offroad_rate'])} | {_fmt(r['mean_speed'], 1)} | "
                   f"{_fmt(r['progress_m'], 0)} | {_fmt(r['min_ttc_s_p5'])} | {_fmt(r['jerk_rms'], 1)} | "
-                  f"{_fmt(r['solve_ms_median'], 1)}/{_fmt(r['solve_ms_p95'], 1)} | {_fmt(r['fallback_rate'])} | "
+                  f"{_fmt(r['solve_ms_median'], 1)}/{_fmt(r['solve_ms_p95'], 1)} | {fallback_text(r)} | "
                   f"{_fmt(r['predict_ms_median'], 1)} |\n")
     if results["paired"]:
         buf.write("\n## Paired: controlled − random, at-fault collisions (same seeds, exact McNemar)\n\n")

@@ -1,17 +1,26 @@
-"""MPC solve times: ``python -m benchmarks.speed mpc [--json FILE] [--repeats N]``.
+"""MPC solve times: ``python -m benchmarks.speed mpc [--json FILE] [--tables recorded,random]``.
 
-For each solver and M obstacles x K samples (H = 20 steps of 0.2 s), seeded random
-highway scenes (3 lanes, cars ahead and behind at 15-30 m/s, K samples spread in speed
-and some drifting sideways; in the ego's lane no car so close ahead or fast behind that
-a collision is unavoidable without a lane change) are each driven for ``--steps``
-consecutive plans (default 50: one 10 s episode of ``prefcvae bench`` at its 5 Hz planning
-rate; the first plan of a scene starts cold, the others warm-start from the previous one as
-in the loop; one lane, so that a row is one NLP solve, unless ``--lane-change``). The
-baseline, measured in the same run on the same scenes, is a straightforward Opti
-formulation solved with IPOPT: no expand, no warm start, one constraint per (sample, disc,
-step).
+Two tables, each with its baselines measured in the same run:
 
-Rows: solver, M, K, H, median_ms, p95_ms (wall, every plan), cold_median_ms (the first
+* **recorded** (the one that counts): the closed loop's own planning problems
+  (:mod:`benchmarks.mpc_problems`, recorded first when ``--problems`` is missing), every
+  episode replayed in order through one planner so that its warm starts are its own, the
+  whole ``plan()`` call timed (wall ms, Python included). Rows per planner variant, K and
+  scenario group (default, hard, all): median, p95, cold start (the first plan of each
+  episode), the fallback rate by cause, the rate of ``soft`` plans. Variants: the planner
+  as configured by default, the same uncompiled (``jit=False``), and with
+  ``--baseline-rev REV`` the planner of that git revision (``today's planner``: a temporary
+  worktree, run in a subprocess). The naive Opti formulation is timed on
+  ``--naive-problems`` of the recorded K = 5 problems (its obstacles padded to M = 8).
+* **random**: seeded random highway scenes (3 lanes, cars ahead and behind at 15-30 m/s,
+  K samples spread in speed and some drifting sideways; in the ego's lane no car so close
+  ahead or fast behind that a collision is unavoidable without a lane change), each driven
+  for ``--steps`` consecutive plans (the first cold), per solver and M obstacles x K
+  samples; one lane, so that a row is one NLP solve, unless ``--lane-change``. The
+  baseline is a straightforward Opti formulation solved with IPOPT: no expand, no warm
+  start, one constraint per (sample, disc, step).
+
+Random rows: solver, M, K, H, median_ms, p95_ms (wall, every plan), cold_median_ms (the first
 plan of each scene), cpu_median_ms, cpu_p95_ms (process time: on a shared machine wall
 time is inflated by the load), baseline_median_ms, baseline_cpu_median_ms, speedup,
 cpu_speedup, failures (plans that fell back), plans.
@@ -20,12 +29,20 @@ cpu_speedup, failures (plans that fell back), plans.
 from __future__ import annotations
 
 import argparse
+import json
+import subprocess
+import sys
+import tempfile
 import time
+from collections import defaultdict
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 from tqdm import tqdm
 
+from benchmarks import mpc_problems
+from common.errors import InputError
 from planner import EgoState, MPCPlanner, Obstacles, PlannerConfig, Reference
 from planner.obstacles import ego_discs, ellipse_axes, resample
 from planner.testing import straight_road
@@ -36,6 +53,12 @@ STEPS_PER_SCENE = 50
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """CLI options of the MPC speed benchmark."""
+    p.add_argument("--tables", default="recorded,random", help="which tables: recorded, random (comma-separated)")
+    p.add_argument("--problems", type=Path, default=mpc_problems.DEFAULT_PATH,
+                   help="the recorded problem set (recorded with the defaults of benchmarks.mpc_problems when missing)")
+    p.add_argument("--baseline-rev", default=None,
+                   help="git revision whose planner is timed on the recorded set too (today's planner)")
+    p.add_argument("--naive-problems", type=int, default=20, help="recorded K = 5 problems for the naive baseline")
     p.add_argument("--repeats", type=int, default=6, help="scenes per (solver, M, K) cell")
     p.add_argument("--solvers", default="sqp,ipopt,fatrop", help="comma-separated solvers to time")
     p.add_argument("--ms", default="4,8", help="obstacle counts M")
@@ -47,7 +70,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=int, default=STEPS_PER_SCENE, help="consecutive plans per scene")
     p.add_argument("--lane-change", action="store_true",
                    help="plan for the adjacent lanes too, as in the closed loop (a row is then several NLPs)")
-    p.add_argument("--jit", action="store_true", help="compile the NLP with gcc (PlannerConfig.jit)")
+    p.add_argument("--uncompiled", action="store_true",
+                   help="random table: the uncompiled NLP functions (PlannerConfig.jit=False)")
 
 
 def random_scene(rng: np.random.Generator, m: int, k: int):
@@ -82,7 +106,8 @@ def random_scene(rng: np.random.Generator, m: int, k: int):
 
 
 def naive_baseline(m: int, k: int, cfg: PlannerConfig):
-    """A straightforward Opti problem (no expand, no warm start); returns solve(ego, ref, obs) -> (wall, CPU) ms."""
+    """A straightforward Opti problem (no expand, no warm start); returns
+    solve(ego, lateral y to hold, speed, obstacles) -> (wall, CPU) ms."""
     n, dt = cfg.horizon, cfg.dt
     opti = ca.Opti()
     X, U, S = opti.variable(4, n + 1), opti.variable(2, n), opti.variable(n)
@@ -113,11 +138,11 @@ def naive_baseline(m: int, k: int, cfg: PlannerConfig):
     opti.minimize(cost)
     opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "sb": "yes", "max_iter": 200})
 
-    def solve(ego: np.ndarray, ref: Reference, obs: Obstacles) -> tuple[float, float]:
+    def solve(ego: np.ndarray, lateral: float, speed: float, obs: Obstacles) -> tuple[float, float]:
         grid = resample(obs.centers, obs.dt, dt, n)  # [M, K, N, 2]
         opti.set_value(x0, ego)
-        opti.set_value(yref, LANE_W * ref.ego_lane)
-        opti.set_value(vref, ref.desired_speed)
+        opti.set_value(yref, lateral)
+        opti.set_value(vref, speed)
         for j, o in enumerate(ob):
             opti.set_value(o, grid[j // k, j % k].T)
         t, c = time.perf_counter(), time.process_time()
@@ -131,7 +156,7 @@ def naive_baseline(m: int, k: int, cfg: PlannerConfig):
 
 
 def time_cell(solver: str, m: int, k: int, repeats: int, seed: int, steps: int = STEPS_PER_SCENE,
-              lane_change: bool = False, jit: bool = False) -> tuple[list[float], list[float], int]:
+              lane_change: bool = False, jit: bool = True) -> tuple[list[float], list[float], int]:
     """Wall and CPU ms of every plan call (scene-major, `steps` per scene) and the number of fallbacks."""
     cfg = PlannerConfig(solver=solver, max_obstacles=m, samples=k, lane_change=lane_change, time_budget_ms=None,
                         jit=jit)
@@ -151,7 +176,129 @@ def time_cell(solver: str, m: int, k: int, repeats: int, seed: int, steps: int =
     return wall, cpu, failures
 
 
+RECORDED_KEYS = ["variant", "K", "group", "plans", "median_ms", "p95_ms", "cold_median_ms", "fallback_rate",
+                 "fallback_causes", "soft_rate", "baseline_median_ms"]
+HARD = ("cut-in", "braking", "merge-dense", "sumo-cut-in", "sumo-braking")
+
+
+def replay_records(episodes: list[mpc_problems.Episode], **options) -> list[list]:
+    """[scenario, mode, K, index, ms, status, fallback] of every plan, each episode replayed in order."""
+    from planner import make_config
+
+    planners: dict[int, MPCPlanner] = {}
+    out = []
+    for ep in tqdm(episodes, desc=f"recorded {options or 'defaults'}", leave=False):
+        if ep.k not in planners:
+            planners[ep.k] = MPCPlanner(make_config(samples=ep.k, **options))
+        for i, plan in enumerate(mpc_problems.replay(planners[ep.k], ep)):
+            out.append([ep.scenario, ep.mode, ep.k, i, float(plan.solve_ms), plan.status, bool(plan.fallback)])
+    return out
+
+
+_REV_SCRIPT = """
+import importlib.util, json, sys
+spec = importlib.util.spec_from_file_location("recorded_problems", sys.argv[1])
+mod = sys.modules["recorded_problems"] = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(mod)
+from planner import MPCPlanner, PlannerConfig
+planners, out = {}, []
+for ep in mod.load(sys.argv[2]):
+    planners.setdefault(ep.k, MPCPlanner(PlannerConfig(samples=ep.k, time_budget_ms=None)))
+    for i, plan in enumerate(mod.replay(planners[ep.k], ep)):
+        out.append([ep.scenario, ep.mode, ep.k, i, float(plan.solve_ms), plan.status, bool(plan.fallback)])
+json.dump(out, open(sys.argv[3], "w"))
+"""
+
+
+def revision_records(rev: str, problems: Path) -> list[list]:
+    """The same records from the planner of git revision ``rev`` (a temporary worktree, a subprocess)."""
+    root = Path(__file__).resolve().parents[1]
+    with tempfile.TemporaryDirectory() as tmp:
+        tree, out = Path(tmp) / "tree", Path(tmp) / "records.json"
+        try:
+            subprocess.run(["git", "-C", str(root), "worktree", "add", "--detach", str(tree), rev], check=True,
+                           capture_output=True, text=True)
+        except (OSError, subprocess.CalledProcessError) as exc:
+            raise InputError(f"--baseline-rev: cannot check out {rev!r} ({getattr(exc, 'stderr', exc)})".strip()) from None
+        try:
+            print(f"timing the planner of {rev} on {problems} ...", file=sys.stderr, flush=True)
+            subprocess.run([sys.executable, "-c", _REV_SCRIPT, str(Path(mpc_problems.__file__).resolve()),
+                            str(problems.resolve()), str(out)], check=True, cwd=tree,
+                           env={**__import__("os").environ, "PYTHONPATH": str(tree)})
+            return json.loads(out.read_text())
+        finally:
+            subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(tree)], capture_output=True)
+
+
+def summarize_records(variant: str, records: list[list], naive_ms: dict[int, float]) -> list[dict]:
+    """Rows per K and scenario group (default, hard, all) of one variant's plan records."""
+    groups: dict[tuple[int, str], list[list]] = defaultdict(list)
+    for r in records:
+        for group in ("hard" if r[0] in HARD else "default", "all"):
+            groups[r[2], group].append(r)
+    rows = []
+    for (k, group), rs in sorted(groups.items(), key=lambda kv: (kv[0][0], ("default", "hard", "all").index(kv[0][1]))):
+        ms = [r[4] for r in rs]
+        n = len(rs)
+        causes: dict[str, int] = defaultdict(int)
+        for r in rs:
+            if r[6]:
+                causes[r[5]] += 1
+        rows.append({"table": "recorded", "variant": variant, "K": k, "group": group, "plans": n,
+                     "median_ms": round(float(np.median(ms)), 2), "p95_ms": round(float(np.percentile(ms, 95)), 2),
+                     "cold_median_ms": round(float(np.median([r[4] for r in rs if r[3] == 0])), 2),
+                     "fallback_rate": round(sum(r[6] for r in rs) / n, 4),
+                     "fallback_causes": {c: round(v / n, 4) for c, v in sorted(causes.items())},
+                     "soft_rate": round(sum(r[5] == "soft" for r in rs) / n, 4),
+                     "baseline_median_ms": naive_ms.get(k) if group == "all" else None})
+    return rows
+
+
+def naive_on_recorded(episodes: list[mpc_problems.Episode], n: int, m: int = 8, k: int = 5) -> float:
+    """Median wall ms of the naive Opti baseline on ``n`` recorded K = ``k`` problems (obstacles padded to M = ``m``
+    far away; it holds the current lateral position: a timing baseline, not a planner)."""
+    problems = [pr for ep in episodes if ep.k == k for pr in ep.problems]
+    if not problems or n < 1:
+        return float("nan")
+    solve = naive_baseline(m, k, PlannerConfig())
+    times = []
+    for pr in problems[:: max(len(problems) // n, 1)][:n]:
+        ego, obs = pr.ego.as_array(), pr.obstacles
+        c = np.asarray(obs.centers, float)[:m]
+        pad = np.broadcast_to(ego[:2] + 1e3, (m - len(c), k, c.shape[2] if len(c) else 12, 2))
+        c = np.concatenate([c, pad]) if len(c) else pad.copy()
+        times.append(solve(ego, ego[1], pr.reference.desired_speed, Obstacles(c, np.tile([5.0, 2.0], (m, 1)), None,
+                                                                              obs.dt))[0])
+    return round(float(np.median(times)), 2)
+
+
+def run_recorded(args: argparse.Namespace) -> list[dict]:
+    """The recorded table: every variant on the recorded problems, with the naive baseline."""
+    if not args.problems.is_file():
+        print(f"{args.problems} not found: recording it (python -m benchmarks.mpc_problems)", file=sys.stderr)
+        mpc_problems.save(mpc_problems.record(), args.problems)
+    episodes = mpc_problems.load(args.problems)
+    naive = {5: naive_on_recorded(episodes, args.naive_problems)}
+    rows = summarize_records("planner", replay_records(episodes), naive)
+    rows += summarize_records("planner, uncompiled", replay_records(episodes, jit=False), naive)
+    if args.baseline_rev:
+        rows += summarize_records(f"planner of {args.baseline_rev}", revision_records(args.baseline_rev, args.problems),
+                                  naive)
+    print(markdown(rows, RECORDED_KEYS))
+    return rows
+
+
 def run(args: argparse.Namespace) -> list[dict]:
+    """The tables asked for (``--tables``); print each as Markdown; return the rows."""
+    tables = [t.strip() for t in args.tables.split(",") if t.strip()]
+    bad = [t for t in tables if t not in ("recorded", "random")]
+    if bad:
+        raise InputError(f"--tables: unknown table {bad[0]!r} (recorded, random)")
+    rows = run_recorded(args) if "recorded" in tables else []
+    return rows + (run_random(args) if "random" in tables else [])
+
+
+def run_random(args: argparse.Namespace) -> list[dict]:
     """Time every (solver, M, K) cell and its baseline; print a Markdown table; return the rows."""
     solvers = [s.strip() for s in args.solvers.split(",") if s.strip()]
     ms = [int(v) for v in args.ms.split(",")]
@@ -166,16 +313,16 @@ def run(args: argparse.Namespace) -> list[dict]:
         times = []
         for _ in range(args.baseline_repeats):
             ego, ref, obstacles = random_scene(rng, m, k)
-            times.append(solve(ego, ref, obstacles(0.0)))
+            times.append(solve(ego, LANE_W * ref.ego_lane, ref.desired_speed, obstacles(0.0)))
         baseline[m, k] = float(np.median([t[0] for t in times])), float(np.median([t[1] for t in times]))
     rows = []
     for solver in solvers:
         for m, k in tqdm(cells, desc=f"mpc {solver}"):
             wall, cpu, failures = time_cell(solver, m, k, args.repeats, args.seed, args.steps, args.lane_change,
-                                            args.jit)
+                                            not args.uncompiled)
             med = float(np.median(wall))
             base = baseline.get((m, k))
-            rows.append({"solver": solver, "M": m, "K": k, "H": PlannerConfig.horizon,
+            rows.append({"table": "random", "solver": solver, "M": m, "K": k, "H": PlannerConfig.horizon,
                          "median_ms": round(med, 2), "p95_ms": round(float(np.percentile(wall, 95)), 2),
                          "cold_median_ms": round(float(np.median(wall[::args.steps])), 2),
                          "cpu_median_ms": round(float(np.median(cpu)), 2),
@@ -185,14 +332,16 @@ def run(args: argparse.Namespace) -> list[dict]:
                          "speedup": None if base is None else round(base[0] / med, 2),
                          "cpu_speedup": None if base is None else round(base[1] / float(np.median(cpu)), 2),
                          "failures": failures, "plans": len(wall), "lane_change": args.lane_change})
-    print(markdown(rows))
+    print(markdown(rows, RANDOM_KEYS))
     return rows
 
 
-def markdown(rows: list[dict]) -> str:
+RANDOM_KEYS = ["solver", "M", "K", "H", "median_ms", "p95_ms", "cold_median_ms", "cpu_median_ms", "cpu_p95_ms",
+               "baseline_median_ms", "baseline_cpu_median_ms", "speedup", "cpu_speedup", "failures", "plans"]
+
+
+def markdown(rows: list[dict], keys: list[str]) -> str:
     """The rows as a Markdown table (for the README)."""
-    keys = ["solver", "M", "K", "H", "median_ms", "p95_ms", "cold_median_ms", "cpu_median_ms", "cpu_p95_ms", "baseline_median_ms",
-            "baseline_cpu_median_ms", "speedup", "cpu_speedup", "failures", "plans"]
     lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
     lines += ["| " + " | ".join(str(r[key]) for key in keys) + " |" for r in rows]
     return "\n".join(lines)

@@ -132,14 +132,19 @@ class MPCPlanner:
         last_u = self._last.controls[0] if self._last is not None else np.zeros(2)
         init = np.concatenate([state, [np.clip(last_u[0], *cfg.accel_bounds),
                                        np.clip(last_u[1], -cfg.steer_bound, cfg.steer_bound)]])
-        recheck = self._target is None or self._calls % max(cfg.lane_recheck_every, 1) == 0
+        # the first plan of an episode starts cold: the ego lane alone unless it fails (a cold solve is the
+        # slowest), the lanes beside it from the next recheck on
+        first = self._last is None
+        recheck = not first and (self._target is None or self._calls % max(cfg.lane_recheck_every, 1) == 0)
         cands: list[Candidate] = []
         for lane in self._candidate_lanes(reference, lines, drivable):
             if cfg.time_budget_ms is not None and cands and _ms(t0) > cfg.time_budget_ms:
                 break  # no time for more lanes
-            if not recheck and cands and cands[0].lane == self._target and cands[0].status == "ok":
+            if not recheck and cands and cands[0].status == "ok" and (first or cands[0].lane == self._target):
                 break  # the committed lane is still fine
-            cands.append(self._solve_lane(lane, init, state, reference, lines, drivable, scene))
+            # a lane solved from scratch again only while no lane has a plan (a recheck is no emergency)
+            rescue = cfg.cold_rescue and not any(c.status == "ok" for c in cands)
+            cands.append(self._solve_lane(lane, init, state, reference, lines, drivable, scene, rescue))
         return cands
 
     def _store_warm_starts(self, cands: list[Candidate]) -> None:
@@ -290,8 +295,9 @@ class MPCPlanner:
         return cfg.dt * np.cumsum(np.maximum(v, 0.0))
 
     def _solve_lane(self, lane: int, init: np.ndarray, ego: np.ndarray, ref: Reference,
-                    lines: list[Polyline | None], drivable: np.ndarray, scene: Scene) -> Candidate:
-        """Solve the NLP tracking `lane`; never raises (a CasADi error is a failed solve)."""
+                    lines: list[Polyline | None], drivable: np.ndarray, scene: Scene, rescue: bool) -> Candidate:
+        """Solve the NLP tracking `lane`; never raises (a CasADi error is a failed solve). ``rescue``: a
+        warm-started solve that finds no clear plan is solved once more from the roll-out guess."""
         cfg, lay = self.cfg, self.layout
         v_des = float(min(ref.desired_speed, ref.speed_limit))
         s_ego, _ = lines[lane].project(ego[:2])
@@ -307,7 +313,7 @@ class MPCPlanner:
             p = lay.pack(init, v_des, ref_k, slots)
             x0 = feasible_slacks(x0, lay, slots, ref_k, self.disc_offsets, 0.5 * cfg.ego_width)
             cand = self.nlp.solve(lane, x0, lam, p, lbx, ubx, judge=judge)
-            if cand.status != "ok" and lam is not None and cfg.cold_rescue:
+            if cand.status != "ok" and lam is not None and rescue:
                 self._warm.pop(lane, None)  # start over from the roll-out guess, as after a reset
                 guess, _ = self._initial_guess(lane, init, lines[lane], v_des, scene)
                 guess = feasible_slacks(guess, lay, slots, ref_k, self.disc_offsets, 0.5 * cfg.ego_width)
@@ -382,41 +388,43 @@ class MPCPlanner:
            from holding the speed to ``brake_decel``) that is clear of every sample, the followers'
            included (``brake``): it brakes no harder than the situation needs, and not into the traffic
            behind when a gentler stop is clear;
-        3. nothing is clear: the least violating (ellipse measure, :func:`planner.obstacles.clearance`)
-           of the braking plans and the MPC's own dynamically exact ``soft`` candidates. An MPC plan
-           wins ties and is returned as a plan, not a fallback: status ``soft``.
+        3. nothing is clear: the least harmful (:meth:`_harm`: the latest first overlap, then the
+           shallowest) of the braking plans and the MPC's own dynamically exact ``soft`` candidates. An
+           MPC plan wins ties and is returned as a plan, not a fallback: status ``soft``.
         """
         cfg = self.cfg
         target = self._target if self._target is not None else ego_lane
+        clear = (-cfg.horizon, 0.0)
         if self._last is not None:
             controls = fallback.shifted_controls(self._last.controls)
             states = simulate(ego, controls, cfg.dt, cfg.wheelbase)
-            if self._violation(states, scene) <= 0.0:
+            if self._harm(states, scene) == clear:
                 return self._finish(Plan(controls=controls, states=states, status=status, solve_ms=_ms(t0),
                                          slack=slack, fallback=True, target_lane=self._last.target_lane,
                                          fallback_mode="previous"))
         brakes = [fallback.brake_plan(ego, lines[ego_lane], cfg.horizon, cfg.dt, cfg.wheelbase, decel, cfg.steer_bound)
                   for decel in fallback.brake_levels(cfg.brake_decel)]
-        brake_violation = [self._violation(states, scene) for _, states in brakes]
-        clear = [i for i, v in enumerate(brake_violation) if v <= 0.0]
-        pick = clear[0] if clear else int(np.argmin(brake_violation))
-        if not clear and soft:
-            violation = [self._violation(c.z[:, :4], scene) for c in soft]
-            best = int(np.argmin(violation))
-            if violation[best] <= brake_violation[pick]:
-                c = soft[best]
+        harms = [self._harm(states, scene) for _, states in brakes]
+        pick = harms.index(clear) if clear in harms else min(range(len(brakes)), key=harms.__getitem__)
+        if harms[pick] != clear and soft:
+            c = min(soft, key=lambda c: self._harm(c.z[:, :4], scene))
+            if self._harm(c.z[:, :4], scene) <= harms[pick]:
                 self._target = c.lane
                 return self._finish(Plan(controls=c.z[1:, 4:6].copy(), states=c.z[:, :4].copy(), status="soft",
-                                         solve_ms=_ms(t0), slack=max(c.slack, violation[best]), fallback=False,
-                                         target_lane=c.lane, cost=c.cost))
+                                         solve_ms=_ms(t0), slack=c.slack, fallback=False, target_lane=c.lane,
+                                         cost=c.cost))
         controls, states = brakes[pick]
         return self._finish(Plan(controls=controls, states=states, status=status, solve_ms=_ms(t0), slack=slack,
                                  fallback=True, target_lane=target, fallback_mode="brake"))
 
-    def _violation(self, states: np.ndarray, scene: Scene) -> float:
-        """How far the states [N+1, 4] reach into the worst selected sample's ellipse (0 = clear of all)."""
-        return max(0.0, -float(np.min(clearance(states[1:], scene.centers, scene.headings, scene.axes,
-                                                self.disc_offsets))))
+    def _harm(self, states: np.ndarray, scene: Scene) -> tuple[int, float]:
+        """How a plan's states [N+1, 4] meet the selected samples, smaller is better: (-(steps before the
+        first overlap), that overlap's depth in the ellipse measure); (-N, 0) when clear of every sample.
+        A later first contact leaves the next plans more time; contact is never a pass-through, so the
+        depth counts only where it begins."""
+        h = clearance(states[1:], scene.centers, scene.headings, scene.axes, self.disc_offsets)
+        hit = np.flatnonzero(h < 0.0)
+        return (-len(h), 0.0) if hit.size == 0 else (-int(hit[0]), float(-h[hit[0]]))
 
     def _finish(self, plan: Plan) -> Plan:
         """Remember the plan (for the shifted fallback and the control-rate limits)."""

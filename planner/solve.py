@@ -62,20 +62,21 @@ class NLPRunner:
         """Solve the NLP from x0; a CasADi error is a failed solve, never an exception.
 
         sqp, from a warm start (``lam`` given): ``cfg.sqp_iter`` real-time iterations; an
-        iterate whose dynamics and constraint rows hold to ``cfg.sqp_gap_tol`` is taken as the
-        solution (then checked against every sample like any other), one that does not gets
-        ``cfg.sqp_retry_iter`` more. From scratch: up to ``cfg.sqp_max_iter`` iterations.
+        iterate that ``judge`` does not accept gets ``cfg.sqp_retry_iter`` more when it is close
+        enough to continue from. From scratch: up to ``cfg.sqp_max_iter`` iterations.
         ``judge(candidate) -> candidate`` rules on every result before it is kept or retried
-        (the planner rolls an unconverged iterate's controls out, :meth:`MPCPlanner._rolled_out`).
+        (the planner judges an unconverged iterate by its controls rolled out,
+        :meth:`planner.mpc.MPCPlanner._rolled_out`).
         """
         s = self.solvers
         judge = judge or (lambda c: c)
         if lam is None or self.cfg.solver != "sqp":
             return judge(self.solve_once(s.cold, lane, x0, lam, p, lbx, ubx))
-        cand = self.solve_once(s.warm, lane, x0, lam, p, lbx, ubx)
-        if cand.status == "solver_failed" and cand.resumable:
-            cand = self.solve_once(s.retry, lane, cand.x, cand.multipliers, p, lbx, ubx)
-        return judge(cand)
+        raw = self.solve_once(s.warm, lane, x0, lam, p, lbx, ubx)
+        cand = judge(raw)
+        if cand.status != "ok" and raw.resumable:  # continued from the iterate itself
+            cand = judge(self.solve_once(s.retry, lane, raw.x, raw.multipliers, p, lbx, ubx))
+        return cand
 
     def solve_once(self, solver, lane: int, x0: np.ndarray, lam: dict | None, p: np.ndarray,
                    lbx: np.ndarray, ubx: np.ndarray) -> Candidate:
@@ -95,9 +96,7 @@ class NLPRunner:
         ok = bool(stats.get("success", False)) and finite
         resumable = False
         if cfg.solver == "sqp" and not ok and finite and stats.get("return_status") == "Maximum_Iterations_Exceeded":
-            infeasibility = self.infeasibility(x, p)
-            ok = infeasibility <= cfg.sqp_gap_tol
-            resumable = infeasibility < 1.0  # close enough to continue from (now or on the next plan)
+            resumable = self.infeasibility(x, p) < 1.0  # close enough to continue from (now or on the next plan)
         z, _ = lay.split(x)
         slack = float(np.max(z[1:, 6:8])) if finite else np.inf
         status = "ok" if ok and slack <= cfg.slack_tol else ("slack_violation" if ok else "solver_failed")

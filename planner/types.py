@@ -126,14 +126,13 @@ class PlannerConfig:
     lane_recheck_every: int = 3
     max_iter: int = 60
     tol: float = 1e-3
-    # sqp: SQP iterations per warm-started solve (real-time iterations), for a warm iterate that is
-    # not yet feasible, and per solve from scratch; the last iterate is taken when its dynamics gaps
-    # and constraint rows hold to sqp_gap_tol (its slack and clearance are checked as for any
-    # solution); max_iter does not apply to sqp
+    # sqp: SQP iterations per warm-started solve (real-time iterations), for a warm iterate whose
+    # controls do not yet give a clear plan, and per solve from scratch; an unconverged iterate is
+    # judged by its controls rolled out through the model (the plan is then exact), and checked
+    # against every sample as any solution; max_iter does not apply to sqp
     sqp_iter: int = 1
     sqp_retry_iter: int = 4
     sqp_max_iter: int = 20
-    sqp_gap_tol: float = 1e-2
     # a warm-started solve that finds no clear plan is solved once more from scratch (the roll-out guess)
     cold_rescue: bool = True
     # the NLP's functions compiled to machine code once per machine and problem structure, cached on disk
@@ -148,8 +147,7 @@ _COUNTS = {"horizon": 1, "max_obstacles": 1, "samples": 1, "ego_discs": 1, "cons
 _POSITIVE = ("dt", "ego_length", "ego_width", "wheelbase", "steer_bound", "jerk_bound", "steer_rate_bound",
              "brake_decel", "slack_tol", "tol")
 _NON_NEGATIVE = ("margin", "softmin_beta", "w_lateral", "w_heading", "w_speed", "w_accel", "w_steer", "w_jerk",
-                 "w_steer_rate", "w_lat_jerk", "w_slack", "w_slack_sq", "lane_hysteresis", "lane_switch_cost",
-                 "sqp_gap_tol")
+                 "w_steer_rate", "w_lat_jerk", "w_slack", "w_slack_sq", "lane_hysteresis", "lane_switch_cost")
 
 
 def _number(name: str, value) -> float:

@@ -42,19 +42,21 @@ def test_warm_plans_are_real_time_iterates_that_close_the_dynamics():
     assert gaps.min() > 5.0  # followed the car ahead without touching it
 
 
-def test_rti_acceptance_is_what_keeps_warm_plans_cheap():
-    """With the acceptance off (a tolerance no iterate meets) warm plans need the retry solver."""
+def test_warm_plans_are_exact_roll_outs_of_their_controls():
+    """A real-time iterate is judged (and planned) by what its controls do: the plan's states are the
+    model's roll-out of its controls, to rounding, and most warm plans need no retry."""
     lanes = straight_road()
-    obstacles = _car_ahead(45.0, 18.0, 4.0)
-    counts = {}
-    for tol in (1e-2, 0.0):
-        planner = MPCPlanner(PlannerConfig(max_obstacles=2, samples=3, lane_change=False, sqp_gap_tol=tol))
-        calls = []
-        orig = planner.nlp.solve_once
-        planner.nlp.solve_once = lambda solver, *a, _o=orig, _c=calls: (_c.append(solver), _o(solver, *a))[1]
-        closed_loop(planner, np.array([0.0, 4.0, 0.0, 22.0]), lambda s: reference(lanes, 1, 25.0), obstacles, steps=6)
-        counts[tol] = sum(c is planner.solvers.retry for c in calls)
-    assert counts[1e-2] < counts[0.0]
+    planner = MPCPlanner(PlannerConfig(max_obstacles=2, samples=3, lane_change=False))
+    calls = []
+    orig = planner.nlp.solve_once
+    planner.nlp.solve_once = lambda solver, *a: (calls.append(solver), orig(solver, *a))[1]
+    _, plans = closed_loop(planner, np.array([0.0, 4.0, 0.0, 22.0]), lambda s: reference(lanes, 1, 25.0),
+                           _car_ahead(45.0, 18.0, 4.0), steps=8)
+    assert all(p.status == "ok" for p in plans)
+    for p in plans:
+        np.testing.assert_allclose(p.states, simulate(p.states[0], p.controls, 0.2, 5.0, substeps=1), atol=1e-6)
+    warm = [c for c in calls if c is planner.solvers.warm]
+    assert len(warm) >= 7 and sum(c is planner.solvers.retry for c in calls) < len(warm) / 2
 
 
 def _project_brute(line: Polyline, q: np.ndarray) -> np.ndarray:

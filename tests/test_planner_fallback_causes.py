@@ -1,0 +1,103 @@
+"""Each fallback cause from a constructed case, and the braking fallback that looks behind."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from common.kinematics import simulate
+from planner import EgoState, MPCPlanner, Obstacles, PlannerConfig
+from planner.fallback import brake_levels, brake_plan
+from planner.nlp import NZ
+from planner.solve import Candidate
+from planner.testing import reference, straight_road
+
+SIZE = np.array([5.0, 2.0])
+T = 0.5 * np.arange(1, 13)
+
+
+def cars(*specs: tuple[float, float, float], k: int = 1) -> Obstacles:
+    """Obstacles at (x, y, speed along +x), K identical samples each, from now."""
+    c = np.stack([np.stack([np.column_stack([x + v * T, np.full(12, y)])] * k) for x, y, v in specs])
+    return Obstacles(c, np.tile(SIZE, (len(specs), 1)), None, 0.5)
+
+
+def one_lane_planner(**options) -> MPCPlanner:
+    return MPCPlanner(PlannerConfig(samples=1, max_obstacles=2, lane_change=False, **options))
+
+
+def test_time_budget_brakes_no_harder_than_needed_with_a_follower_close_behind():
+    """Nothing ahead, a follower 9 m behind at the same speed: holding the speed is clear, so the
+    fallback does not brake at all (braking at 6 m/s^2 would put the follower into the ego)."""
+    planner = one_lane_planner(time_budget_ms=1e-3)
+    lanes = straight_road(1)
+    ego = np.array([0.0, 0.0, 0.0, 20.0])
+    follower = cars((-9.0, 0.0, 20.0))
+    plan = planner.plan(EgoState(*ego), reference(lanes, 0, 20.0, 30.0), follower)
+    assert plan.fallback and plan.status == "time_budget" and plan.fallback_mode == "brake"
+    assert plan.controls[0, 0] == pytest.approx(0.0)
+    # the hard stop of the old fallback is what the follower's prediction runs into
+    _, hard = brake_plan(ego, planner._lines[0], 20, 0.2, planner.cfg.wheelbase, planner.cfg.brake_decel, 0.4)
+    scene = planner.prepare_obstacles(follower, ego, planner._lines, hard[1:, :2])
+    assert planner._harm(hard, scene) != (-planner.cfg.horizon, 0.0)  # not clear
+
+
+def test_braking_fallback_picks_the_gentlest_level_that_stops_clear_of_a_car_ahead():
+    """A car standing 50 m ahead of an ego at 15 m/s: within the 4 s horizon 1.5 m/s^2 runs into it and
+    3 m/s^2 stops clear, so the fallback takes 3 (of 0, 1.5, 3, 4.5, 6), not the hardest."""
+    planner = one_lane_planner(time_budget_ms=1e-3)
+    plan = planner.plan(EgoState(0.0, 0.0, 0.0, 15.0), reference(straight_road(1), 0, 15.0, 30.0),
+                        cars((50.0, 0.0, 0.0)))
+    assert plan.fallback and plan.fallback_mode == "brake"
+    levels = brake_levels(planner.cfg.brake_decel)
+    assert -plan.controls[0, 0] == pytest.approx(levels[2])
+    assert plan.states[-1, 0] + 2.5 < 50.0 - 2.5  # stopped behind the car
+
+
+def test_an_unsolved_problem_is_a_solver_failure():
+    """One SQP iteration from scratch cannot clear a car standing 30 m ahead of an ego at 20 m/s."""
+    planner = one_lane_planner(sqp_max_iter=1, cold_rescue=False)
+    plan = planner.plan(EgoState(0.0, 0.0, 0.0, 20.0), reference(straight_road(1), 0, 20.0, 30.0),
+                        cars((30.0, 0.0, 0.0)))
+    assert plan.status == "solver_failed" and plan.fallback
+
+
+@pytest.mark.parametrize("rescue", [False, True])
+def test_the_cold_rescue_solves_what_the_warm_start_could_not(rescue):
+    """A car appears standing 60 m ahead: the warm start (free road at 20 m/s) is too far from a plan
+    that stops behind it for the real-time iterations; solved again from scratch, it is planned."""
+    planner = one_lane_planner(cold_rescue=rescue)
+    ref = reference(straight_road(1), 0, 20.0, 30.0)
+    assert planner.plan(EgoState(0.0, 0.0, 0.0, 20.0), ref, Obstacles.empty(k=1)).status == "ok"
+    plan = planner.plan(EgoState(4.0, 0.0, 0.0, 20.0), ref, cars((64.0, 0.0, 0.0)))
+    assert (plan.status == "ok", plan.fallback) == ((True, False) if rescue else (False, True))
+
+
+def test_an_mpc_plan_that_meets_the_samples_later_than_every_brake_is_kept_as_a_soft_plan():
+    """A car closing from 25 m behind at 12 m/s faster (K = 1, constant speed): holding the speed meets it
+    after about 1.5 s, every harder braking level sooner; an exact MPC plan that accelerates at 3 m/s^2
+    meets it only after 2 s, so the selection keeps that plan ('soft', not a fallback)."""
+    planner = one_lane_planner()
+    cfg = planner.cfg
+    ego = np.array([0.0, 0.0, 0.0, 20.0])
+    ref, rear = reference(straight_road(1), 0, 20.0, 30.0), cars((-25.0, 0.0, 32.0))
+    planner.plan(EgoState(*ego), ref, rear)  # builds the lane polylines
+    scene = planner.prepare_obstacles(rear, ego, planner._lines, ego[:2] + np.outer(np.arange(1, 21), [4.0, 0.0]))
+    controls = np.tile([3.0, 0.0], (cfg.horizon, 1))
+    z = np.zeros((cfg.horizon + 1, NZ))
+    z[:, :4] = simulate(ego, controls, cfg.dt, cfg.wheelbase, substeps=1)
+    z[1:, 4:6] = controls
+    away = Candidate(lane=0, z=z, x=np.zeros(1), lam_g=np.zeros(1), cost=1.0, slack=1.0, status="slack_violation",
+                     usable=True)
+    brakes = [brake_plan(ego, planner._lines[0], cfg.horizon, cfg.dt, cfg.wheelbase, d, cfg.steer_bound)[1]
+              for d in brake_levels(cfg.brake_decel)]
+    assert all(planner._harm(z[:, :4], scene) < planner._harm(b, scene) for b in brakes)
+    lines = planner._lines
+    planner.reset()  # no previous plan to reuse
+    plan = planner._fallback("slack_violation", ego, scene, lines, 0, 0.0, 1.0, [away])
+    assert plan.status == "soft" and not plan.fallback
+    np.testing.assert_array_equal(plan.controls, controls)
+    # without that plan, the least harmful brake is the one that meets the car latest: holding the speed
+    planner.reset()
+    plan = planner._fallback("slack_violation", ego, scene, lines, 0, 0.0, 1.0, [])
+    assert plan.fallback and plan.fallback_mode == "brake" and plan.controls[0, 0] == 0.0
