@@ -28,11 +28,12 @@ from tqdm import tqdm
 
 from common import atomic
 from common.errors import InputError
+from common.modes import Mode
 
 DEFAULT_PATH = Path("results") / "mpc_problems.npz"  # regenerated, not committed (about 15 MB)
 SCENARIOS = ("highway", "merge", "intersection", "sumo-highway", "sumo-merge", "sumo-intersection",
              "cut-in", "braking", "merge-dense", "sumo-cut-in", "sumo-braking")
-MODES = ("controlled", "random")
+MODES = (Mode.CONTROLLED.value, Mode.RANDOM.value)
 KS = (5, 9)
 DURATION_S = 10.0  # s per recorded episode: 50 plans at the loop's 5 Hz
 

@@ -26,7 +26,7 @@ import sys
 from pathlib import Path
 
 from benchmarks.cells import present_modes, primary_rows
-from benchmarks.report import rate_text
+from benchmarks.report import CAUSE_SHORT, rate_text
 from common import atomic
 from common.modes import Mode
 
@@ -151,8 +151,38 @@ def coverage(report: dict) -> str:
     return "\n".join(out) + "\n"
 
 
+def _causes(causes: dict) -> str:
+    return ", ".join(f"{CAUSE_SHORT.get(c, c)} {100 * v:.1f} %" for c, v in causes.items() if v) or "–"
+
+
+def mpc_recorded(rows: list) -> str:
+    """``benchmarks.speed mpc``'s recorded table: every variant on the closed loop's own problems."""
+    out = ["| planner | K | scenarios | plans | median ms | p95 ms | cold start ms | fallbacks | by cause | soft plans "
+           "| naive Opti median ms |", "|---|---:|---|---:|---:|---:|---:|---:|---|---:|---:|"]
+    for r in rows:
+        if r.get("table") == "recorded":
+            naive = "" if r["baseline_median_ms"] is None else f"{r['baseline_median_ms']:.0f}"
+            out.append(f"| {r['variant']} | {r['K']} | {r['group']} | {r['plans']} | {r['median_ms']:.1f} | "
+                       f"{r['p95_ms']:.1f} | {r['cold_median_ms']:.1f} | {100 * r['fallback_rate']:.1f} % | "
+                       f"{_causes(r['fallback_causes'])} | {100 * r['soft_rate']:.1f} % | {naive} |")
+    return "\n".join(out) + "\n"
+
+
+def mpc_scenes(rows: list) -> str:
+    """``benchmarks.speed mpc``'s random-scene table: per solver and M x K, against the naive baseline."""
+    out = ["| solver | M × K | median ms | p95 ms | cold start ms | naive baseline median ms | speed-up | "
+           "fallbacks / plans |", "|---|---|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        if r.get("table", "scenes") == "scenes":
+            base = "–" if r["baseline_median_ms"] is None else f"{r['baseline_median_ms']:.0f}"
+            speedup = "–" if r["speedup"] is None else f"{r['speedup']:.0f}×"
+            out.append(f"| {r['solver']} | {r['M']} × {r['K']} | {r['median_ms']:.2f} | {r['p95_ms']:.2f} | "
+                       f"{r['cold_median_ms']:.2f} | {base} | {speedup} | {r['failures']} / {r['plans']} |")
+    return "\n".join(out) + "\n"
+
+
 TABLES = {"coverage": coverage, "matrix": matrix, "paired": paired, "calibration": calibration, "soak": soak, "kills": kills,
-          "sublane": sublane}
+          "sublane": sublane, "mpc_recorded": mpc_recorded, "mpc_scenes": mpc_scenes}
 
 
 def render(text: str, root: Path = REPO) -> str:

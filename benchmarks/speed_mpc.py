@@ -1,4 +1,4 @@
-"""MPC solve times: ``python -m benchmarks.speed mpc [--json FILE] [--tables recorded,random]``.
+"""MPC solve times: ``python -m benchmarks.speed mpc [--json FILE] [--tables recorded,scenes]``.
 
 Two tables, each with its baselines measured in the same run:
 
@@ -12,7 +12,7 @@ Two tables, each with its baselines measured in the same run:
   ``--baseline-rev REV`` the planner of that git revision (``today's planner``: a temporary
   worktree, run in a subprocess). The naive Opti formulation is timed on
   ``--naive-problems`` of the recorded K = 5 problems (its obstacles padded to M = 8).
-* **random**: seeded random highway scenes (3 lanes, cars ahead and behind at 15-30 m/s,
+* **scenes**: seeded random highway scenes (3 lanes, cars ahead and behind at 15-30 m/s,
   K samples spread in speed and some drifting sideways; in the ego's lane no car so close
   ahead or fast behind that a collision is unavoidable without a lane change), each driven
   for ``--steps`` consecutive plans (the first cold), per solver and M obstacles x K
@@ -20,7 +20,7 @@ Two tables, each with its baselines measured in the same run:
   baseline is a straightforward Opti formulation solved with IPOPT: no expand, no warm
   start, one constraint per (sample, disc, step).
 
-Random rows: solver, M, K, H, median_ms, p95_ms (wall, every plan), cold_median_ms (the first
+Scene rows: solver, M, K, H, median_ms, p95_ms (wall, every plan), cold_median_ms (the first
 plan of each scene), cpu_median_ms, cpu_p95_ms (process time: on a shared machine wall
 time is inflated by the load), baseline_median_ms, baseline_cpu_median_ms, speedup,
 cpu_speedup, failures (plans that fell back), plans.
@@ -53,7 +53,8 @@ STEPS_PER_SCENE = 50
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """CLI options of the MPC speed benchmark."""
-    p.add_argument("--tables", default="recorded,random", help="which tables: recorded, random (comma-separated)")
+    p.add_argument("--tables", default="recorded,scenes",
+                   help="which tables: recorded, scenes (the random scenes; comma-separated)")
     p.add_argument("--problems", type=Path, default=mpc_problems.DEFAULT_PATH,
                    help="the recorded problem set (recorded with the defaults of benchmarks.mpc_problems when missing)")
     p.add_argument("--baseline-rev", default=None,
@@ -71,7 +72,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lane-change", action="store_true",
                    help="plan for the adjacent lanes too, as in the closed loop (a row is then several NLPs)")
     p.add_argument("--uncompiled", action="store_true",
-                   help="random table: the uncompiled NLP functions (PlannerConfig.jit=False)")
+                   help="scenes table: the uncompiled NLP functions (PlannerConfig.jit=False)")
 
 
 def random_scene(rng: np.random.Generator, m: int, k: int):
@@ -291,14 +292,14 @@ def run_recorded(args: argparse.Namespace) -> list[dict]:
 def run(args: argparse.Namespace) -> list[dict]:
     """The tables asked for (``--tables``); print each as Markdown; return the rows."""
     tables = [t.strip() for t in args.tables.split(",") if t.strip()]
-    bad = [t for t in tables if t not in ("recorded", "random")]
+    bad = [t for t in tables if t not in ("recorded", "scenes")]
     if bad:
-        raise InputError(f"--tables: unknown table {bad[0]!r} (recorded, random)")
+        raise InputError(f"--tables: unknown table {bad[0]!r} (recorded, scenes)")
     rows = run_recorded(args) if "recorded" in tables else []
-    return rows + (run_random(args) if "random" in tables else [])
+    return rows + (run_scenes(args) if "scenes" in tables else [])
 
 
-def run_random(args: argparse.Namespace) -> list[dict]:
+def run_scenes(args: argparse.Namespace) -> list[dict]:
     """Time every (solver, M, K) cell and its baseline; print a Markdown table; return the rows."""
     solvers = [s.strip() for s in args.solvers.split(",") if s.strip()]
     ms = [int(v) for v in args.ms.split(",")]
@@ -322,7 +323,7 @@ def run_random(args: argparse.Namespace) -> list[dict]:
                                             not args.uncompiled)
             med = float(np.median(wall))
             base = baseline.get((m, k))
-            rows.append({"table": "random", "solver": solver, "M": m, "K": k, "H": PlannerConfig.horizon,
+            rows.append({"table": "scenes", "solver": solver, "M": m, "K": k, "H": PlannerConfig.horizon,
                          "median_ms": round(med, 2), "p95_ms": round(float(np.percentile(wall, 95)), 2),
                          "cold_median_ms": round(float(np.median(wall[::args.steps])), 2),
                          "cpu_median_ms": round(float(np.median(cpu)), 2),
@@ -332,11 +333,11 @@ def run_random(args: argparse.Namespace) -> list[dict]:
                          "speedup": None if base is None else round(base[0] / med, 2),
                          "cpu_speedup": None if base is None else round(base[1] / float(np.median(cpu)), 2),
                          "failures": failures, "plans": len(wall), "lane_change": args.lane_change})
-    print(markdown(rows, RANDOM_KEYS))
+    print(markdown(rows, SCENE_KEYS))
     return rows
 
 
-RANDOM_KEYS = ["solver", "M", "K", "H", "median_ms", "p95_ms", "cold_median_ms", "cpu_median_ms", "cpu_p95_ms",
+SCENE_KEYS = ["solver", "M", "K", "H", "median_ms", "p95_ms", "cold_median_ms", "cpu_median_ms", "cpu_p95_ms",
                "baseline_median_ms", "baseline_cpu_median_ms", "speedup", "cpu_speedup", "failures", "plans"]
 
 

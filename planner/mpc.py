@@ -136,6 +136,7 @@ class MPCPlanner:
         # slowest), the lanes beside it from the next recheck on
         first = self._last is None
         recheck = not first and (self._target is None or self._calls % max(cfg.lane_recheck_every, 1) == 0)
+        v_free = float(min(reference.desired_speed, reference.speed_limit))
         cands: list[Candidate] = []
         for lane in self._candidate_lanes(reference, lines, drivable):
             if cfg.time_budget_ms is not None and cands and _ms(t0) > cfg.time_budget_ms:
@@ -144,7 +145,13 @@ class MPCPlanner:
                 break  # the committed lane is still fine
             # a lane solved from scratch again only while no lane has a plan (a recheck is no emergency)
             rescue = cfg.cold_rescue and not any(c.status == "ok" for c in cands)
-            cands.append(self._solve_lane(lane, init, state, reference, lines, drivable, scene, rescue))
+            s_ego = float(lines[lane].project(state[:2])[0][0])
+            v_des = min(v_free, self._headway_speed(lines[lane], 0.5 * float(reference.widths[lane]), s_ego, scene))
+            cand = self._solve_lane(lane, init, state, s_ego, v_des, reference, lines, drivable, scene, rescue)
+            # the lane is judged at the speed it could be driven at: what the leader's headway takes away is
+            # paid as if the plan fell short of it (else a lane behind a slow car would look the cheapest)
+            cand.cost += cfg.w_speed * cfg.horizon * (v_free - v_des) ** 2
+            cands.append(cand)
         return cands
 
     def _store_warm_starts(self, cands: list[Candidate]) -> None:
@@ -265,6 +272,27 @@ class MPCPlanner:
         wanted = IDM_GAP + IDM_HEADWAY * v + v * v / (2.0 * math.sqrt(IDM_ACCEL * IDM_DECEL))
         return free - IDM_ACCEL * (wanted / gap) ** 2
 
+    def _headway_speed(self, line: Polyline, half_width: float, s_ego: float, scene: Scene) -> float:
+        """The speed the cost asks for behind the nearest sample ahead in the lane: the one at which the
+        gap would be ``headway_gap`` + ``headway_s`` x speed (inf without a leader or with headway_s = 0).
+
+        The collision constraints only keep the ego off the samples; without this the desired speed
+        pulls it up to any leader, at a gap no prediction error can be absorbed in (a leader that
+        brakes harder than its samples say). A leader is a sample one step on whose centre lies in the
+        lane (within ``half_width`` of its centreline) ahead of the ego; the gap runs along the lane,
+        bumper to bumper (the obstacle's half-length taken as l / sqrt 2, the ellipse's)."""
+        cfg = self.cfg
+        if cfg.headway_s <= 0.0 or scene.centers.shape[0] == 0:
+            return np.inf
+        m, k = scene.centers.shape[:2]
+        s, lat = line.project(scene.centers[:, :, 0].reshape(-1, 2))
+        half = np.repeat(scene.axes[:, 0] - self.disc_radius - cfg.margin, k)  # [m * K]
+        gap = s - s_ego - half - 0.5 * cfg.ego_length
+        ahead = (np.abs(lat) < half_width) & (s > s_ego)
+        if not ahead.any():
+            return np.inf
+        return max(float(gap[ahead].min()) - cfg.headway_gap, 0.0) / cfg.headway_s
+
     def _gap_ahead(self, state: np.ndarray, scene: Scene, k: int) -> float | None:
         """Bumper gap (>= 0.5 m) to the nearest sample at step k ahead in the ego's path; None when none blocks."""
         if scene.centers.shape[0] == 0:
@@ -294,14 +322,13 @@ class MPCPlanner:
             v = np.clip(v_des, v0 - 3.0 * cfg.dt * k, v0 + 1.5 * cfg.dt * k)
         return cfg.dt * np.cumsum(np.maximum(v, 0.0))
 
-    def _solve_lane(self, lane: int, init: np.ndarray, ego: np.ndarray, ref: Reference,
+    def _solve_lane(self, lane: int, init: np.ndarray, ego: np.ndarray, s_ego: float, v_des: float, ref: Reference,
                     lines: list[Polyline | None], drivable: np.ndarray, scene: Scene, rescue: bool) -> Candidate:
-        """Solve the NLP tracking `lane`; never raises (a CasADi error is a failed solve). ``rescue``: a
-        warm-started solve that finds no clear plan is solved once more from the roll-out guess."""
+        """Solve the NLP tracking `lane` (the ego at arc length ``s_ego`` on it) at desired speed ``v_des``;
+        never raises (a CasADi error is a failed solve). ``rescue``: a warm-started solve that finds no
+        clear plan is solved once more from the roll-out guess."""
         cfg, lay = self.cfg, self.layout
-        v_des = float(min(ref.desired_speed, ref.speed_limit))
-        s_ego, _ = lines[lane].project(ego[:2])
-        ref_k = stage_reference(lines, np.asarray(ref.widths, float), drivable, lane, float(s_ego[0]),
+        ref_k = stage_reference(lines, np.asarray(ref.widths, float), drivable, lane, s_ego,
                                 self._progress(lane, ego[3], v_des))
         x0, lam = self._initial_guess(lane, init, lines[lane], v_des, scene)
         lbx, ubx = variable_bounds(cfg, lay, *self._speed_bounds(ego[3], init[4], float(ref.speed_limit)))

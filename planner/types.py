@@ -103,6 +103,10 @@ class PlannerConfig:
     jerk_bound: float = 8.0  # m/s^3
     steer_rate_bound: float = 0.5  # rad/s
     brake_decel: float = 6.0  # m/s^2 of the braking fallback
+    # the cost's desired speed behind a leader: the speed at which the gap to the nearest sample ahead
+    # would be headway_gap + headway_s x speed (the constraints alone let the ego tailgate); 0 = off
+    headway_s: float = 1.0
+    headway_gap: float = 2.0  # m
     # cost weights (per step)
     w_lateral: float = 0.3
     w_heading: float = 4.0
@@ -146,7 +150,7 @@ _COUNTS = {"horizon": 1, "max_obstacles": 1, "samples": 1, "ego_discs": 1, "cons
            "lane_recheck_every": 1, "max_iter": 1, "sqp_iter": 1, "sqp_retry_iter": 0, "sqp_max_iter": 1}
 _POSITIVE = ("dt", "ego_length", "ego_width", "wheelbase", "steer_bound", "jerk_bound", "steer_rate_bound",
              "brake_decel", "slack_tol", "tol")
-_NON_NEGATIVE = ("margin", "softmin_beta", "w_lateral", "w_heading", "w_speed", "w_accel", "w_steer", "w_jerk",
+_NON_NEGATIVE = ("margin", "headway_s", "headway_gap", "softmin_beta", "w_lateral", "w_heading", "w_speed", "w_accel", "w_steer", "w_jerk",
                  "w_steer_rate", "w_lat_jerk", "w_slack", "w_slack_sq", "lane_hysteresis", "lane_switch_cost")
 
 

@@ -10,7 +10,7 @@ from planner import EgoState, MPCPlanner, Obstacles, PlannerConfig
 from planner.fallback import brake_levels, brake_plan
 from planner.nlp import NZ
 from planner.solve import Candidate
-from planner.testing import reference, straight_road
+from planner.testing import closed_loop, reference, straight_road
 
 SIZE = np.array([5.0, 2.0])
 T = 0.5 * np.arange(1, 13)
@@ -101,3 +101,30 @@ def test_an_mpc_plan_that_meets_the_samples_later_than_every_brake_is_kept_as_a_
     planner.reset()
     plan = planner._fallback("slack_violation", ego, scene, lines, 0, 0.0, 1.0, [])
     assert plan.fallback and plan.fallback_mode == "brake" and plan.controls[0, 0] == 0.0
+
+
+def test_a_car_queued_right_behind_does_not_freeze_the_ego():
+    """Standing, a car standing 6.5 m behind (1.5 m bumper gap): its conservative ellipse already covers the
+    ego's rear, so no plan clears it. Driving off is no deeper in it than braking in place, and the MPC's
+    plan wins a tie: the ego drives off (a 'soft' plan) instead of being held there for good."""
+    planner = one_lane_planner()
+    plan = planner.plan(EgoState(0.0, 0.0, 0.0, 0.0), reference(straight_road(1), 0, 15.0, 30.0),
+                        cars((-6.5, 0.0, 0.0)))
+    assert not plan.fallback and plan.status == "soft"
+    assert plan.states[-1, 3] > 3.0  # under way
+
+
+@pytest.mark.parametrize("headway", [0.0, 1.0])
+def test_the_desired_speed_keeps_a_time_gap_behind_a_leader(headway):
+    """A leader 12 m ahead at 20 m/s, the ego at 20 m/s wanting 25: with the headway (1 s + 2 m) the
+    ego drops back to open the gap; without it the cost pulls the ego right up to the leader's samples."""
+    planner = one_lane_planner(headway_s=headway)
+    ref = reference(straight_road(1), 0, 25.0, 30.0)
+    states, _ = closed_loop(planner, np.array([0.0, 0.0, 0.0, 20.0]), lambda s: ref,
+                            lambda t0: cars((12.0 + 20.0 * t0, 0.0, 20.0)), steps=15)
+    gap = 12.0 + 20.0 * 0.2 * 15 - states[-1, 0] - 5.0
+    if headway:
+        assert gap > 12.0 and states[-1, 3] < 20.0
+    else:
+        assert gap < 9.0 and states[-1, 3] >= 20.0
+    assert planner.cfg.headway_s == headway
