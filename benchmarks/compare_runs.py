@@ -1,6 +1,10 @@
 """Compare two ``prefcvae bench`` runs episode by episode: which outcome fields differ.
 
-    python -m benchmarks.compare_runs results/a results/b
+    python -m benchmarks.compare_runs results/a results/b [--paired FILE]
+
+``--paired FILE`` also writes the paired comparison of two agents or planners on the same
+episodes (JSON, atomically): per scenario and in all, at-fault collisions of each run with
+Wilson 95 % intervals, the discordant pairs with an exact McNemar p, and the fallback rates.
 
 Timings (wall time, solve and predict ms) and provenance fields are ignored; everything an
 episode's outcome is made of is compared exactly. Exit code 0 when the runs agree on every
@@ -14,6 +18,8 @@ import sys
 from pathlib import Path
 
 from benchmarks.episode_store import read_jsonl
+from benchmarks.stats import mcnemar_exact, wilson_interval
+from common import atomic
 
 IGNORED = {"wall_s", "solve_ms", "predict_ms", "solve_ms_median", "solve_ms_p95", "predict_ms_median", "spec_hash",
            "checkpoint", "attempts", "traceback"}
@@ -31,12 +37,42 @@ def differences(a: list[dict], b: list[dict], ignored: set[str] = IGNORED) -> li
     return out
 
 
+def paired(a: list[dict], b: list[dict]) -> dict:
+    """At-fault collisions and fallback rates of the episodes both runs finished, per scenario and in all."""
+    ra = {r["key"]: r for r in a if r.get("status") == "ok"}
+    rb = {r["key"]: r for r in b if r.get("status") == "ok"}
+    keys = sorted(set(ra) & set(rb))
+    groups: dict[str, list[str]] = {}
+    for k in keys:
+        groups.setdefault(ra[k]["scenario"], []).append(k)
+
+    def row(name: str, ks: list[str]) -> dict:
+        fa = [bool(ra[k].get("at_fault")) for k in ks]
+        fb = [bool(rb[k].get("at_fault")) for k in ks]
+        only_a = sum(x and not y for x, y in zip(fa, fb))
+        only_b = sum(y and not x for x, y in zip(fa, fb))
+        out = {"scenario": name, "pairs": len(ks), "mcnemar_p": round(mcnemar_exact(only_a, only_b), 4),
+               "only_first": only_a, "only_second": only_b}
+        for tag, rs, f in (("first", ra, fa), ("second", rb, fb)):
+            lo, hi = wilson_interval(sum(f), len(ks))
+            plans = sum(rs[k]["plans"] for k in ks)
+            out.update({f"{tag}_at_fault": sum(f), f"{tag}_ci": [round(lo, 4), round(hi, 4)],
+                        f"{tag}_fallback_rate": round(sum(rs[k]["fallbacks"] for k in ks) / plans, 4) if plans else None})
+        return out
+
+    return {"rows": [row(s, ks) for s, ks in sorted(groups.items())], "total": row("all", keys)}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("first", type=Path, help="a bench output folder (or its episodes.jsonl)")
     p.add_argument("second", type=Path)
+    p.add_argument("--paired", type=Path, help="write the paired at-fault / fallback comparison here (JSON)")
     args = p.parse_args(argv)
     rows = [read_jsonl(x / "episodes.jsonl" if x.is_dir() else x) for x in (args.first, args.second)]
+    if args.paired:
+        atomic.write_json(args.paired, {"first": str(args.first), "second": str(args.second), **paired(*rows)},
+                          indent=2)
     diff = differences(*rows)
     for line in diff:
         print(line)

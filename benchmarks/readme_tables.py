@@ -181,7 +181,21 @@ def mpc_scenes(rows: list) -> str:
     return "\n".join(out) + "\n"
 
 
-TABLES = {"coverage": coverage, "matrix": matrix, "paired": paired, "calibration": calibration, "soak": soak, "kills": kills,
+def planner_ab(result: dict) -> str:
+    """``compare_runs --paired``: at-fault collisions and fallbacks of two runs on the same episodes."""
+    out = ["| scenario | pairs | at fault, first [95 % CI] | at fault, second [95 % CI] | only first / only second "
+           "(McNemar p) | fallbacks, first | fallbacks, second |", "|---|---:|---|---|---|---:|---:|"]
+    for r in result["rows"] + [result["total"]]:
+        name = "**all**" if r is result["total"] else r["scenario"]
+        cells = [f"{r[f'{t}_at_fault']}/{r['pairs']} [{r[f'{t}_ci'][0]:.2f}, {r[f'{t}_ci'][1]:.2f}]"
+                 for t in ("first", "second")]
+        out.append(f"| {name} | {r['pairs']} | {cells[0]} | {cells[1]} | {r['only_first']} / {r['only_second']} "
+                   f"({r['mcnemar_p']:.2f}) | {100 * r['first_fallback_rate']:.1f} % | "
+                   f"{100 * r['second_fallback_rate']:.1f} % |")
+    return "\n".join(out) + "\n"
+
+
+TABLES = {"planner_ab": planner_ab, "coverage": coverage, "matrix": matrix, "paired": paired, "calibration": calibration, "soak": soak, "kills": kills,
           "sublane": sublane, "mpc_recorded": mpc_recorded, "mpc_scenes": mpc_scenes}
 
 

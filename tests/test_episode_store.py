@@ -53,3 +53,22 @@ def test_compare_runs_names_the_differing_fields_and_ignores_timings():
     assert differences(a, b) == ["s|cv|k1|e1: only in the first run", "s|cv|k1|e2: only in the second run",
                                  "s|cv|k1|e0 collision: False != True"]
     assert differences(a[:1], [dict(a[0], wall_s=9.0)]) == []
+
+
+def test_paired_comparison_counts_discordant_at_fault_pairs_and_fallbacks():
+    from benchmarks.compare_runs import paired
+    from benchmarks.readme_tables import planner_ab
+
+    def row(sc, e, at_fault, fallbacks):
+        return {"key": f"{sc}|random|k5|e{e}", "status": "ok", "scenario": sc, "at_fault": at_fault,
+                "fallbacks": fallbacks, "plans": 10}
+
+    a = [row("cut-in", 0, True, 2), row("cut-in", 1, True, 2), row("highway", 0, False, 0)]
+    b = [row("cut-in", 0, False, 1), row("cut-in", 1, True, 0), row("highway", 0, False, 0),
+         row("highway", 1, True, 0)]  # only in b: not a pair
+    res = paired(a, b)
+    cut, total = res["rows"][0], res["total"]
+    assert (cut["pairs"], cut["first_at_fault"], cut["second_at_fault"]) == (2, 2, 1)
+    assert (total["pairs"], total["only_first"], total["only_second"], total["mcnemar_p"]) == (3, 1, 0, 1.0)
+    assert (cut["first_fallback_rate"], cut["second_fallback_rate"]) == (0.2, 0.05)
+    assert "| **all** | 3 | 2/3 [" in planner_ab(res)
