@@ -12,11 +12,13 @@ Each call runs these stages (the methods of the same names):
    now is forgotten, warm starts a whole horizon old expire.
 5. ``_solve_lanes``: the one pre-built NLP solved for the committed target lane and the lanes
    beside the ego's, warm-started per lane from its last solution shifted by one step
-   (``_store_warm_starts`` keeps the new ones).
-6. ``_select_or_fall_back``: the cheapest feasible lane with hysteresis, or -- never raising --
-   the previous plan shifted (if still clear of the latest predictions) or hard braking along
-   the lane when no solution is feasible, the slack exceeds ``slack_tol`` or the time budget
-   is spent.
+   (``_store_warm_starts`` keeps the new ones), each lane's desired speed capped behind its
+   leader (``_headway_speed``); unconverged iterates are judged by their rolled-out controls
+   (``_rolled_out``), a failed warm start is solved again from scratch.
+6. ``_select_or_fall_back``: the cheapest clear lane with hysteresis, or -- never raising --
+   ``_fallback``: the previous plan shifted if still clear, the gentlest clear braking, else
+   the least harmful of the brakes and the MPC's own plans (``_harm``; an MPC plan is
+   status ``soft``), the cause in ``Plan.status``.
 """
 
 from __future__ import annotations

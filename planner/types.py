@@ -68,7 +68,9 @@ class Plan:
 
     controls: np.ndarray  # [N, 2] (acceleration m/s^2, steering rad) applied over each step
     states: np.ndarray  # [N+1, 4] (x, y, yaw, v), states[0] = the current state
-    status: str  # "ok" | "solver_failed" | "slack_violation" | "time_budget" | "invalid_state"
+    # "ok" | "soft" (an MPC plan that could not clear every sample, the least harmful) or, with
+    # fallback = True, the cause: "solver_failed" | "slack_violation" | "time_budget" | "infeasible_start"
+    status: str
     solve_ms: float  # wall time of the whole plan() call (all candidate lanes)
     slack: float  # max slack of the chosen solution (0 = every constraint met)
     fallback: bool  # True when the controls are not a fresh MPC solution
