@@ -3,8 +3,9 @@
     python -m benchmarks.compare_runs results/a results/b [--paired FILE]
 
 ``--paired FILE`` also writes the paired comparison of two agents or planners on the same
-episodes (JSON, atomically): per scenario and in all, at-fault collisions of each run with
-Wilson 95 % intervals, the discordant pairs with an exact McNemar p, and the fallback rates.
+episodes (JSON, atomically; and the same as a PNG beside it): per scenario and in all, at-fault
+collisions of each run with Wilson 95 % intervals, the discordant pairs with an exact McNemar p,
+and the fallback rates.
 
 Timings (wall time, solve and predict ms) and provenance fields are ignored; everything an
 episode's outcome is made of is compared exactly. Exit code 0 when the runs agree on every
@@ -71,8 +72,11 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     rows = [read_jsonl(x / "episodes.jsonl" if x.is_dir() else x) for x in (args.first, args.second)]
     if args.paired:
-        atomic.write_json(args.paired, {"first": str(args.first), "second": str(args.second), **paired(*rows)},
-                          indent=2)
+        from benchmarks.plots import plot_paired_runs
+
+        result = {"first": str(args.first), "second": str(args.second), **paired(*rows)}
+        atomic.write_json(args.paired, result, indent=2)
+        plot_paired_runs(result, args.paired.with_suffix(".png"), (args.first.name, args.second.name))
     diff = differences(*rows)
     for line in diff:
         print(line)

@@ -3,6 +3,9 @@
 * ``collision_rate.png``: at-fault collision rate per scenario and mode at the primary K, Wilson 95 % bars;
 * ``safety_vs_progress.png``: at-fault collision rate against mean progress, one marker per mode and scenario;
 * ``collision_vs_k.png``: at-fault collision rate against K for controlled and random, one panel per scenario.
+
+:func:`plot_paired_runs` draws ``compare_runs --paired`` (two runs on the same episodes): at-fault
+collision rates with Wilson bars and fallback rates per scenario, side by side.
 """
 
 from __future__ import annotations
@@ -121,3 +124,24 @@ def plot_all(out: Path, results: dict) -> list[Path]:
     return [plot_collision_rate(results, out / "collision_rate.png"),
             plot_safety_vs_progress(results, out / "safety_vs_progress.png"),
             plot_collision_vs_k(results, out / "collision_vs_k.png")]
+
+
+def plot_paired_runs(result: dict, path: Path, labels: tuple[str, str] = ("first", "second")) -> Path:
+    """Two panels per scenario and in all: at-fault rate (Wilson 95 % bars) and fallback rate, both runs."""
+    rows = result["rows"] + [result["total"]]
+    names = [r["scenario"] for r in rows]
+    x = np.arange(len(rows))
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 4.2))
+    for i, (tag, colour) in enumerate((("first", "tab:gray"), ("second", "tab:blue"))):
+        rate = np.array([r[f"{tag}_at_fault"] / max(r["pairs"], 1) for r in rows])
+        ci = np.array([r[f"{tag}_ci"] for r in rows], dtype=float)
+        err = np.vstack([np.clip(rate - ci[:, 0], 0, None), np.clip(ci[:, 1] - rate, 0, None)])
+        ax1.bar(x + (i - 0.5) * 0.38, rate, 0.38, yerr=err, capsize=2, color=colour, label=labels[i])
+        ax2.bar(x + (i - 0.5) * 0.38, [100 * (r[f"{tag}_fallback_rate"] or 0) for r in rows], 0.38, color=colour,
+                label=labels[i])
+    for ax, title in ((ax1, "at-fault collision rate (95 % CI)"), (ax2, "fallbacks, % of plans")):
+        ax.set_xticks(x, names, rotation=45, ha="right", fontsize=8)
+        ax.set_title(title, fontsize=10)
+        ax.legend(fontsize=8)
+    fig.suptitle(f"same {result['total']['pairs']} episodes, paired", fontsize=10)
+    return _save(fig, path)

@@ -55,8 +55,9 @@ def test_compare_runs_names_the_differing_fields_and_ignores_timings():
     assert differences(a[:1], [dict(a[0], wall_s=9.0)]) == []
 
 
-def test_paired_comparison_counts_discordant_at_fault_pairs_and_fallbacks():
+def test_paired_comparison_counts_discordant_at_fault_pairs_and_fallbacks(tmp_path):
     from benchmarks.compare_runs import paired
+    from benchmarks.plots import plot_paired_runs
     from benchmarks.readme_tables import planner_ab
 
     def row(sc, e, at_fault, fallbacks):
@@ -72,3 +73,5 @@ def test_paired_comparison_counts_discordant_at_fault_pairs_and_fallbacks():
     assert (total["pairs"], total["only_first"], total["only_second"], total["mcnemar_p"]) == (3, 1, 0, 1.0)
     assert (cut["first_fallback_rate"], cut["second_fallback_rate"]) == (0.2, 0.05)
     assert "| **all** | 3 | 2/3 [" in planner_ab(res)
+    png = plot_paired_runs(res, tmp_path / "paired.png")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
