@@ -26,13 +26,13 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+import sim
 from common import atomic
 from common.errors import InputError
 from common.modes import Mode
 
-DEFAULT_PATH = Path("results") / "mpc_problems.npz"  # regenerated, not committed (about 15 MB)
-SCENARIOS = ("highway", "merge", "intersection", "sumo-highway", "sumo-merge", "sumo-intersection",
-             "cut-in", "braking", "merge-dense", "sumo-cut-in", "sumo-braking")
+DEFAULT_PATH = Path("results") / "mpc_problems.npz"  # regenerated, not committed (about 26 MB)
+SCENARIOS = sim.SCENARIOS  # the default and the hard scenarios
 MODES = (Mode.CONTROLLED.value, Mode.RANDOM.value)
 KS = (5, 9)
 DURATION_S = 10.0  # s per recorded episode: 50 plans at the loop's 5 Hz
@@ -234,8 +234,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--checkpoint", default=None, help="predictor checkpoint (default: the bench's)")
     args = parser.parse_args(argv)
     try:
-        import sim
-
         scenarios = [s for s in args.scenarios.split(",") if s]
         for s in scenarios:
             sim.env_class(s)

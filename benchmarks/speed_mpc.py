@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -41,6 +42,7 @@ import casadi as ca
 import numpy as np
 from tqdm import tqdm
 
+import sim
 from benchmarks import mpc_problems
 from common.errors import InputError
 from planner import EgoState, MPCPlanner, Obstacles, PlannerConfig, Reference
@@ -179,7 +181,6 @@ def time_cell(solver: str, m: int, k: int, repeats: int, seed: int, steps: int =
 
 RECORDED_KEYS = ["variant", "K", "group", "plans", "median_ms", "p95_ms", "cold_median_ms", "fallback_rate",
                  "fallback_causes", "soft_rate", "baseline_median_ms"]
-HARD = ("cut-in", "braking", "merge-dense", "sumo-cut-in", "sumo-braking")
 
 
 def replay_records(episodes: list[mpc_problems.Episode], **options) -> list[list]:
@@ -225,7 +226,7 @@ def revision_records(rev: str, problems: Path) -> list[list]:
             print(f"timing the planner of {rev} on {problems} ...", file=sys.stderr, flush=True)
             subprocess.run([sys.executable, "-c", _REV_SCRIPT, str(Path(mpc_problems.__file__).resolve()),
                             str(problems.resolve()), str(out)], check=True, cwd=tree,
-                           env={**__import__("os").environ, "PYTHONPATH": str(tree)})
+                           env={**os.environ, "PYTHONPATH": str(tree)})
             return json.loads(out.read_text())
         finally:
             subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(tree)], capture_output=True)
@@ -235,7 +236,7 @@ def summarize_records(variant: str, records: list[list], naive_ms: dict[int, flo
     """Rows per K and scenario group (default, hard, all) of one variant's plan records."""
     groups: dict[tuple[int, str], list[list]] = defaultdict(list)
     for r in records:
-        for group in ("hard" if r[0] in HARD else "default", "all"):
+        for group in ("hard" if r[0] in sim.HARD_SCENARIOS else "default", "all"):
             groups[r[2], group].append(r)
     rows = []
     for (k, group), rs in sorted(groups.items(), key=lambda kv: (kv[0][0], ("default", "hard", "all").index(kv[0][1]))):

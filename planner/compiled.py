@@ -29,7 +29,6 @@ from pathlib import Path
 import casadi as ca
 
 FLAGS = ("-O2", "-fPIC", "-shared")
-CONSTRAINTS = "mpc_constraints"
 
 
 def cache_dir() -> Path:

@@ -286,7 +286,7 @@ class MPCPlanner:
         cfg = self.cfg
         if cfg.headway_s <= 0.0 or scene.centers.shape[0] == 0:
             return np.inf
-        m, k = scene.centers.shape[:2]
+        k = scene.centers.shape[1]
         s, lat = line.project(scene.centers[:, :, 0].reshape(-1, 2))
         half = np.repeat(scene.axes[:, 0] - self.disc_radius - cfg.margin, k)  # [m * K]
         gap = s - s_ego - half - 0.5 * cfg.ego_length
@@ -367,8 +367,7 @@ class MPCPlanner:
         if cand.status != "solver_failed" or not np.isfinite(cand.x).all():
             return cand
         cfg, lay = self.cfg, self.layout
-        z, w = lay.split(cand.x)
-        z = z.copy()
+        z, w = lay.split(cand.x)  # z is a copy, w a view of cand.x
         z[:, :4] = simulate(init[:4], z[1:, 4:6], cfg.dt, cfg.wheelbase, substeps=1)
         z[:, 6:8] = 0.0
         w = w.copy()
@@ -436,8 +435,8 @@ class MPCPlanner:
         harms = [self._harm(states, scene) for _, states in brakes]
         pick = harms.index(clear) if clear in harms else min(range(len(brakes)), key=harms.__getitem__)
         if harms[pick] != clear and soft:
-            c = min(soft, key=lambda c: self._harm(c.z[:, :4], scene))
-            if self._harm(c.z[:, :4], scene) <= harms[pick]:
+            harm, _, c = min((self._harm(c.z[:, :4], scene), i, c) for i, c in enumerate(soft))
+            if harm <= harms[pick]:
                 self._target = c.lane
                 return self._finish(Plan(controls=c.z[1:, 4:6].copy(), states=c.z[:, :4].copy(), status="soft",
                                          solve_ms=_ms(t0), slack=c.slack, fallback=False, target_lane=c.lane,
