@@ -69,6 +69,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plan-every", type=int, default=2, choices=(1, 2), help="env steps between MPC solves (0.1 or 0.2 s)")
     p.add_argument("--predict-agents", type=int, default=8, help="nearest vehicles predicted and constrained (M)")
     p.add_argument("--speed-factor", type=float, default=1.0, help="desired speed = factor x speed limit")
+    p.add_argument("--no-map", dest="use_map", action="store_false",
+                   help="the learned modes' predictor gets no map (default: the observed lanes, rasterised)")
     p.add_argument("--sim-option", action="append", default=[], metavar="KEY=VALUE",
                    help="scenario option for sim.make (JSON value), e.g. density=1.5 or mix='\"aggressive\"'")
     p.add_argument("--planner-option", action="append", default=[], metavar="KEY=VALUE",
@@ -192,7 +194,7 @@ def resolve(args: argparse.Namespace) -> dict:
         "k_sweep": list(K_SWEEP) if k_sweep else [], "sweep_scenarios": sweep_sc if k_sweep else [],
         "episodes": episodes, "seed": args.seed, "max_steps": args.max_steps,
         "predict_every": args.predict_every, "plan_every": args.plan_every,
-        "predict_agents": args.predict_agents, "speed_factor": args.speed_factor,
+        "predict_agents": args.predict_agents, "speed_factor": args.speed_factor, "use_map": args.use_map,
         "sim_options": sim_options, "planner_options": planner_options,
         "checkpoints": checkpoints, "workers": args.workers, "ray_address": args.ray_address,
         "quick": bool(args.quick), "record": bool(args.record),
@@ -229,7 +231,7 @@ def specs(cfg: dict, out: Path) -> list[EpisodeSpec]:
                 scenario=s, mode=m, k=k, episode=e, seed=episode_seed(cfg["seed"], s, e),
                 checkpoint=cfg["checkpoints"][s] if m == cfg.get("agent") or Mode(m).needs_model else None,
                 max_steps=cfg["max_steps"], predict_every=cfg["predict_every"], plan_every=cfg["plan_every"],
-                predict_agents=cfg["predict_agents"], speed_factor=cfg["speed_factor"],
+                predict_agents=cfg["predict_agents"], speed_factor=cfg["speed_factor"], use_map=cfg.get("use_map", True),
                 sim_options=dict(cfg["sim_options"]), planner_options=dict(cfg["planner_options"]), record=record,
                 agent=m if m == cfg.get("agent") else None))
     return result

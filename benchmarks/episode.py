@@ -39,6 +39,7 @@ class EpisodeSpec:
     plan_every: int = 2  # env steps between MPC solves (2 = 0.2 s)
     predict_agents: int = 8  # nearest vehicles predicted and handed to the planner
     speed_factor: float = 1.0  # desired speed = factor x speed limit
+    use_map: bool = True  # the learned modes' predictor sees the observed lanes as its map
     sim_options: dict = field(default_factory=dict)  # passed to sim.make
     planner_options: dict = field(default_factory=dict)  # PlannerConfig fields
     record: str | None = None  # GIF path, or None

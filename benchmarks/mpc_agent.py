@@ -10,6 +10,11 @@ Per step ``i`` (0.1 s) of :meth:`PredictionMPCAgent.act`:
   (vehicles without a prediction yet get constant velocity) and the MPC plans against them;
   between plans the plan's controls are played in time order.
 
+The modes that decode a model get the road too (``spec.use_map``): the observed lanes drawn as
+the recorder draws a scene's map (``sim.observation.observation_map``). In the ``inferred``
+mode a :class:`predictor.style.StyleEstimator` follows every observed vehicle at 2 Hz and each
+prediction places a vehicle's samples at its belief's quantiles.
+
 In the ``oracle`` mode the futures come from the simulator itself: ``env.foresee`` runs a copy of
 the world 6 s on with the ego playing the rest of its current plan (then following its lane),
 through the ``attach(env)`` hook of the loop; the copy is exact on both backends, and slow
@@ -32,6 +37,7 @@ import numpy as np
 from benchmarks import adapters
 from common.modes import Mode
 from common.timegrid import FUTURE_FRAMES, SIM_DT
+from sim.observation import observation_map
 
 
 class AgentCaches:
@@ -115,9 +121,10 @@ class PredictionMPCAgent:
         self.spec, self.predictor, self.planner = spec, predictor, planner
         self.mode = Mode(spec.mode)
         self.k = self.mode.planner_k(spec.k)
-        self.levels = self.mode.default_levels(self.k)
+        self.levels = self.mode.default_levels(self.k, len(getattr(predictor, "semantic_dims", [0])))
         self.control_dt = float(planner.cfg.dt)
         self.env = None  # the simulator, for the oracle (attach)
+        self.style = predictor.style_estimator() if self.mode.uses_beliefs else None
         self.reset(spec.seed, {})
 
     @classmethod
@@ -136,6 +143,8 @@ class PredictionMPCAgent:
         self.planner.reset()
         self.seed, self.step = int(seed), 0
         self.cache = PredictionCache()
+        if self.style is not None:
+            self.style.reset()
         self.plan, self.plan_step = None, 0
         self.solve_ms: list[float] = []
         self.predict_ms: list[float] = []
@@ -143,16 +152,20 @@ class PredictionMPCAgent:
         self.plan_statuses: dict[str, int] = {}  # Plan.status -> plans: ok, soft, or the fallback's cause
         self.last_frame: dict | None = None
 
-    def _predict(self, nb: adapters.Neighbours) -> np.ndarray:
+    def _predict(self, nb: adapters.Neighbours, obs: dict) -> np.ndarray:
         """Futures [A, k, 12, 2] of the vehicles ``nb`` (random mode: reproducible draws per call)."""
         if len(nb) == 0:
             return np.zeros((0, self.k, FUTURE_FRAMES, 2))
         if self.mode.needs_simulator:
             return self._foresee(nb)
-        seed = (self.seed * 131 + self.step) % (2**31 - 1)
+        extra = {"seed": (self.seed * 131 + self.step) % (2**31 - 1)}
+        if self.mode.needs_model and self.spec.use_map:
+            extra["map"] = observation_map(obs)
+        if self.style is not None:
+            extra["beliefs"] = self.style.beliefs(nb.ids)
         fut = self.predictor.predict(nb.history.astype(np.float32), self.mode, self.k,
                                      headings=nb.headings.astype(np.float32), sizes=nb.sizes.astype(np.float32),
-                                     seed=seed)
+                                     **extra)
         fut = np.asarray(fut, dtype=np.float64)
         if fut.shape != (len(nb), self.k, FUTURE_FRAMES, 2):
             raise RuntimeError(f"predictor returned shape {fut.shape}, expected {(len(nb), self.k, 12, 2)}")
@@ -188,9 +201,12 @@ class PredictionMPCAgent:
         spec, step = self.spec, self.step
         now = step * SIM_DT
         nb = adapters.neighbours(obs, spec.predict_agents)
+        if self.style is not None:  # every vehicle in view, not only the predicted ones
+            seen = adapters.neighbours(obs)
+            self.style.observe(now, seen.ids, seen.positions, seen.headings, seen.sizes)
         if step % spec.predict_every == 0:
             t0 = time.perf_counter()
-            fut = self._predict(nb)
+            fut = self._predict(nb, obs)
             self.predict_ms.append(1e3 * (time.perf_counter() - t0))
             fut, bad = replace_non_finite(fut, nb)
             self.non_finite += bad

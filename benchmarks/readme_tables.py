@@ -13,8 +13,11 @@ Tables: ``soak`` (a reliability run's totals), ``kills`` (a kill-trial run), ``s
 steps/s with and without the sublane model), ``matrix`` (at-fault
 collisions per scenario and mode at the run's primary K: n/N, rate, Wilson 95 % interval, all
 collisions in parentheses), ``paired`` (controlled vs random at-fault collisions on the same
-seeds, exact McNemar), ``calibration`` (the hard scenarios against their bands, CALIBRATION_BANDS) and
-``coverage`` (an evaluate report's coverage at equal K).
+seeds, exact McNemar), ``calibration`` (the hard scenarios against their bands, CALIBRATION_BANDS),
+``coverage`` (an evaluate report's coverage at equal K), ``evaluate`` (accuracy rows of several
+reports), ``semantic_dims`` (each semantic dim of several reports) and ``style`` (an evaluate
+report's inferred-style validation). A block names one file, or several separated by commas
+(the table then gets the list).
 """
 
 from __future__ import annotations
@@ -195,14 +198,67 @@ def planner_ab(result: dict) -> str:
     return "\n".join(out) + "\n"
 
 
-TABLES = {"planner_ab": planner_ab, "coverage": coverage, "matrix": matrix, "paired": paired, "calibration": calibration, "soak": soak, "kills": kills,
+def _ckpt(report: dict) -> str:
+    return f"`{Path(report['checkpoint']).name}`"
+
+
+def evaluate(reports: list) -> str:
+    """One row per ``prefcvae evaluate`` report: accuracy, with or without the map."""
+    out = ["| checkpoint | data | split | map | agents | minADE_5 / minFDE_5 (m) |", "|---|---|---|---|---:|---|"]
+    for r in reports if isinstance(reports, list) else [reports]:
+        out.append(f"| {_ckpt(r)} | `{r['data']}` | {r['split']} | {'yes' if r.get('use_map', True) else 'no'} | "
+                   f"{r['n_agents']} | {r['minADE_5']:.3f} / {r['minFDE_5']:.3f} |")
+    return "\n".join(out) + "\n"
+
+
+def semantic_dims(reports: list) -> str:
+    """Per semantic dim of each report: the traversal's range, monotonicity and violation rates."""
+    out = ["| checkpoint | minADE_5 / minFDE_5 (m) | dim | metric | traversal (mean per-agent min → max) | "
+           "monotonic | VR agent / window / scene |", "|---|---|---|---|---|---|---|"]
+    for r in reports if isinstance(reports, list) else [reports]:
+        dims = r.get("per_dim") or {"0": {"dim": r["semantic_dim"], "metric": r["semantic_metric"],
+                                          "metric_min": r["vel_min"], "metric_max": r["vel_max"],
+                                          "monotonic": r["monotonic"], "vr_agent": r["vr_agent"],
+                                          "vr_minibatch": r["vr_minibatch"], "vr_scene": r["vr_scene"]}}
+        for d in dims.values():
+            unit = "m/s" if d["metric"] == "average_velocity" else "m"
+            out.append(f"| {_ckpt(r)} | {r['minADE_5']:.3f} / {r['minFDE_5']:.3f} | {d['dim']} | {d['metric']} | "
+                       f"{d['metric_min']:.2f} → {d['metric_max']:.2f} {unit} "
+                       f"(range {d['metric_max'] - d['metric_min']:.2f}) | {'yes' if d['monotonic'] else 'no'} | "
+                       f"{d['vr_agent']:.4f} / {d['vr_minibatch']:.4f} / {d['vr_scene']:.3f} |")
+    return "\n".join(out) + "\n"
+
+
+def style(report: dict) -> str:
+    """An evaluate report's ``style`` block: does the inferred level recover the true style?"""
+    st = report["style"]
+    n = {b: sum(1 for p in st["points"] if p[2] == b) for b in ("highway", "sumo")}
+
+    def rho(x):
+        return "–" if x is None else f"{x:.2f}"
+
+    acc = st["accuracy"]
+    out = ["| backend | vehicles | Spearman ρ, inferred level vs true style | Spearman ρ, mean observed speed vs "
+           "true style |", "|---|---:|---:|---:|"]
+    for b, name in (("highway", "highway-env"), ("sumo", "SUMO")):
+        out.append(f"| {name} | {n[b]} | {rho(st['by_backend'][b])} | {rho(st['speed_spearman'][b])} |")
+    out.append(f"| **all** | {st['n_vehicles']} | {rho(st['style_spearman'])} | |")
+    out += ["", f"Futures at the inferred level against the prior mode ({st['n_windows']} windows of vehicles with a "
+            "belief, K = 1): minADE_1 / minFDE_1 " + ", ".join(
+                f"`{m}` {acc[m]['minADE_1']:.3f} / {acc[m]['minFDE_1']:.3f} m" for m in acc) + "."]
+    return "\n".join(out) + "\n"
+
+
+TABLES = {"evaluate": evaluate, "semantic_dims": semantic_dims, "style": style, "planner_ab": planner_ab, "coverage": coverage, "matrix": matrix, "paired": paired, "calibration": calibration, "soak": soak, "kills": kills,
           "sublane": sublane, "mpc_recorded": mpc_recorded, "mpc_scenes": mpc_scenes}
 
 
 def render(text: str, root: Path = REPO) -> str:
     """``text`` with every generated block rebuilt from its results file."""
     def block(m: re.Match) -> str:
-        results = json.loads((root / m["path"]).read_text())
+        paths = m["path"].split(",")  # several files: the table gets the list
+        results = [json.loads((root / p).read_text()) for p in paths]
+        results = results[0] if len(paths) == 1 else results
         return m.group(1) + TABLES[m["table"]](results) + m.group(5)
 
     return BLOCK.sub(block, text)

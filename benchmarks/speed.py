@@ -1,4 +1,4 @@
-"""Speed benchmarks: ``python -m benchmarks.speed predictor|mpc|sim|data [--json FILE]``.
+"""Speed benchmarks: ``python -m benchmarks.speed predictor|mpc|sim|data|prediction [--json FILE]``.
 
 Each target lives in its own module (``benchmarks/speed_<target>.py``) with
 ``add_arguments(parser)`` and ``run(args) -> list[dict]`` (the rows). Every target
@@ -20,6 +20,7 @@ TARGETS = {
     "mpc": "MPC solve times per solver, M obstacles x K samples, vs a naive Opti baseline",
     "sim": "environment steps per second per scenario",
     "data": "DataLoader windows per second over a split (vs bare dataset indexing)",
+    "prediction": "the closed loop's prediction call with the road map and the style estimator (vs no map)",
 }
 
 

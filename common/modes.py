@@ -6,6 +6,10 @@ mode           needs model  K samples   what the planner is given
 controlled     yes          K distinct  semantic latent on :meth:`Mode.default_levels` (other
                                         dims at the prior mode)
 random         yes          K distinct  K draws from the prior (``stochastic``: seeded)
+inferred       yes          K distinct  each vehicle's semantic level inferred online from its
+                                        observed motion (a Beta belief, ``predictor.style``): the
+                                        belief's quantiles at :meth:`Mode.belief_quantiles` (other
+                                        dims at the prior mode); no belief yet: the prior's
 mode           yes          1           the prior mode
 cv             no           1           constant velocity from the last two observed frames
 static         no           1           frozen where they are
@@ -36,6 +40,7 @@ class Mode(str, Enum):
 
     CONTROLLED = "controlled"
     RANDOM = "random"
+    INFERRED = "inferred"
     MODE = "mode"
     CV = "cv"
     STATIC = "static"
@@ -55,7 +60,7 @@ class Mode(str, Enum):
     @property
     def needs_model(self) -> bool:
         """True for the modes that decode a trained model (the rest need no checkpoint)."""
-        return self in (Mode.CONTROLLED, Mode.RANDOM, Mode.MODE)
+        return self in (Mode.CONTROLLED, Mode.RANDOM, Mode.INFERRED, Mode.MODE)
 
     @property
     def needs_simulator(self) -> bool:
@@ -69,8 +74,8 @@ class Mode(str, Enum):
 
     @property
     def sampled(self) -> bool:
-        """True for the modes whose K futures differ: the two the benchmark compares at equal K."""
-        return self in (Mode.CONTROLLED, Mode.RANDOM)
+        """True for the modes whose K futures differ: the ones the benchmark compares at equal K."""
+        return self in (Mode.CONTROLLED, Mode.RANDOM, Mode.INFERRED)
 
     @property
     def uses_levels(self) -> bool:
@@ -81,14 +86,68 @@ class Mode(str, Enum):
         """Samples the planner receives at budget ``k``: k for the sampled modes, else 1."""
         return int(k) if self.sampled else 1
 
-    def default_levels(self, k: int) -> np.ndarray | None:
+    def default_levels(self, k: int, dims: int = 1) -> np.ndarray | None:
         """The semantic latent of each of the k samples (controlled), else None.
 
-        linspace(0.1, 0.9, k) for k > 1 and [0.5] for k = 1.
+        One semantic dim: [k], linspace(0.1, 0.9, k) for k > 1 and [0.5] for k = 1. Two: [k, 2]
+        (:func:`plane_levels`: a grid when k is a square, else a plus around the centre).
         """
         if not self.uses_levels:
             return None
-        return np.array([LEVEL_SINGLE]) if int(k) == 1 else np.linspace(*LEVEL_RANGE, int(k))
+        if int(dims) == 1:
+            return _grid(k)
+        if int(dims) == 2:
+            return plane_levels(k)
+        raise InputError(f"controlled levels: 1 or 2 semantic dims, got {dims}")
+
+    @property
+    def uses_beliefs(self) -> bool:
+        """True when the mode places the semantic latent by each vehicle's belief (inferred)."""
+        return self is Mode.INFERRED
+
+    def belief_quantiles(self, k: int) -> np.ndarray | None:
+        """The quantile of the belief each of the k samples sits at (inferred), else None.
+
+        The same grid as the controlled levels: the median for k = 1, linspace(0.1, 0.9, k)
+        otherwise, so an uncertain driver gets a wider fan.
+        """
+        return _grid(k) if self.uses_beliefs else None
+
+
+def plane_levels(k: int) -> np.ndarray:
+    """k points [k, 2] on two semantic dims (dim 0 first), all inside LEVEL_RANGE.
+
+    * k = n * n: the n x n grid of linspace(0.1, 0.9, n) on both dims (dim 0 slowest; 9 = 3 x 3);
+    * any other k: a plus around the centre (0.5, 0.5). The centre comes first when k is odd; the
+      k // 2 pairs of opposite points alternate between dim 0 and dim 1 (dim 0 first), a dim with p
+      pairs putting them at 0.5 +- 0.4 * (p - i) / p, i = 0 .. p - 1, the other dim at 0.5.
+      k = 5: the centre, (0.1, 0.5), (0.9, 0.5), (0.5, 0.1), (0.5, 0.9); k = 3: the centre and the
+      dim-0 pair; k = 2: the dim-0 pair only.
+    """
+    k = int(k)
+    n = int(round(np.sqrt(k)))
+    if n * n == k and k > 1:
+        g = np.linspace(*LEVEL_RANGE, n)
+        return np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
+    half = (LEVEL_RANGE[1] - LEVEL_RANGE[0]) / 2
+    pts = [[LEVEL_SINGLE, LEVEL_SINGLE]] if k % 2 else []
+    pairs = k // 2
+    per_dim = ((pairs + 1) // 2, pairs // 2)
+    used = [0, 0]
+    for j in range(pairs):
+        d = j % 2
+        p, i = per_dim[d], used[d]
+        used[d] += 1
+        off = half * (p - i) / p
+        for sign in (-1.0, 1.0):
+            pt = [LEVEL_SINGLE, LEVEL_SINGLE]
+            pt[d] = LEVEL_SINGLE + sign * off
+            pts.append(pt)
+    return np.array(pts, np.float64)
+
+
+def _grid(k: int) -> np.ndarray:
+    return np.array([LEVEL_SINGLE]) if int(k) == 1 else np.linspace(*LEVEL_RANGE, int(k))
 
 
 NAMES = tuple(m.value for m in Mode)

@@ -6,8 +6,13 @@ are the prediction modes of :mod:`common.modes` that a predictor serves:
 
 * ``random`` — K draws from the prior (the paper's protocol; the first K of one set of
   max(COVERAGE_K) draws, so K = 3 is a prefix of K = 5);
-* ``controlled`` — the semantic latent on ``Mode.CONTROLLED.default_levels(K)``, the other dims at
-  the prior mode, exactly as ``Predictor`` places them;
+* ``controlled`` — the semantic latent on ``Mode.CONTROLLED.default_levels(K)`` (a model with two
+  semantic dims: both, on the plane layout), the other dims at the prior mode, exactly as
+  ``Predictor`` places them;
+* ``inferred`` — what the inferred mode gives a vehicle without a belief yet (a window holds no
+  more than the 2 s the model conditions on, less than the 8 s a belief needs): the semantic
+  latent at the prior's quantiles ``Mode.INFERRED.belief_quantiles(K)``, the other dims at the
+  prior mode;
 * ``mode`` — the prior mode; ``cv`` and ``static`` — the Predictor's model-free baselines
   (:func:`predictor.api.baseline_futures` on the gap-filled history). These give one future
   whatever K is, so their value is the same at every K.
@@ -19,6 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from scipy.special import betaincinv
 
 from common.modes import Mode
 from predictor.api import baseline_futures
@@ -31,13 +37,25 @@ COVERAGE_K = (1, 3, 5, 9)
 MISS_M = 2.0  # m: a miss when the best of the K final positions is farther than this
 
 
-def coverage_latents(alpha: torch.Tensor, beta_: torch.Tensor, dim: int, gen: torch.Generator) -> torch.Tensor:
-    """Latents [B, N, S, nz] of the model samplers, in :func:`coverage_slices` order."""
+def coverage_latents(alpha: torch.Tensor, beta_: torch.Tensor, dims, gen: torch.Generator) -> torch.Tensor:
+    """Latents [B, N, S, nz] of the model samplers, in :func:`coverage_slices` order.
+
+    ``dims``: the semantic dim, or the list of them (two: the controlled set is the plane layout
+    of ``Mode.CONTROLLED.default_levels(K, 2)``).
+    """
+    dims = [int(dims)] if np.ndim(dims) == 0 else [int(d) for d in dims]
     mode = beta_latent.mode(alpha, beta_)  # [B, N, nz]
     parts = [beta_latent.rsample(alpha, beta_, n=max(COVERAGE_K), generator=gen)]  # random
     for k in COVERAGE_K:  # controlled
         z = mode.unsqueeze(2).repeat(1, 1, k, 1)
-        z[..., dim] = torch.as_tensor(Mode.CONTROLLED.default_levels(k), dtype=z.dtype)
+        levels = Mode.CONTROLLED.default_levels(k, len(dims)).reshape(k, len(dims))
+        z[..., dims] = torch.as_tensor(levels, dtype=z.dtype)
+        parts.append(z)
+    a0, b0 = alpha[..., dims[0]].double().numpy(), beta_[..., dims[0]].double().numpy()  # [B, N]
+    for k in COVERAGE_K:  # inferred, for a vehicle not seen long enough: its prior's quantiles
+        z = mode.unsqueeze(2).repeat(1, 1, k, 1)
+        q = betaincinv(a0[..., None], b0[..., None], Mode.INFERRED.belief_quantiles(k))  # [B, N, k]
+        z[..., dims[0]] = torch.as_tensor(q, dtype=z.dtype).clamp(beta_latent.EPS, 1 - beta_latent.EPS)
         parts.append(z)
     parts.append(mode.unsqueeze(2))  # mode
     return torch.cat(parts, dim=2)
@@ -49,6 +67,9 @@ def coverage_slices() -> dict[tuple[str, int], slice]:
     for k in COVERAGE_K:
         out[(Mode.RANDOM.value, k)] = slice(0, k)
         out[(Mode.CONTROLLED.value, k)] = slice(start, start + k)
+        start += k
+    for k in COVERAGE_K:
+        out[(Mode.INFERRED.value, k)] = slice(start, start + k)
         start += k
     for k in COVERAGE_K:
         out[(Mode.MODE.value, k)] = slice(start, start + 1)

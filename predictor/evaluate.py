@@ -74,11 +74,13 @@ from predictor.scoring import (  # noqa: F401 - part of this module's API
     score_decodes,
     traversal_latents,
 )
+from predictor.style import has_styles
+from predictor.style import validate as validate_styles
 
 
 @torch.no_grad()
 def evaluate_batch(model, encoder, batch: dict, semantic: Semantic, seed: int = 0,
-                   levels: np.ndarray = TRAVERSAL_LEVELS) -> dict[str, np.ndarray]:
+                   levels: np.ndarray = TRAVERSAL_LEVELS, coverage_dims=None) -> dict[str, np.ndarray]:
     """Every per-agent quantity of the report for one batch: ``score_decodes`` plus the encoder's.
 
     Adds ``gt_metric`` (the semantic metric of the ground truth) and ``z_hat`` [A, L] (the
@@ -106,17 +108,21 @@ def evaluate_batch(model, encoder, batch: dict, semantic: Semantic, seed: int = 
                                          bq[..., semantic.dim:semantic.dim + 1], generator=gen_post)[..., 0])
     m = eval_mask(batch)
     out.update(gt_metric=gt_metric[m].numpy(), z_hat=torch.stack(z_hat, -1)[m].numpy())  # z_hat: [A, L]
-    gen_cov = torch.Generator().manual_seed(seed + 104_729)  # its own draws: the numbers above stay as they were
-    out.update(score_coverage(batch, model.decode(ctx, coverage_latents(alpha, beta_, semantic.dim, gen_cov))))
+    if coverage_dims is not None:  # the controlled set on these semantic dims
+        gen_cov = torch.Generator().manual_seed(seed + 104_729)  # its own draws: the numbers above stay as they were
+        out.update(score_coverage(batch, model.decode(ctx, coverage_latents(alpha, beta_, coverage_dims, gen_cov))))
     return out
 
 
 def run_batches(model, encoder, batches, semantic: Semantic, seed: int = 0, total: int | None = None,
-                progress: bool = True) -> dict[str, np.ndarray]:
-    """``evaluate_batch`` over an iterable of batches, concatenated; adds global window and scene labels."""
+                progress: bool = True, coverage_dims=None) -> dict[str, np.ndarray]:
+    """``evaluate_batch`` over an iterable of batches, concatenated; adds global window and scene labels.
+
+    ``coverage_dims`` (the semantic dims of the controlled set) adds the coverage scores."""
     parts, scenes, frames, offset = [], [], [], 0
-    for i, batch in enumerate(tqdm(batches, total=total, desc="evaluate", unit="batch", disable=not progress)):
-        out = evaluate_batch(model, encoder, batch, semantic, seed=seed * 1_000_003 + i)
+    for i, batch in enumerate(tqdm(batches, total=total, desc=f"evaluate dim {semantic.dim}", unit="batch",
+                                   disable=not progress)):
+        out = evaluate_batch(model, encoder, batch, semantic, seed=seed * 1_000_003 + i, coverage_dims=coverage_dims)
         out["window"] = out.pop("win") + offset
         offset += len(batch["scene"])
         scenes += list(batch["scene"])
@@ -158,8 +164,9 @@ def summarize(res: dict[str, np.ndarray], levels: np.ndarray = TRAVERSAL_LEVELS)
             "mean_velocity": vel["level_mean_velocity"],
         },
         "beta_fits": enc["beta_fits"],
-        "coverage": summarize_coverage(res),
     })
+    if any(k.startswith("cov_ade/") for k in res):
+        report["coverage"] = summarize_coverage(res)
     return report
 
 
@@ -177,6 +184,13 @@ def _config_dict(info: dict) -> dict:
     if cfg is None:
         return {}
     return cfg.to_dict() if hasattr(cfg, "to_dict") else dict(cfg)
+
+
+def semantics_of(info: dict) -> list[Semantic]:
+    """Every semantic dim the checkpoint was taught (``pref.dims``), in config order ([dim 0] if none)."""
+    dims = (_config_dict(info).get("pref") or {}).get("dims") or []
+    dims = [d if isinstance(d, dict) else {"dim": d.dim, "metric": d.metric} for d in dims]
+    return [Semantic(int(d.get("dim", 0)), str(d.get("metric", "average_velocity"))) for d in dims] or [Semantic()]
 
 
 def semantic_of(info: dict) -> Semantic:
@@ -217,8 +231,9 @@ def window_subset(n_total: int, max_windows: int | None) -> list[int]:
 
 def evaluate_checkpoint(checkpoint, data_root, split: str = "val", *, encoder_checkpoint=None,
                         batch_size: int = 32, seed: int = 0, max_windows: int | None = None,
-                        scenes: list[str] | None = None, progress: bool = True) -> tuple[dict, dict]:
-    """Evaluate one checkpoint on one split: (report dict, per-agent arrays)."""
+                        scenes: list[str] | None = None, progress: bool = True,
+                        use_map: bool = True) -> tuple[dict, dict]:
+    """Evaluate one checkpoint on one split: (report dict, per-agent arrays); ``use_map=False``: no map."""
     from torch.utils.data import DataLoader, Subset
 
     from predictor.data import collate_windows
@@ -229,12 +244,32 @@ def evaluate_checkpoint(checkpoint, data_root, split: str = "val", *, encoder_ch
     semantic = semantic_of(info)
     if semantic.dim >= model.nz or semantic.dim >= encoder.nz:
         raise InputError(f"{encoder_checkpoint}: latent size {encoder.nz} has no semantic dim {semantic.dim}")
-    ds = open_split(data_root, split, data_options(info), scenes)
+    options = data_options(info)
+    if not use_map:
+        options["use_map"] = False
+    ds = open_split(data_root, split, options, scenes)
     idx = window_subset(len(ds), max_windows)
     loader = DataLoader(Subset(ds, idx), batch_size=batch_size, shuffle=False, collate_fn=collate_windows)
-    res = run_batches(model, encoder, loader, semantic, seed=seed, total=len(loader), progress=progress)
+    dims = semantics_of(info)
+    res = run_batches(model, encoder, loader, semantic, seed=seed, total=len(loader), progress=progress,
+                      coverage_dims=[d.dim for d in dims])
     report = summarize(res)
+    if len(dims) > 1:  # every semantic dim traversed on its own (the others keep the prior draw)
+        report["per_dim"] = {}
+        for sd in dims:
+            one = report if sd == semantic else summarize(
+                run_batches(model, encoder, loader, sd, seed=seed, total=len(loader), progress=progress))
+            report["per_dim"][f"{sd.dim}:{sd.metric}"] = {
+                "dim": sd.dim, "metric": sd.metric, "metric_min": one["vel_min"], "metric_max": one["vel_max"],
+                "monotonic": one["monotonic"], **{k: one[k] for k in ("vr_agent", "vr_minibatch", "vr_scene", "jsd")},
+                "per_level": one["per_level"]}
+    if has_styles(data_root, split):
+        from predictor.api import Predictor
+
+        report["style"] = validate_styles(Predictor(model, info), data_root, split, progress=progress)
+        report["style_spearman"] = report["style"]["style_spearman"]
     report.update({
+        "use_map": bool(options.get("use_map", True)),
         "checkpoint": str(checkpoint),
         "arch": getattr(model, "arch", type(model).__name__),
         "nz": int(model.nz),
@@ -271,6 +306,8 @@ def add_arguments(p) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the prior samples (default: 0)")
     p.add_argument("--max-windows", type=int, default=0,
                    help="evaluate at most N windows spread evenly over the split (0 = all)")
+    p.add_argument("--no-map", dest="use_map", action="store_false",
+                   help="give the model no map (default: the data's rasters, if the checkpoint reads maps)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -280,9 +317,10 @@ def run(args) -> int:
         raise InputError("--batch-size must be >= 1 and --max-windows >= 0")
     report, res = evaluate_checkpoint(args.checkpoint, args.data, args.split,
                                       encoder_checkpoint=args.encoder_checkpoint, batch_size=args.batch_size,
-                                      seed=args.seed, max_windows=args.max_windows, progress=not args.quiet)
+                                      seed=args.seed, max_windows=args.max_windows, progress=not args.quiet,
+                                      use_map=args.use_map)
     if args.plots:
-        from predictor.figures import plot_beta_fits, plot_coverage, plot_traversal
+        from predictor.figures import plot_beta_fits, plot_coverage, plot_style_calibration, plot_traversal
 
         out = Path(args.plots)
         model, info = load_model(args.checkpoint)
@@ -292,10 +330,13 @@ def run(args) -> int:
         if report["beta_fits"]:
             figs.append(plot_beta_fits(report, res, out))
         figs.append(plot_coverage(report, out))
+        if report.get("style"):
+            figs.append(plot_style_calibration(report["style"], out))
         report["plots"] = [str(f) for f in figs]
     write_json(args.out, report)
     print(f"{args.out}: minADE_5 {report['minADE_5']:.3f} m, minFDE_5 {report['minFDE_5']:.3f} m, "
           f"vel {report['vel_min']:.2f}..{report['vel_max']:.2f} m/s, monotonic {report['monotonic']}, "
           f"VR agent/window/scene {report['vr_agent']:.4f}/{report['vr_minibatch']:.4f}/{report['vr_scene']:.4f}, "
-          f"JSD {report['jsd'] if report['jsd'] is None else round(report['jsd'], 3)}, {report['n_agents']} agents, {report['wall_s']:.0f} s")
+          f"JSD {report['jsd'] if report['jsd'] is None else round(report['jsd'], 3)}, {report['n_agents']} agents, {report['wall_s']:.0f} s"
+          + ("" if report.get("style_spearman") is None else f", style Spearman {report['style_spearman']:.2f}"))
     return 0

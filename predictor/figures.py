@@ -3,9 +3,11 @@
 * :func:`plot_traversal` — figure (a): one window of a scene (its window with the most
   evaluated agents) traversed on the map raster, with metric- and ADE/FDE-vs-level panels;
 * :func:`plot_beta_fits` — figure (b): the Betas fitted to the encoded semantic latents,
-  one per traversal level.
+  one per traversal level;
+* :func:`plot_coverage` — minADE_K and miss rate against K per sampler;
+* :func:`plot_style_calibration` — the inferred level against the true driver style.
 
-Both write a PNG atomically (``common.atomic``) and return its path.
+Each writes a PNG atomically (``common.atomic``) and return its path.
 """
 
 from __future__ import annotations
@@ -156,6 +158,34 @@ def plot_coverage(report: dict, out: Path) -> Path:
     ax_miss.legend(fontsize=8, loc="upper right", framealpha=0.9)
     fig.tight_layout()
     return _save(fig, out / "coverage.png")
+
+
+def plot_style_calibration(style: dict, out: Path) -> Path:
+    """Inferred level against each vehicle's true aggressiveness, per backend (report["style"])."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pts = style["points"]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+    for ax, backend in zip(axes, ("highway", "sumo")):
+        mine = np.array([p[:2] for p in pts if p[2] == backend], float).reshape(-1, 2)
+        ax.scatter(mine[:, 0], mine[:, 1], s=10, alpha=0.5, color="tab:blue", label="vehicles")
+        edges = np.linspace(0.0, 1.0, 7)
+        mid = (edges[:-1] + edges[1:]) / 2
+        bins = np.clip(np.digitize(mine[:, 0], edges) - 1, 0, len(mid) - 1)
+        means = [mine[bins == b, 1].mean() if (bins == b).any() else np.nan for b in range(len(mid))]
+        ax.plot(mid, means, "o-", color="tab:red", lw=2, label="mean per sixth of the style range")
+        rho = style["by_backend"].get(backend)
+        ax.set(title=f"{'highway-env' if backend == 'highway' else 'SUMO'}: n = {len(mine)}, Spearman "
+                     f"{'n/a' if rho is None else f'{rho:.2f}'}",
+               xlabel="true aggressiveness (0 conservative, 1 aggressive)", xlim=(0, 1), ylim=(0, 1))
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("inferred semantic level (belief mean)")
+    axes[0].legend(fontsize=8, loc="lower right", framealpha=0.9)
+    fig.tight_layout()
+    return _save(fig, out / "style_calibration.png")
 
 
 def _save(fig, path: Path) -> Path:

@@ -43,7 +43,8 @@ class Inputs:
     sizes: np.ndarray  # float64 [A, 2]
     bad: np.ndarray  # bool [A] agents with bad values
     k: int
-    levels: np.ndarray | None  # [k] or [A, k] in [0, 1], controlled only
+    levels: np.ndarray | None  # [k, D] or [A, k, D] in [0, 1] (D semantic dims), controlled only
+    beliefs: np.ndarray | None  # [A, 2] Beta (alpha, beta) per agent, NaN rows = none; inferred only
 
     @property
     def usable(self) -> np.ndarray:
@@ -51,7 +52,7 @@ class Inputs:
         return ~self.bad & self.mask.any(-1)
 
 
-def check_inputs(history, mode: Mode, k, levels, headings, sizes) -> Inputs:
+def check_inputs(history, mode: Mode, k, levels, headings, sizes, beliefs=None, dims: int = 1) -> Inputs:
     """The checked inputs (see the module docstring); InputError on a whole-call error."""
     k = integer(k, "predict: k", 1, MAX_K)
     h = float_array(history, "predict: history")
@@ -78,20 +79,41 @@ def check_inputs(history, mode: Mode, k, levels, headings, sizes) -> Inputs:
         warnings.warn(f"predict: agents {np.flatnonzero(bad).tolist()} have inf, huge or NaN positions, headings or "
                       "sizes: their futures are NaN, the others are predicted without them", RuntimeWarning,
                       stacklevel=3)
-    return Inputs(np.where(mask[..., None], h, np.nan), mask, head, size, bad, k, _levels(mode, levels, a, k))
+    return Inputs(np.where(mask[..., None], h, np.nan), mask, head, size, bad, k, _levels(mode, levels, a, k, dims),
+                  _beliefs(mode, beliefs, a))
 
 
-def _levels(mode: Mode, levels, a: int, k: int) -> np.ndarray | None:
+def _levels(mode: Mode, levels, a: int, k: int, dims: int) -> np.ndarray | None:
+    """[k, D] or [A, k, D] levels; one semantic dim takes [k] or [A, k], D dims [k, D] or [A, k, D]."""
     if not mode.uses_levels:
         if levels is not None:
             raise InputError(f"predict: levels are only used by mode {Mode.CONTROLLED.value!r}, not {mode.value!r}")
         return None
-    lv = mode.default_levels(k) if levels is None else float_array(levels, "predict: levels")
-    if lv.shape not in ((k,), (a, k)):
-        raise InputError(f"predict: levels must be [{k}] or [{a}, {k}], got {list(lv.shape)}")
+    lv = mode.default_levels(k, dims) if levels is None else float_array(levels, "predict: levels")
+    shapes = ((k,), (a, k)) if dims == 1 else ((k, dims), (a, k, dims))
+    if lv.shape not in shapes:
+        per = "" if dims == 1 else f" (a model with {dims} semantic dims: one level per dim)"
+        raise InputError(f"predict: levels must be {list(shapes[0])} or {list(shapes[1])}{per}, got {list(lv.shape)}")
     if not np.isfinite(lv).all() or lv.min(initial=0.0) < 0 or lv.max(initial=0.0) > 1:
         raise InputError("predict: levels must lie in [0, 1]")
-    return lv
+    return lv[..., None] if dims == 1 else lv
+
+
+def _beliefs(mode: Mode, beliefs, a: int) -> np.ndarray | None:
+    """[A, 2] Beta concentrations (NaN rows: no belief, the prior is used) for the inferred mode."""
+    if not mode.uses_beliefs:
+        if beliefs is not None:
+            raise InputError(f"predict: beliefs are only used by mode {Mode.INFERRED.value!r}, not {mode.value!r}")
+        return None
+    if beliefs is None:
+        return np.full((a, 2), np.nan)
+    b = float_array(beliefs, "predict: beliefs")
+    if b.shape != (a, 2):
+        raise InputError(f"predict: beliefs must be [{a}, 2] (alpha, beta per agent), got {list(b.shape)}")
+    known = np.isfinite(b).all(-1)
+    if (np.isnan(b).any(-1) & ~np.isnan(b).all(-1)).any() or (b[known] <= 0).any() or np.isinf(b).any():
+        raise InputError("predict: beliefs must be > 0 (a row of NaN = no belief)")
+    return b
 
 
 def interaction_groups(positions: np.ndarray, reach: float = INTERACTION_RANGE) -> list[np.ndarray]:

@@ -27,12 +27,14 @@ from collections import deque
 import numpy as np
 from gymnasium import spaces
 
+from common.raster import MapRaster, lane_map
 from common.timegrid import PAST_FRAMES, STEPS_PER_FRAME
 from sim.geometry import Lane
 
 LANE_BEHIND, LANE_AHEAD = 30.0, 120.0
 NO_LANE_END = 1e4  # lane_ends of a lane that goes on as far as the road
 LANE_END_MARGIN = 20.0  # m a neighbour must go on past a lane's end for that end to count
+MAP_MARGIN = 30.0  # m of raster around the observed lanes (as the recorder pads its scenes)
 
 
 def observation_space(max_vehicles: int, n_lanes: int, lane_points: int) -> spaces.Dict:
@@ -166,3 +168,18 @@ def lanes_observation(lanes: list[Lane], ego: np.ndarray, n_lanes: int, lane_poi
     obs["ego_lane"][0] = index
     obs["speed_limit"][0] = chosen[index][0].speed_limit
     return obs, chosen[index][0]
+
+
+def observation_map(obs: dict) -> MapRaster | None:
+    """The observed lanes drawn as the recorder draws a scene's map (None when no lane is observed).
+
+    It covers the observed lanes (30 m behind to 120 m ahead of the ego) plus ``MAP_MARGIN``:
+    what the predictor's map patches of the vehicles around the ego need.
+    """
+    keep = np.flatnonzero(np.asarray(obs["lane_mask"]) > 0)
+    if not len(keep):
+        return None
+    lanes = np.asarray(obs["lanes"], np.float64)[keep]
+    pts = lanes.reshape(-1, 2)
+    lo, hi = np.floor(pts.min(0) - MAP_MARGIN), np.ceil(pts.max(0) + MAP_MARGIN)
+    return lane_map(list(lanes), np.asarray(obs["lane_widths"], np.float64)[keep], lo, hi)

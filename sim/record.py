@@ -23,20 +23,20 @@ import argparse
 from pathlib import Path
 
 import numpy as np
-from PIL import Image, ImageDraw
+from PIL import Image
 from tqdm import tqdm
 
 import sim
 from common import atomic
 from common.errors import InputError
 from common.labels import LabelTable, make_table, write_label_file
+from common.raster import PPM, lane_layers
 from common.timegrid import FRAME_DT, STEPS_PER_FRAME
 from sim.lane_follower import lane_follow_action
 from sim.styles import style_label
 
 BACKENDS = {"highway": ("highway", "merge", "intersection"),
             "sumo": ("sumo-highway", "sumo-merge", "sumo-intersection")}
-PPM = 3.0
 HEIGHT = 1.5  # m, box height written in column 11
 
 
@@ -96,30 +96,10 @@ class _Rows:
 
 
 def rasterise(lanes, lo: np.ndarray, hi: np.ndarray) -> Image.Image:
-    """RGB PNG of the lanes over the box [lo, hi] (x -> rows, y -> columns, 3 px/m)."""
-    rows, cols = (np.ceil((hi - lo) * PPM).astype(int) + 1).tolist()
-    drivable = Image.new("L", (cols, rows), 0)  # PIL size is (width = columns, height = rows)
-    divider = Image.new("L", (cols, rows), 0)
-    dd, dv = ImageDraw.Draw(drivable), ImageDraw.Draw(divider)
-
-    def uv(points):  # world -> PIL (column, row)
-        return [(float((y - lo[1]) * PPM), float((x - lo[0]) * PPM)) for x, y in points]
-
-    for lane in lanes:
-        s = np.arange(0.0, lane.length + 1e-9, 1.0)
-        pts = lane.sample(s)
-        inside = np.all((pts >= lo - 20) & (pts <= hi + 20), axis=1)
-        if inside.sum() < 2:
-            continue
-        pts = pts[inside]
-        dd.line(uv(pts), fill=255, width=max(int(round(lane.width * PPM)), 1))
-        tangent = np.gradient(pts, axis=0)
-        normal = np.stack([-tangent[:, 1], tangent[:, 0]], 1) / np.maximum(
-            np.linalg.norm(tangent, axis=1, keepdims=True), 1e-9)
-        for side in (-1.0, 1.0):
-            dv.line(uv(pts + side * lane.width / 2 * normal), fill=255, width=1)
-    zeros = np.zeros((rows, cols), np.uint8)
-    return Image.fromarray(np.stack([np.asarray(divider), zeros, np.asarray(drivable)], 2), "RGB")
+    """RGB PNG of the lanes over the box [lo, hi] (x -> rows, y -> columns, 3 px/m), in the file's channel order."""
+    layers = lane_layers([lane.sample(np.arange(0.0, lane.length + 1e-9, 1.0)) for lane in lanes],
+                         [lane.width for lane in lanes], lo, hi, PPM)
+    return Image.fromarray(np.ascontiguousarray(layers[::-1].transpose(1, 2, 0)), "RGB")  # RGB-read: lane divider, road divider, drivable
 
 
 def record_episode(scenario: str, seed: int, out: Path, scene: str, split: str, args) -> dict:

@@ -11,6 +11,14 @@ place the semantic latent (controlled), ``latent_levels``: the level of each of 
 levels to ``predict`` itself, so what it reports is what the predictor used. In the ``oracle``
 mode the futures are the simulator's own (:meth:`sim.base.DrivingEnv.foresee`, the ego following
 its lane in the copy; k = 1) and the predictor is not called.
+
+The modes that decode a model also get the road: ``map`` = the observed lanes drawn as the
+recorder draws a scene's map (:func:`sim.observation.observation_map`; ``use_map=False`` leaves
+it out, and the model then sees no map). In the ``inferred`` mode the wrapper keeps the
+predictor's style estimator (``predictor.style_estimator()``, a
+:class:`predictor.style.StyleEstimator`), feeds it every step and passes each vehicle's belief
+(``beliefs``); ``info["style_beliefs"]`` float64 [A, 2] holds them (Beta alpha, beta; NaN rows:
+no belief yet, the prior is used).
 """
 
 from __future__ import annotations
@@ -20,7 +28,8 @@ import numpy as np
 
 from common.errors import InputError
 from common.modes import Mode
-from common.timegrid import FUTURE_FRAMES
+from common.timegrid import FUTURE_FRAMES, SIM_DT
+from sim.observation import observation_map
 
 
 def observed_tracks(obs: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -38,7 +47,8 @@ class PredictionWrapper(gym.Wrapper):
     ``mode``: a :class:`common.modes.Mode` or its name (InputError on an unknown one).
     """
 
-    def __init__(self, env: gym.Env, predictor, mode: Mode | str = Mode.CONTROLLED, k: int = 5, every: int = 1):
+    def __init__(self, env: gym.Env, predictor, mode: Mode | str = Mode.CONTROLLED, k: int = 5, every: int = 1,
+                 use_map: bool = True):
         super().__init__(env)
         if not hasattr(predictor, "predict"):
             raise InputError("PredictionWrapper: predictor has no predict() method")
@@ -48,24 +58,40 @@ class PredictionWrapper(gym.Wrapper):
         if self.mode.needs_simulator and int(k) != 1:
             raise InputError(f"PredictionWrapper: mode {self.mode.value!r} gives one future (k=1), got k={k}")
         self.predictor, self.k, self.every = predictor, int(k), int(every)
-        self.levels = self.mode.default_levels(self.k)  # None unless the mode places the latent
+        # None unless the mode places the latent; [k, 2] for a predictor with two semantic dims
+        self.levels = self.mode.default_levels(self.k, len(getattr(predictor, "semantic_dims", [0])))
+        self.use_map = bool(use_map) and self.mode.needs_model
+        if self.mode.uses_beliefs and not hasattr(predictor, "style_estimator"):
+            raise InputError(f"PredictionWrapper: mode {self.mode.value!r} needs predictor.style_estimator()")
+        self.style = predictor.style_estimator() if self.mode.uses_beliefs else None
         self._count, self._last = 0, None
 
     def _predict(self, obs: dict) -> dict:
+        if self.style is not None:
+            ids, history, headings, sizes = observed_tracks(obs)
+            self.style.observe(self._count * SIM_DT, ids, history[:, -1], headings[:, -1], sizes)
         if self._count % self.every == 0 or self._last is None:
             ids, history, headings, sizes = observed_tracks(obs)
+            extra = {}
+            if self.levels is not None:
+                extra["levels"] = self.levels
+            if self.style is not None:
+                extra["beliefs"] = self.style.beliefs(ids)
+            if self.use_map:
+                extra["map"] = observation_map(obs)
             if len(ids) and self.mode.needs_simulator:
                 futures = self._foresee(ids)
             elif len(ids):
-                levels = {} if self.levels is None else {"levels": self.levels}
                 futures = np.asarray(self.predictor.predict(history, mode=self.mode, k=self.k, headings=headings,
-                                                            sizes=sizes, **levels), np.float32)
+                                                            sizes=sizes, **extra), np.float32)
             else:
                 futures = np.zeros((0, self.k, FUTURE_FRAMES, 2), np.float32)
             self._last = {"futures": futures, "futures_ids": ids, "prediction_mode": self.mode,
                           "prediction_k": self.k}
             if self.levels is not None:
                 self._last["latent_levels"] = self.levels.copy()
+            if self.style is not None:
+                self._last["style_beliefs"] = extra["beliefs"]
         self._count += 1
         return dict(self._last)
 
@@ -82,6 +108,8 @@ class PredictionWrapper(gym.Wrapper):
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
         self._count, self._last = 0, None
+        if self.style is not None:
+            self.style.reset()
         info.update(self._predict(obs))
         return obs, info
 

@@ -53,7 +53,7 @@ def test_evaluate_writes_every_key_and_figures(shared_data, tiny_run, tmp_path):
     assert rep["monotonic"] == bool(np.all(np.diff(rep["per_level"]["mean_velocity"]) > 0))
     assert rep["semantic_metric"] == "average_velocity" and rep["semantic_dim"] == 0
     cov = rep["coverage"]
-    assert list(cov) == ["controlled", "random", "mode", "cv", "static"] and all(list(c) == ["1", "3", "5", "9"]
+    assert list(cov) == ["controlled", "random", "inferred", "mode", "cv", "static"] and all(list(c) == ["1", "3", "5", "9"]
                                                                                  for c in cov.values())
     rnd = [cov["random"][k]["minADE"] for k in ("1", "3", "5", "9")]
     assert all(b <= a for a, b in zip(rnd, rnd[1:]))  # nested prior draws: more samples never cover worse

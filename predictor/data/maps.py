@@ -26,7 +26,6 @@ dividers are not lost between samples. Outside the raster is 0.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +35,7 @@ from PIL import Image
 
 from common import atomic
 from common.errors import InputError
+from common.raster import MapRaster
 
 MAP_DIR = "map_0.1"
 CHANNELS = ("drivable", "road_divider", "lane_divider")
@@ -43,46 +43,7 @@ FILE_CHANNELS = (2, 1, 0)  # for each of CHANNELS, its channel in the RGB-read P
 DEFAULT_PATCH = 32
 DEFAULT_EXTENT = 40.0  # m
 DEFAULT_AHEAD = 0.75   # fraction of the extent in front of the agent
-
-
-@dataclass
-class MapRaster:
-    """A scene's map layers, channel-first in CHANNELS order, in [0, 1] (uint8 /255 or float)."""
-
-    layers: np.ndarray  # [3, rows, cols] uint8 (0/255) or float32 in [0, 1]
-    x_min: float
-    y_min: float
-    ppm: float          # pixels per metre
-
-    def scale(self) -> float:
-        """Divisor that maps the layer values to [0, 1]."""
-        return 255.0 if self.layers.dtype == np.uint8 else 1.0
-
-    def cropped(self, x_lo: float, x_hi: float, y_lo: float, y_hi: float) -> MapRaster:
-        """The part of the raster covering world box [x_lo, x_hi] x [y_lo, y_hi] (pixels kept whole)."""
-        _, h, w = self.layers.shape
-        r0 = int(np.clip(np.floor((x_lo - self.x_min) * self.ppm), 0, h))
-        r1 = int(np.clip(np.ceil((x_hi - self.x_min) * self.ppm), r0, h))
-        c0 = int(np.clip(np.floor((y_lo - self.y_min) * self.ppm), 0, w))
-        c1 = int(np.clip(np.ceil((y_hi - self.y_min) * self.ppm), c0, w))
-        return MapRaster(self.layers[:, r0:r1, c0:c1], self.x_min + r0 / self.ppm, self.y_min + c0 / self.ppm,
-                         self.ppm)
-
-    def pooled(self, factor: int) -> MapRaster:
-        """Box-average over factor x factor pixels (same origin, ppm / factor), float32 in [0, 1]."""
-        layers = self.layers.astype(np.float32) / self.scale()
-        if factor <= 1:
-            return MapRaster(layers, self.x_min, self.y_min, self.ppm)
-        c, h, w = layers.shape
-        hp, wp = -(-h // factor) * factor, -(-w // factor) * factor
-        padded = np.zeros((c, hp, wp), np.float32)
-        padded[:, :h, :w] = layers
-        out = np.zeros((c, hp // factor, wp // factor), np.float32)
-        for i in range(factor):  # strided sums: much faster than a multi-axis mean over a reshape
-            for j in range(factor):
-                out += padded[:, i::factor, j::factor]
-        out /= factor * factor
-        return MapRaster(out, self.x_min, self.y_min, self.ppm / factor)
+__all__ = ["MapRaster"]  # defined in common.raster (the simulators draw lanes into one too)
 
 
 def map_paths(data_root: str | os.PathLike, scene: str) -> tuple[Path, Path]:
