@@ -241,6 +241,8 @@ def spec_hash(spec: EpisodeSpec) -> str:
     """Fingerprint of what determines an episode's outcome (not where or whether it is recorded)."""
     d = spec.to_dict()
     d.pop("record")
+    if spec.agent is None and spec.mode in NAMES and not Mode(spec.mode).needs_model:
+        d.pop("use_map")  # no model reads it (and runs from before the map was added keep their hashes)
     return hashlib.sha1(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 

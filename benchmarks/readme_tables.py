@@ -15,8 +15,8 @@ collisions per scenario and mode at the run's primary K: n/N, rate, Wilson 95 % 
 collisions in parentheses), ``paired`` (controlled vs random at-fault collisions on the same
 seeds, exact McNemar), ``calibration`` (the hard scenarios against their bands, CALIBRATION_BANDS),
 ``coverage`` (an evaluate report's coverage at equal K), ``evaluate`` (accuracy rows of several
-reports), ``semantic_dims`` (each semantic dim of several reports) and ``style`` (an evaluate
-report's inferred-style validation). A block names one file, or several separated by commas
+reports), ``semantic_dims`` (each semantic dim of several reports), ``style`` (an evaluate
+report's inferred-style validation) and ``prediction_speed`` (``benchmarks.speed prediction``). A block names one file, or several separated by commas
 (the table then gets the list).
 """
 
@@ -249,7 +249,18 @@ def style(report: dict) -> str:
     return "\n".join(out) + "\n"
 
 
-TABLES = {"evaluate": evaluate, "semantic_dims": semantic_dims, "style": style, "planner_ab": planner_ab, "coverage": coverage, "matrix": matrix, "paired": paired, "calibration": calibration, "soak": soak, "kills": kills,
+def prediction_speed(rows: list) -> str:
+    """``benchmarks.speed prediction``: the prediction call without and with the map and beliefs."""
+    out = ["| scenario | calls | no map ms | with map ms | ratio | drawing the lanes ms | inferred call ms | "
+           "estimator frame ms |", "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        out.append(f"| {r['scenario']} | {r['calls']} | {r['no_map_ms']:.2f} | {r['map_ms']:.2f} | "
+                   f"{r['map_over_no_map']:.2f} | {r['raster_ms']:.2f} | {r['with_beliefs_ms']:.2f} | "
+                   f"{r['observe_ms']:.2f} |")
+    return "\n".join(out) + "\n"
+
+
+TABLES = {"evaluate": evaluate, "prediction_speed": prediction_speed, "semantic_dims": semantic_dims, "style": style, "planner_ab": planner_ab, "coverage": coverage, "matrix": matrix, "paired": paired, "calibration": calibration, "soak": soak, "kills": kills,
           "sublane": sublane, "mpc_recorded": mpc_recorded, "mpc_scenes": mpc_scenes}
 
 

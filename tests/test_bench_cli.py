@@ -34,3 +34,15 @@ def test_console_exit_code_2(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "benchmarks.cli", "bench", "--scenarios", "nope",
                            "--out", str(tmp_path)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "unknown scenario 'nope'" in proc.stderr
+
+
+def test_the_map_flag_is_in_the_fingerprint_of_learned_modes_only():
+    from benchmarks.closed_loop import spec_hash
+    from benchmarks.episode import EpisodeSpec
+    from common.modes import Mode
+
+    def spec(mode, use_map):
+        return EpisodeSpec(scenario="highway", mode=mode.value, k=5, episode=0, seed=1, use_map=use_map)
+
+    assert spec_hash(spec(Mode.CONTROLLED, True)) != spec_hash(spec(Mode.CONTROLLED, False))
+    assert spec_hash(spec(Mode.CV, True)) == spec_hash(spec(Mode.CV, False))  # nothing reads it

@@ -54,6 +54,18 @@ def test_the_estimator_recovers_the_level_tracks_were_decoded_at(predictor):
     assert (b > 0).all() and np.allclose(b[:, 0] / b.sum(1), level, atol=1e-6)
 
 
+def test_posterior_checks_its_inputs(predictor):
+    past, _ = _straight_pasts(2, np.random.default_rng(3))
+    with pytest.raises(InputError, match=r"future must be \[2, 12, 2\]"):
+        predictor.posterior(past, np.zeros((2, 11, 2)))
+    with pytest.raises(InputError, match="needs a checkpoint"):
+        Predictor.baseline().posterior(past, np.zeros((2, 12, 2)))
+    fut = predictor.predict(past, Mode.MODE, 1)[:, 0]
+    past[1, -1] = np.nan  # not seen now: no posterior
+    a, b = predictor.posterior(past, fut)
+    assert a.shape == (2, predictor.nz) and np.isfinite(a[0]).all() and np.isnan(a[1]).all()
+
+
 def test_the_clock_takes_frames_at_2_hz_and_a_gap_restarts_a_track(predictor):
     est = StyleEstimator(predictor)
     for i in range(10):  # 10 Hz calls for 0.9 s: frames at 0.0 and 0.5 only
