@@ -3,7 +3,8 @@
     python -m benchmarks.compare_runs results/a results/b [--paired FILE]
 
 ``--paired FILE`` also writes the paired comparison of two agents or planners on the same
-episodes (JSON, atomically; and the same as a PNG beside it): per scenario and in all, at-fault
+episodes (JSON, atomically; and the same as a PNG beside it): per scenario (and K, when the runs
+hold several) and in all, at-fault
 collisions of each run with Wilson 95 % intervals, the discordant pairs with an exact McNemar p,
 and the fallback rates.
 
@@ -43,9 +44,11 @@ def paired(a: list[dict], b: list[dict]) -> dict:
     ra = {r["key"]: r for r in a if r.get("status") == "ok"}
     rb = {r["key"]: r for r in b if r.get("status") == "ok"}
     keys = sorted(set(ra) & set(rb))
+    several_k = len({ra[k]["k"] for k in keys}) > 1
     groups: dict[str, list[str]] = {}
-    for k in keys:
-        groups.setdefault(ra[k]["scenario"], []).append(k)
+    for k in keys:  # per scenario, and per K when the runs hold several
+        name = ra[k]["scenario"] + (f", K = {ra[k]['k']}" if several_k else "")
+        groups.setdefault(name, []).append(k)
 
     def row(name: str, ks: list[str]) -> dict:
         fa = [bool(ra[k].get("at_fault")) for k in ks]

@@ -60,8 +60,8 @@ def test_paired_comparison_counts_discordant_at_fault_pairs_and_fallbacks(tmp_pa
     from benchmarks.plots import plot_paired_runs
     from benchmarks.readme_tables import planner_ab
 
-    def row(sc, e, at_fault, fallbacks):
-        return {"key": f"{sc}|random|k5|e{e}", "status": "ok", "scenario": sc, "at_fault": at_fault,
+    def row(sc, e, at_fault, fallbacks, k=5):
+        return {"key": f"{sc}|random|k{k}|e{e}", "status": "ok", "scenario": sc, "k": k, "at_fault": at_fault,
                 "fallbacks": fallbacks, "plans": 10}
 
     a = [row("cut-in", 0, True, 2), row("cut-in", 1, True, 2), row("highway", 0, False, 0)]
@@ -73,5 +73,7 @@ def test_paired_comparison_counts_discordant_at_fault_pairs_and_fallbacks(tmp_pa
     assert (total["pairs"], total["only_first"], total["only_second"], total["mcnemar_p"]) == (3, 1, 0, 1.0)
     assert (cut["first_fallback_rate"], cut["second_fallback_rate"]) == (0.2, 0.05)
     assert "| **all** | 3 | 2/3 [" in planner_ab(res)
+    two_k = paired(a + [row("cut-in", 0, False, 0, k=9)], b + [row("cut-in", 0, True, 0, k=9)])
+    assert [r["scenario"] for r in two_k["rows"]] == ["cut-in, K = 5", "cut-in, K = 9", "highway, K = 5"]
     png = plot_paired_runs(res, tmp_path / "paired.png")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
