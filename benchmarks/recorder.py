@@ -55,7 +55,7 @@ class GifRecorder:
             self.add(frame)
 
     def add(self, frame: dict) -> None:
-        """Draw one frame: obs, plan, tracks [A, K, 12, 2], levels [K] | None, mode, time."""
+        """Draw one frame: obs, plan, tracks [A, K, 12, 2], levels [K] or [K, 2] | None, mode, time."""
         obs, ax = frame["obs"], self.ax
         ax.clear()
         ex, ey, eyaw, ev, elen, ewid = (float(v) for v in np.asarray(obs["ego"]))
@@ -65,6 +65,8 @@ class GifRecorder:
                 for edge in _lane_edges(np.asarray(lane, dtype=float), float(w)):
                     ax.plot(edge[:, 0], edge[:, 1], color="0.55", lw=0.6)
         tracks, levels = frame["tracks"], frame["levels"]
+        if levels is not None:  # two semantic dims [K, 2]: coloured by the first (velocity)
+            levels = np.asarray(levels).reshape(len(levels), -1)[:, 0]
         for veh in tracks:  # [K, 12, 2]
             for j, tr in enumerate(veh):
                 colour = self.cmap(levels[j]) if levels is not None else MODE_COLOUR.get(frame["mode"], "k")

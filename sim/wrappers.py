@@ -7,7 +7,8 @@ sizes=[A, 2]) -> [A, k, F, 2]`` world positions at t+0.5 .. t+6.0 s (F =
 ``futures_ids`` int64[A] (the rows' vehicle ids, nearest first, as in the observation),
 ``prediction_mode`` (a :class:`common.modes.Mode`), ``prediction_k`` and, for the modes that
 place the semantic latent (controlled), ``latent_levels``: the level of each of the k samples,
-:meth:`Mode.default_levels` (linspace(0.1, 0.9, k), [0.5] for k = 1). The wrapper passes these
+:meth:`Mode.default_levels` (linspace(0.1, 0.9, k), [0.5] for k = 1; [k, 2] on the plane layout for a
+predictor with two semantic dims, ``predictor.semantic_dims``). The wrapper passes these
 levels to ``predict`` itself, so what it reports is what the predictor used. In the ``oracle``
 mode the futures are the simulator's own (:meth:`sim.base.DrivingEnv.foresee`, the ego following
 its lane in the copy; k = 1) and the predictor is not called.

@@ -88,3 +88,24 @@ def test_evaluate_reports_every_semantic_dim(shared_data, tmp_path):
     for d in dims.values():
         assert d["metric_min"] <= d["metric_max"] and 0.0 <= d["vr_agent"] <= 1.0 and len(d["per_level"]["z"]) == 9
     assert list(rep["coverage"]["controlled"]) == ["1", "3", "5", "9"]
+
+
+@pytest.mark.parametrize("name", ["nuscenes-prefcvae-2d.pt", "sim-prefcvae-2d.pt"])
+def test_shipped_two_knob_checkpoints_order_both_metrics(name):
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "predictor" / "checkpoints" / name
+    p = Predictor.from_checkpoint(path)
+    assert p.semantic_dims == [0, 1]
+    speeds = np.linspace(2.0, 14.0, 8) * (3.0 if name.startswith("sim") else 1.0)
+    t = np.arange(-3, 1) * 0.5
+    hist = np.stack([np.stack([100.0 * a + v * t, np.zeros(4)], -1) for a, v in enumerate(speeds)])  # along +x
+    g = np.linspace(0.1, 0.9, 9)
+    fast = p.predict(hist, Mode.CONTROLLED, 9, levels=np.stack([g, np.full(9, 0.5)], -1))
+    left = p.predict(hist, Mode.CONTROLLED, 9, levels=np.stack([np.full(9, 0.5), g], -1))
+    speed = np.linalg.norm(np.diff(np.concatenate([np.repeat(hist[:, None, -1:], 9, 1), fast], 2), axis=2),
+                           axis=-1).mean(-1) / 0.5  # [A, 9]
+    lateral = left[:, :, -1, 1] - hist[:, None, -1, 1]  # [A, 9], left of +x is +y
+    for metric in (speed, lateral):
+        assert (np.diff(metric.mean(0)) > 0).all()
+        assert (np.diff(metric, axis=1) > 0).all(axis=1).mean() >= 0.75
