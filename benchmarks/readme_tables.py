@@ -199,7 +199,9 @@ def planner_ab(result: dict) -> str:
 
 
 def _ckpt(report: dict) -> str:
-    return f"`{Path(report['checkpoint']).name}`"
+    """A shipped checkpoint by its name, any other by its path."""
+    path = Path(report["checkpoint"])
+    return f"`{path.name if path.parent.name == 'checkpoints' else path}`"
 
 
 def evaluate(reports: list) -> str:

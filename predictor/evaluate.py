@@ -325,8 +325,8 @@ def run(args) -> int:
         out = Path(args.plots)
         model, info = load_model(args.checkpoint)
         scene = args.scene or str(res["scene"][0])
-        figs = [plot_traversal(model, semantic_of(info), args.data, args.split, scene, data_options(info), out,
-                               seed=args.seed)]
+        figs = [plot_traversal(model, sd, args.data, args.split, scene, data_options(info), out, seed=args.seed)
+                for sd in sorted(semantics_of(info), key=lambda d: d != semantic_of(info))]  # one per semantic dim
         if report["beta_fits"]:
             figs.append(plot_beta_fits(report, res, out))
         figs.append(plot_coverage(report, out))

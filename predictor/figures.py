@@ -89,7 +89,7 @@ def plot_traversal(model, semantic: Semantic, data_root, split: str, scene: str,
     for j, a in enumerate(np.flatnonzero(m)):  # the agent's colour in the side panels
         ax_map.plot(*past[a, -1], marker="o", ms=7, mfc=plt.cm.tab10(j % 10), mec="black", zorder=5)
     ax_map.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), aspect="equal", xlabel="x (m)", ylabel="y (m)",
-               title=f"{scene}, frame {int(batch['frame'][0])}: traversal z = 0.1 .. 0.9\n"
+               title=f"{scene}, frame {int(batch['frame'][0])}: traversal of dim {semantic.dim}, z = 0.1 .. 0.9\n"
                      "black: past, red dashed: ground truth, dot: agent colour at right")
     sm = plt.cm.ScalarMappable(cmap="viridis", norm=plt.Normalize(TRAVERSAL_LEVELS[0], TRAVERSAL_LEVELS[-1]))
     fig.colorbar(sm, ax=ax_map, fraction=0.04, label="semantic latent z")
@@ -99,12 +99,12 @@ def plot_traversal(model, semantic: Semantic, data_root, split: str, scene: str,
         ax_vel.axhline(gt_vel[a], color=c, ls="--", lw=0.8)
         ax_err.plot(TRAVERSAL_LEVELS, ade[a], color=c)
         ax_err.plot(TRAVERSAL_LEVELS, fde[a], color=c, ls="--")
-    unit = " (m/s)" if semantic.metric == "average_velocity" else ""
+    unit = " (m/s)" if semantic.metric == "average_velocity" else " (m)"
     ax_vel.set(xlabel="z", ylabel=semantic.metric.replace("_", " ") + unit,
                title="per agent (dashed: ground truth)")
     ax_err.set(xlabel="z", ylabel="error (m)", title="ADE (solid) / FDE (dashed)")
     fig.tight_layout()
-    return _save(fig, out / f"traversal_{scene}.png")
+    return _save(fig, out / (f"traversal_{scene}.png" if semantic.dim == 0 else f"traversal_{scene}_dim{semantic.dim}.png"))
 
 
 def plot_beta_fits(report: dict, res: dict, out: Path) -> Path:

@@ -2,7 +2,10 @@
 
 * Whole-call errors are an ``InputError``: a ``k`` that is not a positive integer, a history
   that is not a numeric [A, 4, 2] array, headings or sizes of the wrong shape or type, a
-  negative size, ``levels`` outside [0, 1] or given to a mode that ignores them.
+  negative size, ``levels`` outside [0, 1], of the wrong shape for the model's semantic dims
+  ([k] / [A, k] for one, [k, D] / [A, k, D] for D) or given to a mode that ignores them,
+  ``beliefs`` that are not [A, 2] positive Beta concentrations (NaN rows: none) or given to a
+  mode other than ``inferred``.
 * One agent's bad values spoil only that agent (:attr:`Inputs.bad`): an inf or huge
   (> ``COORD_LIMIT``) position, a NaN/inf heading at an observed frame, a NaN/inf size. It
   gets NaN futures and a warning naming it; the others are predicted as if it were not
