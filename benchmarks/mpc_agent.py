@@ -36,7 +36,7 @@ import numpy as np
 
 from benchmarks import adapters
 from common.modes import Mode
-from common.timegrid import FUTURE_FRAMES, SIM_DT
+from common.timegrid import FUTURE_FRAMES, SIM_DT, STEPS_PER_FRAME
 from sim.observation import observation_map
 
 
@@ -201,7 +201,7 @@ class PredictionMPCAgent:
         spec, step = self.spec, self.step
         now = step * SIM_DT
         nb = adapters.neighbours(obs, spec.predict_agents)
-        if self.style is not None:  # every vehicle in view, not only the predicted ones
+        if self.style is not None and step % STEPS_PER_FRAME == 0:  # its 2 Hz clock; every vehicle in view
             seen = adapters.neighbours(obs)
             self.style.observe(now, seen.ids, seen.positions, seen.headings, seen.sizes)
         if step % spec.predict_every == 0:

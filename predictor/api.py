@@ -51,7 +51,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from scipy.special import betaincinv
 
 from common.checks import COORD_LIMIT, float_array, within
 from common.errors import InputError
@@ -100,8 +99,7 @@ def inferred_levels(beliefs: np.ndarray, groups: list[np.ndarray], prior_a: torc
         none = np.isnan(conc[g, 0])
         conc[g[none], 0] = prior_a[w, : len(g)][torch.as_tensor(none)].double().cpu().numpy()
         conc[g[none], 1] = prior_b[w, : len(g)][torch.as_tensor(none)].double().cpu().numpy()
-    levels = betaincinv(conc[:, :1], conc[:, 1:], np.asarray(quantiles, np.float64)[None])
-    return np.clip(levels, beta_latent.EPS, 1.0 - beta_latent.EPS)
+    return beta_latent.quantiles(conc[:, :1], conc[:, 1:], np.asarray(quantiles, np.float64)[None])
 
 
 class Predictor:

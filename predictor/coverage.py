@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from scipy.special import betaincinv
 
 from common.modes import Mode
 from predictor.api import baseline_futures
@@ -54,8 +53,8 @@ def coverage_latents(alpha: torch.Tensor, beta_: torch.Tensor, dims, gen: torch.
     a0, b0 = alpha[..., dims[0]].double().numpy(), beta_[..., dims[0]].double().numpy()  # [B, N]
     for k in COVERAGE_K:  # inferred, for a vehicle not seen long enough: its prior's quantiles
         z = mode.unsqueeze(2).repeat(1, 1, k, 1)
-        q = betaincinv(a0[..., None], b0[..., None], Mode.INFERRED.belief_quantiles(k))  # [B, N, k]
-        z[..., dims[0]] = torch.as_tensor(q, dtype=z.dtype).clamp(beta_latent.EPS, 1 - beta_latent.EPS)
+        q = beta_latent.quantiles(a0[..., None], b0[..., None], Mode.INFERRED.belief_quantiles(k))  # [B, N, k]
+        z[..., dims[0]] = torch.as_tensor(q, dtype=z.dtype)
         parts.append(z)
     parts.append(mode.unsqueeze(2))  # mode
     return torch.cat(parts, dim=2)

@@ -34,6 +34,7 @@ from common.labels import read_label_file
 from common.modes import Mode
 from common.timegrid import FRAME_DT, FUTURE_FRAMES, PAST_FRAMES
 from predictor.data.windows import SceneTracks
+from predictor.inputs import DEFAULT_SIZE
 
 WINDOW = PAST_FRAMES + FUTURE_FRAMES  # 16 frames: 4 past + 12 observed future (8 s at 2 Hz)
 SMOOTHING = 0.8  # weight of the old belief per 0.5 s frame (a memory of ~5 frames)
@@ -117,7 +118,7 @@ class StyleEstimator:
             return 0
         xy = np.stack([np.stack(self.tracks[v].xy) for v in full])  # [A, 16, 2]
         yaw = np.stack([np.array(self.tracks[v].yaw) for v in full])  # [A, 16]
-        sizes = np.stack([self.tracks[v].size if self.tracks[v].size is not None else (4.5, 1.9) for v in full])
+        sizes = np.stack([self.tracks[v].size if self.tracks[v].size is not None else DEFAULT_SIZE for v in full])
         alpha, beta = self.predictor.posterior(xy[:, :PAST_FRAMES], xy[:, PAST_FRAMES:],
                                                headings=yaw[:, :PAST_FRAMES], sizes=sizes)
         a, b = alpha[:, self.dim], beta[:, self.dim]

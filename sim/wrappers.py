@@ -17,7 +17,7 @@ The modes that decode a model also get the road: ``map`` = the observed lanes dr
 recorder draws a scene's map (:func:`sim.observation.observation_map`; ``use_map=False`` leaves
 it out, and the model then sees no map). In the ``inferred`` mode the wrapper keeps the
 predictor's style estimator (``predictor.style_estimator()``, a
-:class:`predictor.style.StyleEstimator`), feeds it every step and passes each vehicle's belief
+:class:`predictor.style.StyleEstimator`), feeds it at 2 Hz and passes each vehicle's belief
 (``beliefs``); ``info["style_beliefs"]`` float64 [A, 2] holds them (Beta alpha, beta; NaN rows:
 no belief yet, the prior is used).
 """
@@ -29,7 +29,7 @@ import numpy as np
 
 from common.errors import InputError
 from common.modes import Mode
-from common.timegrid import FUTURE_FRAMES, SIM_DT
+from common.timegrid import FUTURE_FRAMES, SIM_DT, STEPS_PER_FRAME
 from sim.observation import observation_map
 
 
@@ -68,11 +68,13 @@ class PredictionWrapper(gym.Wrapper):
         self._count, self._last = 0, None
 
     def _predict(self, obs: dict) -> dict:
-        if self.style is not None:
+        frame = self.style is not None and self._count % STEPS_PER_FRAME == 0  # the estimator's 2 Hz clock
+        predict = self._count % self.every == 0 or self._last is None
+        if frame or predict:
             ids, history, headings, sizes = observed_tracks(obs)
+        if frame:
             self.style.observe(self._count * SIM_DT, ids, history[:, -1], headings[:, -1], sizes)
-        if self._count % self.every == 0 or self._last is None:
-            ids, history, headings, sizes = observed_tracks(obs)
+        if predict:
             extra = {}
             if self.levels is not None:
                 extra["levels"] = self.levels

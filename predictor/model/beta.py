@@ -7,7 +7,9 @@ samples are kept ``EPS`` off both ends.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
+from scipy.special import betaincinv
 from torch.nn import functional as F
 
 EPS = 1e-4  # keeps samples off the boundary, where log z and log(1 - z) explode
@@ -45,6 +47,12 @@ MODE_EPS = 1e-6  # ELU(x) + 2 rounds to exactly 1 in float32 for x < -17: keep t
 def mode(alpha: torch.Tensor, beta: torch.Tensor) -> torch.Tensor:
     """Most likely latent, (alpha - 1) / (alpha + beta - 2), for alpha, beta > 1 (-> 0.5 at both = 1)."""
     return (alpha - 1.0 + MODE_EPS) / (alpha + beta - 2.0 + 2.0 * MODE_EPS)
+
+
+def quantiles(alpha, beta, q) -> np.ndarray:
+    """The Betas' quantiles at probabilities ``q`` (numpy, broadcast), kept ``EPS`` off both ends."""
+    return np.clip(betaincinv(np.asarray(alpha, np.float64), np.asarray(beta, np.float64), np.asarray(q, np.float64)),
+                   EPS, 1.0 - EPS)
 
 
 def mean(alpha: torch.Tensor, beta: torch.Tensor) -> torch.Tensor:
