@@ -19,6 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("predictor.train", "train a beta-AgentFormer (optionally with the PrefCVAE loss)"),
     "evaluate": ("predictor.evaluate", "accuracy and controllability metrics of a checkpoint"),
     "bench": ("benchmarks.closed_loop", "closed-loop safety benchmark: controlled vs random predictions"),
+    "study": ("benchmarks.study", "the powered closed-loop study: controlled vs random at K 1-9, paired, in chunks"),
     "demo": ("benchmarks.demo", "record one closed-loop episode as a GIF"),
 }
 DATA_COMMANDS: dict[str, tuple[str, str]] = {

@@ -14,6 +14,7 @@ all); a missing file falls back to ``nuscenes-prefcvae.pt``, then to any checkpo
 from __future__ import annotations
 
 import argparse
+import functools
 import hashlib
 import json
 import os
@@ -202,14 +203,15 @@ def resolve(args: argparse.Namespace) -> dict:
 
 
 def cells(cfg: dict) -> list[tuple[str, str, int]]:
-    """(scenario, mode, K) cells; K-independent modes run once, at the headline K; a user's agent
+    """(scenario, mode, K) cells; K-independent modes run once, at the headline K, and so do the sampled
+    modes outside ``cfg["sweep_modes"]`` (default: all) or ``cfg["sweep_scenarios"]``; a user's agent
     (its ``module:factory`` as the mode label) once per scenario at the headline K."""
     out = []
     for s in cfg["scenarios"]:
         for m in cfg["modes"]:
             sampled = Mode(m).sampled
             ks = cfg["k"] if sampled else [cfg["primary_k"]]
-            if sampled and s in cfg["sweep_scenarios"]:
+            if sampled and s in cfg["sweep_scenarios"] and m in cfg.get("sweep_modes", NAMES):
                 ks = sorted(set(ks) | set(cfg["k_sweep"]), key=lambda k: (k != cfg["primary_k"], k))
             out += [(s, m, k) for k in ks]
         if cfg.get("agent"):
@@ -237,10 +239,28 @@ def specs(cfg: dict, out: Path) -> list[EpisodeSpec]:
     return result
 
 
+@functools.lru_cache(maxsize=16)
+def _weights_id(path: str, size: int, mtime_ns: int) -> str:
+    h = hashlib.sha1()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return f"{Path(path).name}@{h.hexdigest()[:16]}"
+
+
+def checkpoint_id(path: str | None) -> str | None:
+    """A checkpoint by its name and content, not its folder: a clone elsewhere resumes the same episodes."""
+    if path is None or not Path(path).is_file():
+        return path
+    st = Path(path).stat()
+    return _weights_id(str(path), st.st_size, st.st_mtime_ns)
+
+
 def spec_hash(spec: EpisodeSpec) -> str:
     """Fingerprint of what determines an episode's outcome (not where or whether it is recorded)."""
     d = spec.to_dict()
     d.pop("record")
+    d["checkpoint"] = checkpoint_id(d["checkpoint"])
     if spec.agent is None and spec.mode in NAMES and not Mode(spec.mode).needs_model:
         d.pop("use_map")  # no model reads it (and runs from before the map was added keep their hashes)
     return hashlib.sha1(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
@@ -268,6 +288,35 @@ def _machine() -> str:
     return f"{platform.machine()} {platform.processor() or ''} {os.cpu_count()} CPUs, {platform.system()}".replace("  ", " ")
 
 
+def command_line(name: str) -> str:
+    """The ``prefcvae NAME ...`` command of this process, for results.json."""
+    if len(sys.argv) > 1 and sys.argv[1] == name:
+        return f"prefcvae {name} " + " ".join(shlex.quote(a) for a in sys.argv[2:])
+    return f"prefcvae {name}"
+
+
+def write_results(cfg: dict, out: Path, rows: list[dict], extra: dict, command: str = "bench") -> dict:
+    """results.json/csv/md and the plots of these episode rows; returns the results object."""
+    config = {**cfg, "command": command_line(command), "out": str(out), **extra, "machine": _machine(),
+              "versions": _versions()}
+    results = build_results(config, rows, cfg["scenarios"])
+    write_all(out, results)
+    return results
+
+
+def finish(name: str, results: dict, rows: list[dict], wall: float, out: Path) -> int:
+    """Print the summary table and the counts; exit code 1 when every episode failed."""
+    errors = sum(1 for r in rows if r["status"] != "ok")
+    print(summary_table(results), file=sys.stderr)
+    print(f"prefcvae {name}: {len(rows) - errors} episodes ok, {errors} errors, {wall:.0f} s -> {out}/results.md",
+          file=sys.stderr)
+    if rows and errors == len(rows):
+        first = next(r for r in rows if r["status"] != "ok")
+        print(f"prefcvae {name}: every episode failed; the first: {first['key']}: {first['error']}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     cfg = resolve(args)
     out: Path = args.out
@@ -288,20 +337,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         store.close()
     wall = time.perf_counter() - t0
-    final = {**{k: r for k, r in done.items()}, **{r["key"]: r for r in store.rows}}
+    final = {**done, **{r["key"]: r for r in store.rows}}
     rows = [final[s.key] for s in todo if s.key in final]
-    config = {**cfg, "command": "prefcvae bench " + " ".join(shlex.quote(a) for a in sys.argv[2:])
-              if len(sys.argv) > 1 and sys.argv[1] == "bench" else "prefcvae bench",
-              "out": str(out), "resumed_episodes": len(done), "wall_s": round(wall, 1),
-              "machine": _machine(), "versions": _versions()}
-    results = build_results(config, rows, cfg["scenarios"])
-    write_all(out, results)
-    errors = sum(1 for r in rows if r["status"] != "ok")
-    print(summary_table(results), file=sys.stderr)
-    print(f"prefcvae bench: {len(rows) - errors} episodes ok, {errors} errors, {wall:.0f} s -> {out}/results.md",
-          file=sys.stderr)
-    if rows and errors == len(rows):
-        first = next(r for r in rows if r["status"] != "ok")
-        print(f"prefcvae bench: every episode failed; the first: {first['key']}: {first['error']}", file=sys.stderr)
-        return 1
-    return 0
+    results = write_results(cfg, out, rows, {"resumed_episodes": len(done), "wall_s": round(wall, 1)})
+    return finish("bench", results, rows, wall, out)

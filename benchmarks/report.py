@@ -1,9 +1,10 @@
 """Aggregate episode rows into the benchmark tables and plots.
 
-``results.json`` = ``{"config", "rows", "paired", "by_style"}``; ``rows`` has one entry per
-(scenario, mode, K) with the fields of :data:`ROW_FIELDS`; ``paired`` one per
-(scenario, K) with ``controlled_minus_random`` and the exact McNemar ``mcnemar_p`` over
-the episode indices both modes finished. ``results.csv`` holds ``rows``; ``results.md``
+``results.json`` = ``{"config", "rows", "comparisons", "paired", "by_style"}``; ``rows`` has one
+entry per (scenario, mode, K) with the fields of :data:`ROW_FIELDS`; ``comparisons`` one per
+(scenario, K) and pair of modes in :data:`COMPARISONS` (:func:`compare`: the paired difference
+with its interval, the exact McNemar p and the minimum detectable effect); ``paired`` the
+controlled − random ones under :data:`PAIRED_FIELDS` names. ``results.csv`` holds ``rows``; ``results.md``
 the headline table (K = the primary K), the paired table, the K sweep and the
 by-driver-style table. Plots (PNG, Agg): ``collision_rate.png``,
 ``safety_vs_progress.png``, ``collision_vs_k.png``.
@@ -20,7 +21,16 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from benchmarks.cells import mode_rank, present_modes, primary_rows
-from benchmarks.stats import mcnemar_exact, mean_interval, paired_counts, percentile, wilson_interval
+from benchmarks.stats import (
+    mcnemar_detectable,
+    mcnemar_exact,
+    mcnemar_pairs_needed,
+    mean_interval,
+    paired_counts,
+    paired_difference_interval,
+    percentile,
+    wilson_interval,
+)
 from common import atomic
 from common.modes import SAMPLED_MODES, Mode
 
@@ -36,7 +46,8 @@ ROW_FIELDS = [
     "aggressiveness_met", "collision_partner_styles", "unconfirmed_collision_claims", "checkpoint",
 ]
 PAIRED_FIELDS = ["scenario", "k", "pairs", "controlled_collisions", "random_collisions", "controlled_at_fault",
-                 "random_at_fault", "controlled_only", "random_only", "controlled_minus_random", "mcnemar_p"]
+                 "random_at_fault", "controlled_only", "random_only", "controlled_minus_random", "ci_low", "ci_high",
+                 "mcnemar_p", "mde"]
 
 
 def _num(x: float | None, nd: int = 4) -> float | None:
@@ -134,25 +145,63 @@ def aggregate_rows(cells: dict[tuple, list[dict]], scenario_order: list[str]) ->
     return [cell_row(*key, cells[key]) for key in sorted(cells, key=sort_key)]
 
 
-def paired_rows(cells: dict[tuple, list[dict]]) -> list[dict]:
-    """controlled - random per (scenario, K) over the episode indices both finished."""
+# the paired comparisons of every report: (A, B), each at every K both ran; A - B < 0 = A safer
+COMPARISONS = ((Mode.CONTROLLED, Mode.RANDOM), (Mode.INFERRED, Mode.RANDOM), (Mode.INFERRED, Mode.CONTROLLED))
+EFFECT = 0.3  # the relative reduction of B's at-fault rate the power analysis sizes the study for
+POWER, ALPHA = 0.8, 0.05
+
+
+def compare(scenario: str, k: int, a_rows: list[dict], b_rows: list[dict], a: str, b: str) -> dict:
+    """A vs B on the episode indices both finished: at-fault rates, their difference with Newcombe's 95 %
+    interval, the exact McNemar p, the discordance, the smallest difference these pairs detect at 80 %
+    power (``mde``) and the pairs a 30 % relative reduction of B's rate needs (``pairs_needed``)."""
+    rb = {r["episode"]: r for r in b_rows if r["status"] == "ok"}
+    pairs = [(r, rb[r["episode"]]) for r in a_rows if r["status"] == "ok" and r["episode"] in rb]
+    # the comparison is on at-fault collisions: being rear-ended says nothing about the predictions
+    fa = [bool(x.get("at_fault")) for x, _ in pairs]
+    fb = [bool(y.get("at_fault")) for _, y in pairs]
+    only_a, only_b = paired_counts(fa, fb)
+    n = len(pairs)
+    both = sum(x and y for x, y in zip(fa, fb))
+    lo, hi = paired_difference_interval(only_a, only_b, n, both)
+    # with no discordant pair seen, the rule of three bounds the discordance (3/n, 95 %)
+    psi = (only_a + only_b) / n if only_a + only_b else (min(1.0, 3 / n) if n else math.nan)
+    b_rate = sum(fb) / n if n else math.nan
+    delta = EFFECT * b_rate
+    needed = mcnemar_pairs_needed(psi, delta, POWER, ALPHA) if n and 0 < delta <= psi else None
+    return {"scenario": scenario, "k": k, "a": a, "b": b, "pairs": n, "a_at_fault": sum(fa), "b_at_fault": sum(fb),
+            "a_collisions": sum(bool(x["collision"]) for x, _ in pairs),
+            "b_collisions": sum(bool(y["collision"]) for _, y in pairs),
+            "both": both, "only_a": only_a, "only_b": only_b,
+            "difference": _num((sum(fa) - sum(fb)) / n) if n else None, "ci_low": _num(lo), "ci_high": _num(hi),
+            "mcnemar_p": _num(mcnemar_exact(only_a, only_b)), "discordance": _num(psi),
+            "mde": _num(mcnemar_detectable(n, psi, POWER, ALPHA)) if n else None, "pairs_needed": needed}
+
+
+def comparison_rows(cells: dict[tuple, list[dict]]) -> list[dict]:
+    """:func:`compare` for every pair of COMPARISONS at every (scenario, K) where both modes ran."""
     out = []
-    for (s, m, k), ctl in cells.items():
-        if m != Mode.CONTROLLED or (s, Mode.RANDOM.value, k) not in cells:
+    for (s, m, k), a_rows in cells.items():
+        for a, b in COMPARISONS:
+            if m == a and (s, b.value, k) in cells:
+                out.append(compare(s, k, a_rows, cells[(s, b.value, k)], a.value, b.value))
+    order = {(a.value, b.value): i for i, (a, b) in enumerate(COMPARISONS)}
+    return sorted(out, key=lambda r: (r["scenario"], order[(r["a"], r["b"])], r["k"]))
+
+
+def paired_rows(comparisons: list[dict]) -> list[dict]:
+    """The controlled - random comparisons under their PAIRED_FIELDS names (results.json ``paired``)."""
+    out = []
+    for c in comparisons:
+        if (c["a"], c["b"]) != (Mode.CONTROLLED.value, Mode.RANDOM.value):
             continue
-        rnd = {r["episode"]: r for r in cells[(s, Mode.RANDOM.value, k)] if r["status"] == "ok"}
-        pairs = [(r, rnd[r["episode"]]) for r in ctl if r["status"] == "ok" and r["episode"] in rnd]
-        # the comparison is on at-fault collisions: being rear-ended says nothing about the predictions
-        a = [bool(p[0].get("at_fault")) for p in pairs]
-        b = [bool(p[1].get("at_fault")) for p in pairs]
-        only_c, only_r = paired_counts(a, b)
-        n = len(pairs)
-        out.append({"scenario": s, "k": k, "pairs": n, "controlled_collisions": sum(p[0]["collision"] for p in pairs),
-                    "random_collisions": sum(p[1]["collision"] for p in pairs), "controlled_at_fault": sum(a),
-                    "random_at_fault": sum(b), "controlled_only": only_c, "random_only": only_r,
-                    "controlled_minus_random": _num((sum(a) - sum(b)) / n) if n else None,
-                    "mcnemar_p": _num(mcnemar_exact(only_c, only_r))})
-    return sorted(out, key=lambda r: (r["scenario"], r["k"]))
+        out.append({"scenario": c["scenario"], "k": c["k"], "pairs": c["pairs"],
+                    "controlled_collisions": c["a_collisions"], "random_collisions": c["b_collisions"],
+                    "controlled_at_fault": c["a_at_fault"], "random_at_fault": c["b_at_fault"],
+                    "controlled_only": c["only_a"], "random_only": c["only_b"],
+                    "controlled_minus_random": c["difference"], "ci_low": c["ci_low"], "ci_high": c["ci_high"],
+                    "mcnemar_p": c["mcnemar_p"], "mde": c["mde"]})
+    return out
 
 
 def style_rows(cells: dict[tuple, list[dict]]) -> list[dict]:
@@ -217,15 +266,9 @@ def markdown(results: dict) -> str:
                   f"{_fmt(r['progress_m'], 0)} | {_fmt(r['min_ttc_s_p5'])} | {_fmt(r['jerk_rms'], 1)} | "
                   f"{_fmt(r['solve_ms_median'], 1)}/{_fmt(r['solve_ms_p95'], 1)} | {fallback_text(r)} | "
                   f"{_fmt(r['predict_ms_median'], 1)} |\n")
-    if results["paired"]:
-        buf.write("\n## Paired: controlled − random, at-fault collisions (same seeds, exact McNemar)\n\n")
-        buf.write("| scenario | K | pairs | controlled at fault (all) | random at fault (all) | only controlled | "
-                  "only random | controlled − random | McNemar p |\n|" + "---|" * 9 + "\n")
-        for p in results["paired"]:
-            buf.write(f"| {p['scenario']} | {p['k']} | {p['pairs']} | {p['controlled_at_fault']} "
-                      f"({p['controlled_collisions']}) | {p['random_at_fault']} ({p['random_collisions']}) | "
-                      f"{p['controlled_only']} | {p['random_only']} | "
-                      f"{_fmt(p['controlled_minus_random'], 3)} | {_fmt(p['mcnemar_p'], 3)} |\n")
+    if results.get("comparisons"):
+        buf.write("\n## Paired comparisons, at-fault collisions (same seeds)\n\n" + COMPARISON_NOTE + "\n\n")
+        buf.write(comparison_table(results["comparisons"]))
     ks = sorted({r["k"] for r in rows if r["mode"] in SAMPLED_MODES})
     if len(ks) > 1:
         buf.write("\n## K sweep (at-fault collisions [95 % CI])\n\n| scenario | mode | " +
@@ -248,6 +291,32 @@ def markdown(results: dict) -> str:
     return buf.getvalue()
 
 
+COMPARISON_NOTE = ("A − B < 0: A collides less. Interval: Newcombe's 95 % score interval of the paired difference; "
+                   "p: exact McNemar; MDE: the smallest difference these pairs detect at 80 % power (α = 0.05), so a "
+                   "tie reads as 'no difference larger than MDE'; needed: the pairs that a 30 % relative reduction "
+                   "of B's rate needs, at the discordance seen.")
+
+
+def comparison_text(c: dict) -> str:
+    """``-0.033 [-0.10, 0.03], p 0.50`` of one comparison row."""
+    if c["difference"] is None:
+        return "–"
+    return f"{c['difference']:+.3f} [{c['ci_low']:+.2f}, {c['ci_high']:+.2f}], p {c['mcnemar_p']:.2f}"
+
+
+def comparison_table(comparisons: list[dict]) -> str:
+    """The markdown table of comparison rows (results.md, study.md)."""
+    lines = ["| scenario | A − B | K | pairs | A at fault | B at fault | only A | only B | A − B [95 % CI] | "
+             "McNemar p | MDE | needed |", "|" + "---|" * 12]
+    for c in comparisons:
+        lines.append(f"| {c['scenario']} | {c['a']} − {c['b']} | {c['k']} | {c['pairs']} | {c['a_at_fault']} | "
+                     f"{c['b_at_fault']} | {c['only_a']} | {c['only_b']} | "
+                     + ("–" if c["difference"] is None else f"{c['difference']:+.3f} [{c['ci_low']:+.2f}, "
+                        f"{c['ci_high']:+.2f}]")
+                     + f" | {_fmt(c['mcnemar_p'], 3)} | {_fmt(c['mde'], 3)} | {c['pairs_needed'] or '–'} |")
+    return "\n".join(lines) + "\n"
+
+
 def summary_table(results: dict) -> str:
     """A short plain-text table for the end of a run: at-fault collisions per scenario and mode (primary K)."""
     k0 = results["config"].get("primary_k", 5)
@@ -263,6 +332,12 @@ def summary_table(results: dict) -> str:
     lines = [f"at-fault collisions at K = {k0} (n/N)", " " * width + "".join(f"  {m:>12}" for m in modes)]
     for s in scenarios:
         lines.append(f"{s:<{width}}" + "".join(f"  {cell(by.get((s, m))):>12}" for m in modes))
+    comparisons = [c for c in results.get("comparisons", []) if c["k"] == k0 and c["pairs"]]
+    if comparisons:
+        lines.append(f"paired at K = {k0}: A - B at fault [95 % CI], exact McNemar p, MDE at 80 % power")
+        for c in comparisons:
+            lines.append(f"{c['scenario']:<{width}}  {c['a'] + ' - ' + c['b']:<24} {comparison_text(c)}, "
+                         f"MDE {_fmt(c['mde'], 2)} (n {c['pairs']})")
     return "\n".join(lines)
 
 
@@ -278,8 +353,9 @@ def csv_text(rows: list[dict]) -> str:
 def build_results(config: dict, episode_rows: list[dict], scenario_order: list[str]) -> dict:
     """The results.json object from the episode rows of this run."""
     cells = group(episode_rows)
-    return {"config": config, "rows": aggregate_rows(cells, scenario_order), "paired": paired_rows(cells),
-            "by_style": style_rows(cells)}
+    comparisons = comparison_rows(cells)
+    return {"config": config, "rows": aggregate_rows(cells, scenario_order), "comparisons": comparisons,
+            "paired": paired_rows(comparisons), "by_style": style_rows(cells)}
 
 
 def write_all(out: Path, results: dict) -> list[Path]:

@@ -3,6 +3,10 @@
 * :func:`wilson_interval` -- Wilson score interval of a binomial rate (collision rate).
 * :func:`mcnemar_exact` -- two-sided exact McNemar p-value for paired binary outcomes
   (the same seeds run with ``controlled`` and with ``random`` predictions).
+* :func:`paired_difference_interval` -- Newcombe's score interval of a paired rate difference.
+* :func:`mcnemar_pairs_needed`, :func:`mcnemar_detectable` -- Connor's (1987) sample size of the
+  paired comparison, and its inverse: the smallest difference detectable at n pairs;
+  :func:`mcnemar_power_exact` -- the exact test's power by enumeration (to check them).
 * :func:`mean_interval` -- mean with a Student-t 95 % interval.
 * :func:`percentile` -- a percentile that ignores NaN and keeps ``inf`` (min TTC may be inf).
 """
@@ -51,6 +55,84 @@ def paired_counts(a: Sequence[bool], b: Sequence[bool]) -> tuple[int, int]:
     only_a = sum(1 for x, y in zip(a, b) if x and not y)
     only_b = sum(1 for x, y in zip(a, b) if y and not x)
     return only_a, only_b
+
+
+def paired_difference_interval(only_a: int, only_b: int, n: int, both: int = 0,
+                               z: float = Z95) -> tuple[float, float]:
+    """95 % interval of rate(A) - rate(B) over ``n`` pairs (Newcombe 1998, method 10).
+
+    ``only_a`` / ``only_b``: the discordant pairs, ``both``: pairs with the event under both.
+    Each marginal rate gets its Wilson interval; their correlation over the pairs narrows the
+    difference's interval. (nan, nan) for n = 0.
+    """
+    neither = n - both - only_a - only_b
+    if n <= 0:
+        return (math.nan, math.nan)
+    if min(only_a, only_b, both, neither) < 0:
+        raise ValueError(f"pair counts do not add up: both={both} only_a={only_a} only_b={only_b} n={n}")
+    a_events, b_events = both + only_a, both + only_b
+    p1, p2 = a_events / n, b_events / n
+    l1, u1 = wilson_interval(a_events, n, z)
+    l2, u2 = wilson_interval(b_events, n, z)
+    margins = a_events * (n - a_events) * b_events * (n - b_events)
+    phi = (both * neither - only_a * only_b) / math.sqrt(margins) if margins > 0 else 0.0
+    d = p1 - p2
+    low = d - math.sqrt(max((p1 - l1) ** 2 - 2 * phi * (p1 - l1) * (u2 - p2) + (u2 - p2) ** 2, 0.0))
+    high = d + math.sqrt(max((u1 - p1) ** 2 - 2 * phi * (u1 - p1) * (p2 - l2) + (p2 - l2) ** 2, 0.0))
+    return (max(-1.0, low), min(1.0, high))
+
+
+def _z(q: float) -> float:
+    return float(sps.norm.ppf(q))
+
+
+def mcnemar_pairs_needed(discordance: float, difference: float, power: float = 0.8, alpha: float = 0.05) -> int:
+    """Pairs for a two-sided McNemar test to detect a rate ``difference`` (= p10 - p01) at ``power``.
+
+    ``discordance`` = p10 + p01, the share of pairs whose outcomes differ (Connor 1987:
+    n = (z_{1-a/2} sqrt(psi) + z_{power} sqrt(psi - delta^2))^2 / delta^2).
+    """
+    psi, delta = float(discordance), abs(float(difference))
+    if not 0 < delta <= psi <= 1:
+        raise ValueError(f"need 0 < |difference| <= discordance <= 1, got {difference}, {discordance}")
+    n = (_z(1 - alpha / 2) * math.sqrt(psi) + _z(power) * math.sqrt(psi - delta * delta)) ** 2 / (delta * delta)
+    return math.ceil(n - 1e-9)
+
+
+def mcnemar_detectable(n: int, discordance: float, power: float = 0.8, alpha: float = 0.05) -> float:
+    """The smallest rate difference that ``n`` pairs detect at ``power`` (Connor's formula solved for delta).
+
+    With no discordant pair seen, pass an upper bound of the discordance (e.g. 3/n).
+    """
+    psi = float(discordance)
+    if n <= 0 or not 0 < psi <= 1:
+        return math.nan
+    lo, hi = 1e-9, psi
+    if mcnemar_pairs_needed(psi, hi, power, alpha) > n:
+        return math.nan  # not even a difference as large as the discordance
+    for _ in range(60):  # n(delta) falls as delta grows: bisect
+        mid = 0.5 * (lo + hi)
+        if mcnemar_pairs_needed(psi, mid, power, alpha) > n:
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+
+def mcnemar_power_exact(n: int, p10: float, p01: float, alpha: float = 0.05) -> float:
+    """Power of the exact two-sided McNemar test (:func:`mcnemar_exact`) at ``n`` pairs, by enumeration."""
+    psi = p10 + p01
+    if psi <= 0:
+        return 0.0
+    total = 0.0
+    for d in range(1, n + 1):
+        pd = sps.binom.pmf(d, n, psi)
+        if pd < 1e-15:
+            continue
+        b = np.arange(d + 1)
+        p_values = np.minimum(1.0, 2.0 * sps.binom.cdf(np.minimum(b, d - b), d, 0.5))
+        total += pd * float(sps.binom.pmf(b, d, p10 / psi)[p_values <= alpha].sum())
+    return total
 
 
 def mean_interval(values: Sequence[float], level: float = 0.95) -> tuple[float, float, float]:
