@@ -23,7 +23,7 @@ from benchmarks.episode_store import read_jsonl
 from benchmarks.stats import mcnemar_exact, wilson_interval
 from common import atomic
 
-IGNORED = {"wall_s", "solve_ms", "predict_ms", "solve_ms_median", "solve_ms_p95", "predict_ms_median", "spec_hash",
+IGNORED = {"wall_s", "sim_s", "agent_s", "solve_ms", "predict_ms", "solve_ms_median", "solve_ms_p95", "predict_ms_median", "spec_hash",
            "checkpoint", "attempts", "traceback"}
 
 

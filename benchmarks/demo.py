@@ -1,4 +1,4 @@
-"""`prefcvae demo --scenario S --mode M --out FILE.gif`: one closed-loop episode as a GIF.
+"""`prefcvae demo --scenario S --mode M --out FILE.gif`: one closed-loop episode as a GIF (and one frame as a PNG).
 
 The episode is the benchmark's (:func:`benchmarks.episode.run_episode`) with a
 :class:`benchmarks.recorder.GifRecorder` observing the loop: one frame per MPC solve, the
@@ -22,6 +22,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", required=True, help="a name from sim.SCENARIOS")
     p.add_argument("--mode", required=True, help=f"one of {', '.join(NAMES)}")
     p.add_argument("--out", type=Path, required=True, help="GIF file to write")
+    p.add_argument("--frame", type=Path, default=None, help="also write one frame as a PNG (default: the GIF's "
+                   "name with .png; the frame at --frame-time)")
+    p.add_argument("--frame-time", type=float, default=None, help="s into the episode of that frame (default: middle)")
     p.add_argument("--k", type=int, default=5, help="samples per vehicle")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--checkpoint", type=Path, default=None, help="predictor checkpoint (default per scenario)")
@@ -45,7 +48,10 @@ def run(args: argparse.Namespace) -> int:
                        max_steps=args.max_steps, predict_every=args.predict_every, plan_every=args.plan_every)
     rec = GifRecorder(args.out, title=f"{args.scenario} · {args.mode} · K={args.k}", frame_dt=args.plan_every * SIM_DT)
     row = run_episode(spec.to_dict(), observers=[rec])
+    frames = len(rec.frames)
+    index = frames // 2 if args.frame_time is None else min(frames - 1, int(args.frame_time / rec.frame_dt))
+    still = rec.save_frame(index, args.frame or args.out.with_suffix(".png")) if frames else None
     path = rec.close()
-    print(f"prefcvae demo: {path} ({len(rec.frames)} frames); collision={row['collision']} "
+    print(f"prefcvae demo: {path} ({frames} frames), still {still}; collision={row['collision']} "
           f"progress={row['progress_m']:.0f} m mean speed={row['mean_speed']:.1f} m/s", file=sys.stderr)
     return 0

@@ -16,7 +16,10 @@ collisions in parentheses), ``paired`` (controlled vs random at-fault collisions
 seeds, exact McNemar), ``calibration`` (the hard scenarios against their bands, CALIBRATION_BANDS),
 ``coverage`` (an evaluate report's coverage at equal K), ``evaluate`` (accuracy rows of several
 reports), ``semantic_dims`` (each semantic dim of several reports), ``style`` (an evaluate
-report's inferred-style validation) and ``prediction_speed`` (``benchmarks.speed prediction``). A block names one file, or several separated by commas
+report's inferred-style validation), ``prediction_speed`` (``benchmarks.speed prediction``),
+``study`` / ``study_modes`` (a ``prefcvae study``: controlled vs random per K with the paired
+difference, McNemar p and MDE; the other modes at the headline K) and ``loop_speed``
+(``benchmarks.speed loop``). A block names one file, or several separated by commas
 (the table then gets the list).
 """
 
@@ -262,7 +265,66 @@ def prediction_speed(rows: list) -> str:
     return "\n".join(out) + "\n"
 
 
-TABLES = {"evaluate": evaluate, "prediction_speed": prediction_speed, "semantic_dims": semantic_dims, "style": style, "planner_ab": planner_ab, "coverage": coverage, "matrix": matrix, "paired": paired, "calibration": calibration, "soak": soak, "kills": kills,
+def _short(r: dict | None) -> str:
+    """``n/N [low, high]`` of a row's at-fault collisions."""
+    if r is None or r["at_fault_rate"] is None:
+        return "–"
+    return f"{r['at_fault_collisions']}/{r['episodes']} [{r['at_fault_ci_low']:.2f}, {r['at_fault_ci_high']:.2f}]"
+
+
+def _difference(c: dict | None) -> str:
+    if c is None or c["difference"] is None:
+        return "– | – | –"
+    mde = "–" if c["mde"] is None else f"{c['mde']:.2f}"
+    return f"{c['difference']:+.3f} [{c['ci_low']:+.2f}, {c['ci_high']:+.2f}] | {c['mcnemar_p']:.2f} | {mde}"
+
+
+def study(results: dict) -> str:
+    """A study's headline: at-fault collisions vs K, controlled vs random, per scenario, with the oracle bound,
+    the paired difference (Newcombe 95 %), the exact McNemar p and the minimum detectable difference."""
+    by = {(r["scenario"], r["mode"], r["k"]): r for r in results["rows"]}
+    comp = {(c["scenario"], c["a"], c["b"], c["k"]): c for c in results["comparisons"]}
+    k0 = results["config"].get("primary_k", 5)
+    ks = sorted({r["k"] for r in results["rows"] if r["mode"] == Mode.CONTROLLED})
+    out = ["| scenario | oracle bound | K | controlled | random | controlled − random [95 % CI] | McNemar p | MDE |",
+           "|---|---|---:|---|---|---|---:|---:|"]
+    for s in dict.fromkeys(r["scenario"] for r in results["rows"]):
+        oracle = _short(by.get((s, Mode.ORACLE.value, k0)))
+        for i, k in enumerate(ks):
+            c, r = by.get((s, Mode.CONTROLLED.value, k)), by.get((s, Mode.RANDOM.value, k))
+            out.append(f"| {s if i == 0 else ''} | {oracle if i == 0 else ''} | {k} | {_short(c)} | {_short(r)} | "
+                       + _difference(comp.get((s, Mode.CONTROLLED.value, Mode.RANDOM.value, k))) + " |")
+    return "\n".join(out) + "\n"
+
+
+def study_modes(results: dict) -> str:
+    """A study's other modes at the headline K, and the inferred − random comparison."""
+    by = {(r["scenario"], r["mode"]): r for r in primary_rows(results)}
+    comp = {(c["scenario"], c["a"], c["b"], c["k"]): c for c in results["comparisons"]}
+    k0 = results["config"].get("primary_k", 5)
+    modes = [Mode.INFERRED, Mode.MODE, Mode.CV, Mode.STATIC, Mode.ORACLE]
+    out = ["| scenario | " + " | ".join(m.value for m in modes) + " | inferred − random [95 % CI] | McNemar p | MDE |",
+           "|---|" + "---|" * len(modes) + "---|---:|---:|"]
+    for s in dict.fromkeys(r["scenario"] for r in results["rows"]):
+        cells = [_short(by.get((s, m.value))) for m in modes]
+        out.append(f"| {s} | " + " | ".join(cells) + " | "
+                   + _difference(comp.get((s, Mode.INFERRED.value, Mode.RANDOM.value, k0))) + " |")
+    return "\n".join(out) + "\n"
+
+
+def loop_speed(rows: list) -> str:
+    """``benchmarks.speed loop``: real-time factor per core and where the time goes."""
+    out = ["| scenario | mode, K | real-time factor per core | episodes/s | sim | predict | plan | other | "
+           "simulator alone | loop / simulator alone | target |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+    for r in rows:
+        out.append(f"| {r['scenario']} | {r['mode']}, {r['k']} | {r['rtf']:.1f}× | {r['episodes_per_s']:.3f} | "
+                   f"{r['sim_share']:.0%} | {r['predict_share']:.0%} | {r['plan_share']:.0%} | {r['other_share']:.0%} | "
+                   f"{r['sim_only_rtf']:.1f}× | {r['rtf_over_sim_only']:.2f} | {r['target_rtf']:g}× "
+                   f"{'met' if r['target_met'] else 'missed'} |")
+    return "\n".join(out) + "\n"
+
+
+TABLES = {"study": study, "study_modes": study_modes, "loop_speed": loop_speed, "evaluate": evaluate, "prediction_speed": prediction_speed, "semantic_dims": semantic_dims, "style": style, "planner_ab": planner_ab, "coverage": coverage, "matrix": matrix, "paired": paired, "calibration": calibration, "soak": soak, "kills": kills,
           "sublane": sublane, "mpc_recorded": mpc_recorded, "mpc_scenes": mpc_scenes}
 
 

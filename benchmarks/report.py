@@ -164,8 +164,7 @@ def compare(scenario: str, k: int, a_rows: list[dict], b_rows: list[dict], a: st
     n = len(pairs)
     both = sum(x and y for x, y in zip(fa, fb))
     lo, hi = paired_difference_interval(only_a, only_b, n, both)
-    # with no discordant pair seen, the rule of three bounds the discordance (3/n, 95 %)
-    psi = (only_a + only_b) / n if only_a + only_b else (min(1.0, 3 / n) if n else math.nan)
+    psi = (only_a + only_b) / n if n else math.nan
     b_rate = sum(fb) / n if n else math.nan
     delta = EFFECT * b_rate
     needed = mcnemar_pairs_needed(psi, delta, POWER, ALPHA) if n and 0 < delta <= psi else None

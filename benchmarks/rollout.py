@@ -13,6 +13,7 @@ of :mod:`benchmarks.demo` is one); the loop knows nothing of what observers do.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Iterable
 
 import numpy as np
@@ -39,6 +40,8 @@ class EpisodeLog:
         self.terminated = False
         self.agent_stats: dict = {}
         self.unconfirmed_reports = 0  # steps the simulator reported a collision that no box overlap confirms
+        self.sim_s = 0.0  # wall time in env.reset / env.step (the simulator and the observation)
+        self.agent_s = 0.0  # wall time in agent.reset / agent.act (prediction and planning)
 
     def observe(self, obs: dict, info: dict) -> None:
         """Log the state after one env.step."""
@@ -63,14 +66,23 @@ def rollout(env, agent, seed: int, max_steps: int | None = None, observers: Iter
     attach = getattr(agent, "attach", None)
     if callable(attach):  # an agent that reads the simulator itself (the oracle)
         attach(env.unwrapped)
+    clock = time.perf_counter
+    t0 = clock()
     obs, info = env.reset(seed=seed)
+    t1 = clock()
     agent.reset(seed, info)
     log = EpisodeLog(info)
+    log.sim_s, log.agent_s = t1 - t0, clock() - t1
     while max_steps is None or log.steps < max_steps:
+        t0 = clock()
         action = np.asarray(agent.act(obs, info), dtype=np.float32)
+        t1 = clock()
         for observer in observers:
             observer(log.steps, obs, info, action, agent)
+        t2 = clock()
         obs, _, terminated, truncated, info = env.step(action)
+        log.sim_s += clock() - t2
+        log.agent_s += t1 - t0
         log.observe(obs, info)
         if terminated or truncated:
             log.terminated = bool(terminated)

@@ -1,4 +1,4 @@
-"""Speed benchmarks: ``python -m benchmarks.speed predictor|mpc|sim|data|prediction [--json FILE]``.
+"""Speed benchmarks: ``python -m benchmarks.speed predictor|mpc|sim|data|prediction|loop [--json FILE]``.
 
 Each target lives in its own module (``benchmarks/speed_<target>.py``) with
 ``add_arguments(parser)`` and ``run(args) -> list[dict]`` (the rows). Every target
@@ -21,6 +21,7 @@ TARGETS = {
     "sim": "environment steps per second per scenario",
     "data": "DataLoader windows per second over a split (vs bare dataset indexing)",
     "prediction": "the closed loop's prediction call with the road map and the style estimator (vs no map)",
+    "loop": "closed-loop episodes per second and real-time factor per core, split into sim, predict, plan, other",
 }
 
 

@@ -102,17 +102,23 @@ def mcnemar_pairs_needed(discordance: float, difference: float, power: float = 0
 def mcnemar_detectable(n: int, discordance: float, power: float = 0.8, alpha: float = 0.05) -> float:
     """The smallest rate difference that ``n`` pairs detect at ``power`` (Connor's formula solved for delta).
 
-    With no discordant pair seen, pass an upper bound of the discordance (e.g. 3/n).
+    A difference can be no larger than the discordance it comes with, so a candidate delta above
+    the observed ``discordance`` is sized at discordance = delta (every discordant pair one way).
+    NaN when not even delta = 1 is detectable.
     """
     psi = float(discordance)
-    if n <= 0 or not 0 < psi <= 1:
+    if n <= 0 or not 0 <= psi <= 1:
         return math.nan
-    lo, hi = 1e-9, psi
-    if mcnemar_pairs_needed(psi, hi, power, alpha) > n:
-        return math.nan  # not even a difference as large as the discordance
-    for _ in range(60):  # n(delta) falls as delta grows: bisect
+
+    def needed(delta: float) -> int:
+        return mcnemar_pairs_needed(max(psi, delta), delta, power, alpha)
+
+    if needed(1.0) > n:
+        return math.nan
+    lo, hi = 1e-9, 1.0
+    for _ in range(60):  # the pairs needed fall as delta grows: bisect
         mid = 0.5 * (lo + hi)
-        if mcnemar_pairs_needed(psi, mid, power, alpha) > n:
+        if needed(mid) > n:
             lo = mid
         else:
             hi = mid

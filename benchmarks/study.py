@@ -45,6 +45,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=Path("results/study"), help="output folder (default results/study); "
                    "the study resumes from OUT/episodes.jsonl")
     p.add_argument("--scenarios", default=",".join(STUDY_SCENARIOS), help="comma list (default: %(default)s)")
+    p.add_argument("--modes", default=",".join(NAMES), help="comma list (default: every mode; controlled and "
+                   "random are swept over K)")
     p.add_argument("--pairs", type=int, default=None, help="pairs per cell (default: what the power analysis asks)")
     p.add_argument("--pilot", type=int, default=10, help="pairs of the pilot chunk that sizes the study (default 10)")
     p.add_argument("--max-pairs", type=int, default=400, help="cap on the pairs the power analysis asks (default 400)")
@@ -64,7 +66,7 @@ def bench_config(args: argparse.Namespace, episodes: int) -> dict:
     closed_loop.add_arguments(bench)
     ns = bench.parse_args([])
     scenarios = closed_loop._split(args.scenarios, "--scenarios")
-    ns.__dict__.update(scenarios=args.scenarios, modes=",".join(NAMES), k=str(PRIMARY_K), k_sweep=True,
+    ns.__dict__.update(scenarios=args.scenarios, modes=args.modes, k=str(PRIMARY_K), k_sweep=True,
                        sweep_scenarios=",".join(scenarios), episodes=episodes, duration=args.duration,
                        checkpoint=args.checkpoint, workers=args.workers, ray_address=args.ray_address,
                        seed=args.seed)

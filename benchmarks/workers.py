@@ -155,11 +155,17 @@ def _run_pool(specs: Sequence[EpisodeSpec], workers: int, on_row, bar, timeout_s
             s.stop(kill=s.task is not None)
 
 
-def _ray_episode(spec_dict: dict) -> dict:
-    import torch
+_RAY_CACHES: AgentCaches | None = None  # per Ray worker process: its predictors and planners, built once
 
-    torch.set_num_threads(1)
-    return run_episode(spec_dict)  # a Ray task builds its own predictor and planner
+
+def _ray_episode(spec_dict: dict) -> dict:
+    global _RAY_CACHES
+    if _RAY_CACHES is None:
+        import torch
+
+        torch.set_num_threads(1)
+        _RAY_CACHES = AgentCaches()
+    return run_episode(spec_dict, _RAY_CACHES)  # Ray reuses its worker processes: so do the caches
 
 
 def _run_ray(specs: Sequence[EpisodeSpec], address: str, on_row, bar) -> None:
@@ -167,7 +173,19 @@ def _run_ray(specs: Sequence[EpisodeSpec], address: str, on_row, bar) -> None:
         import ray
     except ImportError as exc:
         raise InputError("--ray-address: Ray is not installed (pip install 'prefcvae[ray]')") from exc
-    ray.init(address=address, ignore_reinit_error=True, runtime_env={"env_vars": {"PYTHONHASHSEED": HASH_SEED}})
+    started = not ray.is_initialized()
+    if started:
+        # the hash seed of the workers makes their episodes those of local workers; "local" starts a
+        # cluster on this machine, "auto" joins the one `ray start` runs here, "ray://host:10001" a remote one
+        ray.init(address=address, runtime_env={"env_vars": {"PYTHONHASHSEED": HASH_SEED}}, log_to_driver=False)
+    try:
+        _collect_ray(ray, specs, on_row, bar)
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def _collect_ray(ray, specs: Sequence[EpisodeSpec], on_row, bar) -> None:
     # Ray retries a crashed worker (max_retries) and a raised exception (retry_exceptions) once
     remote = ray.remote(num_cpus=1, max_retries=MAX_ATTEMPTS - 1, retry_exceptions=True)(_ray_episode)
     refs = {remote.remote(s.to_dict()): s for s in specs}

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
 
 import numpy as np
@@ -64,14 +63,6 @@ def test_reused_folder_with_other_settings_is_refused(tmp_path):
     ctl._check_spec(tmp_path, spec)  # same settings: fine
     with pytest.raises(InputError, match="epochs"):
         ctl._check_spec(tmp_path, {**spec, "epochs": 2})
-
-
-@pytest.mark.skipif(importlib.util.find_spec("ray") is not None, reason="Ray is installed here")
-def test_ray_address_without_ray_is_a_clear_error(shared_data, tmp_path, capsys):
-    rc = ctl.main(["--study", "use_rate", "--use-rates", "0", "--seeds", "0", "--data", str(shared_data),
-                   "--out", str(tmp_path), "--ray-address", "auto"])
-    err = capsys.readouterr().err.strip().splitlines()
-    assert rc == 2 and "Ray is not installed" in err[-1]
 
 
 def test_missing_data_exit_2(tmp_path, capsys):

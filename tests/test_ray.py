@@ -1,0 +1,44 @@
+"""Ray, for real: a local Ray cluster runs a small bench and its episodes are those of local workers."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from benchmarks import cli
+from benchmarks.compare_runs import differences
+from benchmarks.episode_store import read_jsonl
+
+ray = pytest.importorskip("ray", reason="Ray is part of the dev install (pip install -e '.[dev]')")
+
+BENCH = ["bench", "--scenarios", "highway,sumo-highway", "--modes", "controlled,cv", "--k", "3", "--episodes", "1",
+         "--duration", "2", "--no-k-sweep", "--no-progress"]
+
+
+@pytest.mark.slow
+def test_local_ray_cluster_gives_the_episodes_of_local_workers(tmp_path):
+    assert not ray.is_initialized()
+    assert cli.main(BENCH + ["--workers", "2", "--out", str(tmp_path / "local")]) == 0
+    # "local" starts a cluster on this machine (every CPU: ray.init(num_cpus=2) here) and shuts it down after
+    assert cli.main(BENCH + ["--ray-address", "local", "--out", str(tmp_path / "ray")]) == 0
+    assert not ray.is_initialized()
+    local, on_ray = (read_jsonl(tmp_path / x / "episodes.jsonl") for x in ("local", "ray"))
+    assert len(local) == len(on_ray) == 4 and all(r["status"] == "ok" for r in local + on_ray)
+    assert differences(local, on_ray) == []
+    cfg = json.loads((tmp_path / "ray" / "results.json").read_text())["config"]
+    assert cfg["ray_address"] == "local"
+
+
+@pytest.mark.slow
+def test_a_study_joins_a_running_cluster(tmp_path):
+    # a cluster the caller started (what `ray start --head` + `--ray-address auto` does on a real cluster)
+    ray.init(num_cpus=2, runtime_env={"env_vars": {"PYTHONHASHSEED": "0"}}, log_to_driver=False)
+    try:
+        assert cli.main(["study", "--scenarios", "highway", "--modes", "cv", "--pairs", "2", "--chunk", "1",
+                         "--duration", "1", "--ray-address", "auto", "--no-progress", "--out", str(tmp_path)]) == 0
+        assert ray.is_initialized()  # not shut down: it is the caller's
+    finally:
+        ray.shutdown()
+    rows = read_jsonl(tmp_path / "episodes.jsonl")
+    assert sorted(r["key"] for r in rows) == ["highway|cv|k5|e0", "highway|cv|k5|e1"]
