@@ -17,8 +17,8 @@ seeds, exact McNemar), ``calibration`` (the hard scenarios against their bands, 
 ``coverage`` (an evaluate report's coverage at equal K), ``evaluate`` (accuracy rows of several
 reports), ``semantic_dims`` (each semantic dim of several reports), ``style`` (an evaluate
 report's inferred-style validation), ``prediction_speed`` (``benchmarks.speed prediction``),
-``study`` / ``study_modes`` (a ``prefcvae study``: controlled vs random per K with the paired
-difference, McNemar p and MDE; the other modes at the headline K) and ``loop_speed``
+``study`` / ``study_modes`` / ``study_cost`` (a ``prefcvae study``: controlled vs random per K with the paired
+difference, McNemar p and MDE; the other modes at the headline K; what a pair index costs) and ``loop_speed``
 (``benchmarks.speed loop``). A block names one file, or several separated by commas
 (the table then gets the list).
 """
@@ -312,6 +312,15 @@ def study_modes(results: dict) -> str:
     return "\n".join(out) + "\n"
 
 
+def study_cost(results: dict) -> str:
+    """What a study's pair index costs, and the pairs per hour on 2 and 32 cores."""
+    c = results["config"]["study"]["cost"]
+    return ("| cells per pair index | episodes timed | core-s per pair index | core-s per episode | "
+            "pairs per hour, 2 cores | pairs per hour, 32 cores |\n|---:|---:|---:|---:|---:|---:|\n"
+            f"| {c['cells']} | {c['episodes_timed']} | {c['core_s_per_pair']:.0f} | {c['core_s_per_episode']:.1f} | "
+            f"{c['pairs_per_hour']['2']} | {c['pairs_per_hour']['32']} |\n")
+
+
 def loop_speed(rows: list) -> str:
     """``benchmarks.speed loop``: real-time factor per core and where the time goes."""
     out = ["| scenario | mode, K | real-time factor per core | episodes/s | sim | predict | plan | other | "
@@ -324,7 +333,7 @@ def loop_speed(rows: list) -> str:
     return "\n".join(out) + "\n"
 
 
-TABLES = {"study": study, "study_modes": study_modes, "loop_speed": loop_speed, "evaluate": evaluate, "prediction_speed": prediction_speed, "semantic_dims": semantic_dims, "style": style, "planner_ab": planner_ab, "coverage": coverage, "matrix": matrix, "paired": paired, "calibration": calibration, "soak": soak, "kills": kills,
+TABLES = {"study": study, "study_modes": study_modes, "study_cost": study_cost, "loop_speed": loop_speed, "evaluate": evaluate, "prediction_speed": prediction_speed, "semantic_dims": semantic_dims, "style": style, "planner_ab": planner_ab, "coverage": coverage, "matrix": matrix, "paired": paired, "calibration": calibration, "soak": soak, "kills": kills,
           "sublane": sublane, "mpc_recorded": mpc_recorded, "mpc_scenes": mpc_scenes}
 
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -113,6 +114,18 @@ def target_pairs(power: list[dict], max_pairs: int, floor: int) -> int:
     return min(max_pairs, max(needed + [floor]))
 
 
+def cost(rows: list[dict]) -> dict:
+    """What one pair index costs (every cell once), in core-seconds, from the episodes' own wall times
+    (each worker holds one core), and the pairs per hour that follow on 2 and on 32 cores."""
+    cells = group(r for r in rows if r["status"] == "ok" and r.get("wall_s") is not None)
+    per_cell = {f"{s}|{m}|k{k}": statistics.fmean(r["wall_s"] for r in v) for (s, m, k), v in cells.items()}
+    per_pair = sum(per_cell.values())
+    return {"episodes_timed": sum(len(v) for v in cells.values()), "cells": len(per_cell),
+            "core_s_per_pair": round(per_pair, 1),
+            "core_s_per_episode": round(per_pair / len(per_cell), 2) if per_cell else None,
+            "pairs_per_hour": {str(c): int(3600 * c / per_pair) if per_pair else None for c in (2, 32)}}
+
+
 def _check(args: argparse.Namespace) -> None:
     for flag, v in (("--pilot", args.pilot), ("--max-pairs", args.max_pairs), ("--chunk", args.chunk)):
         if v < 1:
@@ -144,6 +157,7 @@ def run(args: argparse.Namespace) -> int:
 
     def write(pairs: int, study: dict) -> dict:
         sel = [rows[s.key] for s in every if s.episode < pairs and s.key in rows]
+        study = {**study, "cost": cost(sel)}
         return closed_loop.write_results({**cfg, "episodes": pairs, "study": study}, out, sel,
                                          {"resumed_episodes": len(done), "wall_s": round(time.perf_counter() - t0, 1)},
                                          command="study")

@@ -106,10 +106,15 @@ def read_checkpoint(path: str | Path, device: str = "cpu") -> dict:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: checkpoint not found")
+    with open(path, "rb") as fh:
+        head = fh.read(4)
+    if not (head.startswith(b"PK\x03\x04") or head.startswith(b"\x80")):  # torch's zip, or a legacy pickle
+        raise InputError(f"{path}: not a readable checkpoint (not a file torch.save wrote: it starts with {head!r})")
     try:
         state = torch.load(path, map_location=device, weights_only=True)
     except Exception as exc:  # torch raises many types for truncated/foreign pickles
-        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        msg = f"{type(exc).__name__}: {first}" if first else type(exc).__name__
         raise InputError(f"{path}: not a readable checkpoint (corrupted or not saved by torch: {_short(msg)})") from exc
     if not isinstance(state, dict) or state.get("format") != FORMAT:
         raise InputError(f"{path}: not a prefcvae checkpoint (no '{FORMAT}' format tag)")

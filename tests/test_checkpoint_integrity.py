@@ -85,7 +85,14 @@ def test_a_foreign_file_is_refused_with_a_message_cut_at_a_word(tmp_path):
     bad.write_text("these are my notes, not a checkpoint " * 20)
     with pytest.raises(InputError, match="not a readable checkpoint") as err:
         ckpt.load_checkpoint(bad)
+    # said whole, in one line: what the file is not, and how it starts
+    assert str(err.value).endswith("(not a file torch.save wrote: it starts with b'thes')")
+    # a torch zip that is cut short: torch's reason, cut at a word boundary
+    torch_zip = tmp_path / "cut.pt"
+    torch_zip.write_bytes(b"PK\x03\x04" + b"these are my notes, not a checkpoint " * 20)
+    with pytest.raises(InputError, match="not a readable checkpoint") as err:
+        ckpt.load_checkpoint(torch_zip)
     detail = str(err.value).split("torch: ", 1)[1]
     assert detail.endswith(")") and "\n" not in detail
     words = detail.rstrip(")").removesuffix(" ...").split()
-    assert all(w.isascii() for w in words) and len(detail) < 140
+    assert all(w.isascii() for w in words) and len(detail) < 160

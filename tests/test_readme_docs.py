@@ -1,0 +1,31 @@
+"""The README's observation and info tables name every key a real env and PredictionWrapper produce."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+
+import sim
+from predictor.api import DEFAULT_CHECKPOINT, Predictor
+from sim.wrappers import PredictionWrapper
+from tests.conftest import REPO
+
+
+def _documented() -> set[str]:
+    rows = [line for line in (REPO / "README.md").read_text().splitlines() if line.startswith("| `")]
+    return {key for line in rows for key in re.findall(r"`([a-z_]+)`", line.split("|")[1])}
+
+
+@pytest.mark.parametrize("mode", ["controlled", "inferred"])
+def test_every_observation_and_info_key_is_documented(mode):
+    predictor = Predictor.from_checkpoint(DEFAULT_CHECKPOINT.with_name("sim-prefcvae.pt"))
+    env = PredictionWrapper(sim.make("cut-in", seed=0, duration=2.0), predictor, mode=mode, k=3)
+    try:
+        env.reset(seed=0)
+        obs, _, _, _, info = env.step(np.zeros(2, np.float32))
+    finally:
+        env.close()
+    missing = (set(obs) | set(info)) - _documented()
+    assert not missing, f"README tables lack {sorted(missing)}"
