@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: bench bench-quick test lint install clean
+.PHONY: bench bench-quick study test lint install clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -22,6 +22,9 @@ bench: $(STAMP)
 
 bench-quick: $(STAMP)
 	$(BIN)/prefcvae bench --quick --out results/bench-quick
+
+study: $(STAMP)
+	$(BIN)/prefcvae study --out results/study
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -96,6 +96,12 @@ def pilot_pairs(rows: list[dict], scenarios: list[str]) -> int:
     return n
 
 
+def seen_all(rows: dict, every: list) -> int:
+    """Leading pair indices whose every cell has finished."""
+    missing = [s.episode for s in every if s.key not in rows]
+    return min(missing, default=max((s.episode + 1 for s in every), default=0))
+
+
 def power_text(power: list[dict], max_pairs: int) -> str:
     lines = [f"power analysis: pairs for a {EFFECT:.0%} relative reduction of random's at-fault rate at K = "
              f"{PRIMARY_K}, {POWER:.0%} power, alpha {ALPHA:g} (Connor 1987)",
@@ -179,7 +185,14 @@ def run(args: argparse.Namespace) -> int:
             power = power_rows(list(rows.values()), cfg["scenarios"], args.pairs)
             target, sized = args.pairs, "--pairs"
         print(power_text(power, args.max_pairs), file=sys.stderr)
-        print(f"prefcvae study: {target} pairs per cell ({sized}), {target * n_cells} episodes", file=sys.stderr)
+        if sized == "power analysis" and not any(c["pairs_needed"] for c in power):
+            print("prefcvae study: no random at-fault collision yet, so nothing to size the study by; "
+                  "pass --pairs N", file=sys.stderr)
+        per_pair = cost(list(rows.values()))["core_s_per_pair"]
+        left_s = (target - seen_all(rows, every)) * per_pair / max(cfg["workers"], 1)
+        eta = (f", about {left_s / 3600:.1f} h" if left_s >= 3600 else f", about {left_s / 60:.0f} min") + \
+            f" with {max(cfg['workers'], 1)} workers at {per_pair:.0f} core-s per pair index" if per_pair else ""
+        print(f"prefcvae study: {target} pairs per cell ({sized}), {target * n_cells} episodes{eta}", file=sys.stderr)
         study = {"target_pairs": target, "sized_by": sized, "chunk": args.chunk, "pilot": args.pilot,
                  "effect": EFFECT, "power": POWER, "alpha": ALPHA, "power_analysis": power}
         reached = 0

@@ -22,6 +22,7 @@ from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from multiprocessing.connection import wait
+from pathlib import Path
 
 from tqdm import tqdm
 
@@ -160,6 +161,14 @@ def _run_pool(specs: Sequence[EpisodeSpec], workers: int, on_row, bar, timeout_s
 _RAY_CACHES: AgentCaches | None = None  # per Ray worker process: its predictors and planners, built once
 
 
+def node_checkpoint(path: str | None) -> str | None:
+    """The checkpoint on this node: the driver's path, else the same file name in this node's install."""
+    if path is None or Path(path).is_file():
+        return path
+    local = Path(__file__).resolve().parents[1] / "predictor" / "checkpoints" / Path(path).name
+    return str(local) if local.is_file() else path
+
+
 def _ray_episode(spec_dict: dict) -> dict:
     global _RAY_CACHES
     if _RAY_CACHES is None:
@@ -167,6 +176,8 @@ def _ray_episode(spec_dict: dict) -> dict:
 
         torch.set_num_threads(1)
         _RAY_CACHES = AgentCaches()
+    # a node with its checkout elsewhere than the driver's finds the checkpoint in its own install
+    spec_dict = {**spec_dict, "checkpoint": node_checkpoint(spec_dict.get("checkpoint"))}
     return run_episode(spec_dict, _RAY_CACHES)  # Ray reuses its worker processes: so do the caches
 
 

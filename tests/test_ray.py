@@ -42,3 +42,15 @@ def test_a_study_joins_a_running_cluster(tmp_path):
         ray.shutdown()
     rows = read_jsonl(tmp_path / "episodes.jsonl")
     assert sorted(r["key"] for r in rows) == ["highway|cv|k5|e0", "highway|cv|k5|e1"]
+
+
+def test_a_node_finds_the_checkpoint_in_its_own_install(tmp_path):
+    from benchmarks.workers import node_checkpoint
+
+    shipped = node_checkpoint("/elsewhere/on/the/driver/predictor/checkpoints/sim-prefcvae.pt")
+    assert shipped.endswith("predictor/checkpoints/sim-prefcvae.pt") and shipped.startswith(str(tmp_path.anchor))
+    mine = tmp_path / "mine.pt"
+    mine.write_bytes(b"x")
+    assert node_checkpoint(str(mine)) == str(mine)  # a path that exists here is used as it is
+    assert node_checkpoint("/nowhere/unknown.pt") == "/nowhere/unknown.pt"  # the episode then fails, naming it
+    assert node_checkpoint(None) is None
