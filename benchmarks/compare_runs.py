@@ -9,7 +9,9 @@ collisions of each run with Wilson 95 % intervals, the discordant pairs with an 
 and the fallback rates.
 
 Timings (wall time, solve and predict ms) and provenance fields are ignored; everything an
-episode's outcome is made of is compared exactly. Exit code 0 when the runs agree on every
+episode's outcome is made of is compared exactly. Then, for every paired comparison both runs
+hold (controlled − random, ...), each run's difference, interval and McNemar p on the episodes
+both finished, and whether they reach the same conclusion at α = 0.05. Exit code 0 when the runs agree on every
 episode both have, 1 otherwise (each difference printed).
 """
 
@@ -67,6 +69,23 @@ def paired(a: list[dict], b: list[dict]) -> dict:
     return {"rows": [row(s, ks) for s, ks in sorted(groups.items())], "total": row("all", keys)}
 
 
+def conclusions(a: list[dict], b: list[dict]) -> list[dict]:
+    """The paired comparisons (report.COMPARISONS) of each run on the episodes both finished, side by side:
+    a rerun that flips single episodes should not flip a conclusion at the 95 % level."""
+    from benchmarks.report import comparison_rows, group
+
+    keys = {r["key"] for r in a if r.get("status") == "ok"} & {r["key"] for r in b if r.get("status") == "ok"}
+    first, second = (comparison_rows(group(r for r in rows if r["key"] in keys)) for rows in (a, b))
+    out = []
+    for x, y in zip(first, second):
+        sig = [c["mcnemar_p"] is not None and c["mcnemar_p"] < 0.05 for c in (x, y)]
+        out.append({"scenario": x["scenario"], "k": x["k"], "comparison": f"{x['a']} - {x['b']}", "pairs": x["pairs"],
+                    "first": [x["difference"], x["ci_low"], x["ci_high"], x["mcnemar_p"]],
+                    "second": [y["difference"], y["ci_low"], y["ci_high"], y["mcnemar_p"]],
+                    "same_conclusion": sig[0] == sig[1]})
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("first", type=Path, help="a bench output folder (or its episodes.jsonl)")
@@ -83,6 +102,11 @@ def main(argv: list[str] | None = None) -> int:
     diff = differences(*rows)
     for line in diff:
         print(line)
+    for c in conclusions(*rows):
+        d1, d2 = c["first"], c["second"]
+        print(f"{c['scenario']} K={c['k']} {c['comparison']} ({c['pairs']} pairs): {d1[0]:+.3f} [{d1[1]:+.2f}, {d1[2]:+.2f}] "
+              f"p {d1[3]:.2f} vs {d2[0]:+.3f} [{d2[1]:+.2f}, {d2[2]:+.2f}] p {d2[3]:.2f}: "
+              + ("same conclusion" if c["same_conclusion"] else "CONCLUSION DIFFERS"))
     common = len({r["key"] for r in rows[0]} & {r["key"] for r in rows[1]})
     print(f"{common} episodes in both runs; {len(diff)} difference(s)")
     return 1 if diff else 0

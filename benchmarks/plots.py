@@ -96,7 +96,7 @@ def plot_collision_rate(results: dict, path: Path) -> Path:
             if r is None:
                 continue
             ax.bar(j, r["at_fault_rate"], 0.7, color=_colour(m, rows), label=m)
-            ax.errorbar(j, r["at_fault_rate"], yerr=_err([r]), color="0.25", capsize=3, lw=1)
+            ax.errorbar([j], [r["at_fault_rate"]], yerr=_err([r]), color="0.25", capsize=3, lw=1)
             # a zero rate has no bar: the marker shows the cell was run
             ax.plot(j, r["at_fault_rate"], "D", color=_colour(m, rows), ms=4, mec="k", mew=0.5, clip_on=False,
                     zorder=3)
@@ -125,7 +125,7 @@ def plot_safety_vs_progress(results: dict, path: Path) -> Path:
     fig, axes = _panels(len(scenarios), height=3.0)
     for ax, s in zip(axes, scenarios):
         for r in (r for r in rows if r["scenario"] == s):
-            ax.errorbar(r["progress_m"], r["at_fault_rate"], yerr=_err([r]), fmt="o", ms=5, capsize=2,
+            ax.errorbar([r["progress_m"]], [r["at_fault_rate"]], yerr=_err([r]), fmt="o", ms=5, capsize=2,
                         color=_colour(r["mode"], rows), label=r["mode"], alpha=0.85)
         ax.set_title(s, fontsize=9)
         ax.set_xlabel("mean progress per episode (m) →", fontsize=8)

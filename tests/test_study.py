@@ -131,3 +131,25 @@ def test_study_sizes_itself_from_a_pilot(tmp_path, capsys):
 def test_bad_study_arguments_are_one_line_errors(tmp_path, capsys, flag, value):
     assert cli.main(["study", "--out", str(tmp_path), flag, value]) == 2
     assert flag in capsys.readouterr().err
+
+
+def _rows(at_fault_c: list[bool], at_fault_r: list[bool]) -> list[dict]:
+    rows = []
+    for mode, flags in (("controlled", at_fault_c), ("random", at_fault_r)):
+        for e, f in enumerate(flags):
+            rows.append({"key": f"cut-in|{mode}|k5|e{e}", "status": "ok", "scenario": "cut-in", "mode": mode, "k": 5,
+                         "episode": e, "at_fault": f, "collision": f})
+    return rows
+
+
+def test_a_rerun_that_flips_episodes_is_checked_for_its_conclusion():
+    from benchmarks.compare_runs import conclusions
+
+    n = 40
+    base = _rows([False] * n, [True] * 12 + [False] * (n - 12))  # random collides 12 times more: significant
+    flipped = _rows([True] + [False] * (n - 1), [True] * 11 + [False] * (n - 11))  # two episodes flip
+    (c,) = conclusions(base, flipped)
+    assert c["pairs"] == n and c["first"][3] < 0.05 and c["second"][3] < 0.05 and c["same_conclusion"]
+    tie = _rows([False] * n, [True] * 2 + [False] * (n - 2))  # ten flips turn it into a tie
+    (c,) = conclusions(base, tie)
+    assert not c["same_conclusion"]
