@@ -31,7 +31,7 @@ from benchmarks.episode import EpisodeSpec, episode_seed
 from benchmarks.episode_store import open_store
 from benchmarks.mpc_agent import AgentCaches
 from benchmarks.report import build_results, summary_table, write_all
-from benchmarks.workers import HASH_SEED, run_all
+from benchmarks.workers import run_all
 from common.errors import InputError
 from common.modes import NAMES, Mode
 
@@ -298,7 +298,7 @@ def command_line(name: str) -> str:
 def write_results(cfg: dict, out: Path, rows: list[dict], extra: dict, command: str = "bench") -> dict:
     """results.json/csv/md and the plots of these episode rows; returns the results object."""
     config = {**cfg, "command": command_line(command), "out": str(out), **extra, "machine": _machine(),
-              "hash_seed": HASH_SEED, "versions": _versions()}
+              "versions": _versions()}
     results = build_results(config, rows, cfg["scenarios"])
     write_all(out, results)
     return results

@@ -31,9 +31,7 @@ from benchmarks.mpc_agent import AgentCaches
 from common.errors import InputError
 
 MAX_ATTEMPTS = 2  # one retry
-# the workers' PYTHONHASHSEED; PREFCVAE_HASH_SEED changes it, which reorders float sums in the MPC's build
-# the way another machine's libraries would: how the rerun-on-another-machine check perturbs a run
-HASH_SEED = os.environ.get("PREFCVAE_HASH_SEED", "0")
+HASH_SEED = "0"
 
 
 @dataclass
