@@ -274,9 +274,10 @@ def _short(r: dict | None) -> str:
 
 def _difference(c: dict | None) -> str:
     if c is None or c["difference"] is None:
-        return "– | – | –"
+        return "– | – | – | –"
     mde = "–" if c["mde"] is None else f"{c['mde']:.2f}"
-    return f"{c['difference']:+.3f} [{c['ci_low']:+.2f}, {c['ci_high']:+.2f}] | {c['mcnemar_p']:.2f} | {mde}"
+    holm = "–" if c.get("p_holm") is None else f"{c['p_holm']:.2f}"
+    return f"{c['difference']:+.3f} [{c['ci_low']:+.2f}, {c['ci_high']:+.2f}] | {c['mcnemar_p']:.2f} | {holm} | {mde}"
 
 
 def study(results: dict) -> str:
@@ -286,8 +287,8 @@ def study(results: dict) -> str:
     comp = {(c["scenario"], c["a"], c["b"], c["k"]): c for c in results["comparisons"]}
     k0 = results["config"].get("primary_k", 5)
     ks = sorted({r["k"] for r in results["rows"] if r["mode"] == Mode.CONTROLLED})
-    out = ["| scenario | oracle bound | K | controlled | random | controlled − random [95 % CI] | McNemar p | MDE |",
-           "|---|---|---:|---|---|---|---:|---:|"]
+    out = ["| scenario | oracle bound | K | controlled | random | controlled − random [95 % CI] | McNemar p | Holm p | "
+           "MDE |", "|---|---|---:|---|---|---|---:|---:|---:|"]
     for s in dict.fromkeys(r["scenario"] for r in results["rows"]):
         oracle = _short(by.get((s, Mode.ORACLE.value, k0)))
         for i, k in enumerate(ks):
@@ -303,8 +304,8 @@ def study_modes(results: dict) -> str:
     comp = {(c["scenario"], c["a"], c["b"], c["k"]): c for c in results["comparisons"]}
     k0 = results["config"].get("primary_k", 5)
     modes = [Mode.INFERRED, Mode.MODE, Mode.CV, Mode.STATIC, Mode.ORACLE]
-    out = ["| scenario | " + " | ".join(m.value for m in modes) + " | inferred − random [95 % CI] | McNemar p | MDE |",
-           "|---|" + "---|" * len(modes) + "---|---:|---:|"]
+    out = ["| scenario | " + " | ".join(m.value for m in modes) + " | inferred − random [95 % CI] | McNemar p | "
+           "Holm p | MDE |", "|---|" + "---|" * len(modes) + "---|---:|---:|---:|"]
     for s in dict.fromkeys(r["scenario"] for r in results["rows"]):
         cells = [_short(by.get((s, m.value))) for m in modes]
         out.append(f"| {s} | " + " | ".join(cells) + " | "

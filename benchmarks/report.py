@@ -22,6 +22,7 @@ from pathlib import Path
 
 from benchmarks.cells import mode_rank, present_modes, primary_rows
 from benchmarks.stats import (
+    holm,
     mcnemar_detectable,
     mcnemar_exact,
     mcnemar_pairs_needed,
@@ -185,7 +186,11 @@ def comparison_rows(cells: dict[tuple, list[dict]]) -> list[dict]:
             if m == a and (s, b.value, k) in cells:
                 out.append(compare(s, k, a_rows, cells[(s, b.value, k)], a.value, b.value))
     order = {(a.value, b.value): i for i, (a, b) in enumerate(COMPARISONS)}
-    return sorted(out, key=lambda r: (r["scenario"], order[(r["a"], r["b"])], r["k"]))
+    out = sorted(out, key=lambda r: (r["scenario"], order[(r["a"], r["b"])], r["k"]))
+    # the run's comparisons are one family: with dozens of them, a few p < 0.05 come by chance
+    for r, adjusted in zip(out, holm([r["mcnemar_p"] if r["pairs"] else None for r in out])):
+        r["p_holm"] = _num(adjusted)
+    return out
 
 
 def paired_rows(comparisons: list[dict]) -> list[dict]:
@@ -291,7 +296,7 @@ def markdown(results: dict) -> str:
 
 
 COMPARISON_NOTE = ("A − B < 0: A collides less. Interval: Newcombe's 95 % score interval of the paired difference; "
-                   "p: exact McNemar; MDE: the smallest difference these pairs detect at 80 % power (α = 0.05), so a "
+                   "p: exact McNemar; Holm p: adjusted for every comparison of the run (one family); MDE: the smallest difference these pairs detect at 80 % power (α = 0.05), so a "
                    "tie reads as 'no difference larger than MDE'; needed: the pairs that a 30 % relative reduction "
                    "of B's rate needs, at the discordance seen.")
 
@@ -306,13 +311,14 @@ def comparison_text(c: dict) -> str:
 def comparison_table(comparisons: list[dict]) -> str:
     """The markdown table of comparison rows (results.md, study.md)."""
     lines = ["| scenario | A − B | K | pairs | A at fault | B at fault | only A | only B | A − B [95 % CI] | "
-             "McNemar p | MDE | needed |", "|" + "---|" * 12]
+             "McNemar p | Holm p | MDE | needed |", "|" + "---|" * 13]
     for c in comparisons:
         lines.append(f"| {c['scenario']} | {c['a']} − {c['b']} | {c['k']} | {c['pairs']} | {c['a_at_fault']} | "
                      f"{c['b_at_fault']} | {c['only_a']} | {c['only_b']} | "
                      + ("–" if c["difference"] is None else f"{c['difference']:+.3f} [{c['ci_low']:+.2f}, "
                         f"{c['ci_high']:+.2f}]")
-                     + f" | {_fmt(c['mcnemar_p'], 3)} | {_fmt(c['mde'], 3)} | {c['pairs_needed'] or '–'} |")
+                     + f" | {_fmt(c['mcnemar_p'], 3)} | {_fmt(c.get('p_holm'), 3)} | {_fmt(c['mde'], 3)} | "
+                       f"{c['pairs_needed'] or '–'} |")
     return "\n".join(lines) + "\n"
 
 

@@ -7,6 +7,7 @@
 * :func:`mcnemar_pairs_needed`, :func:`mcnemar_detectable` -- Connor's (1987) sample size of the
   paired comparison, and its inverse: the smallest difference detectable at n pairs;
   :func:`mcnemar_power_exact` -- the exact test's power by enumeration (to check them).
+* :func:`holm` -- Holm's step-down adjustment of a family of p-values (many comparisons at once).
 * :func:`mean_interval` -- mean with a Student-t 95 % interval.
 * :func:`percentile` -- a percentile that ignores NaN and keeps ``inf`` (min TTC may be inf).
 """
@@ -139,6 +140,16 @@ def mcnemar_power_exact(n: int, p10: float, p01: float, alpha: float = 0.05) -> 
         p_values = np.minimum(1.0, 2.0 * sps.binom.cdf(np.minimum(b, d - b), d, 0.5))
         total += pd * float(sps.binom.pmf(b, d, p10 / psi)[p_values <= alpha].sum())
     return total
+
+
+def holm(p_values: Sequence[float | None]) -> list[float | None]:
+    """Holm-adjusted p-values, in the given order (None stays None and is not counted in the family)."""
+    idx = sorted((i for i, p in enumerate(p_values) if p is not None), key=lambda i: p_values[i])
+    m, out, running = len(idx), list(p_values), 0.0
+    for rank, i in enumerate(idx):
+        running = max(running, min(1.0, (m - rank) * p_values[i]))
+        out[i] = running
+    return out
 
 
 def mean_interval(values: Sequence[float], level: float = 0.95) -> tuple[float, float, float]:

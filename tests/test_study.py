@@ -153,3 +153,12 @@ def test_a_rerun_that_flips_episodes_is_checked_for_its_conclusion():
     tie = _rows([False] * n, [True] * 2 + [False] * (n - 2))  # ten flips turn it into a tie
     (c,) = conclusions(base, tie)
     assert not c["same_conclusion"]
+
+
+def test_holm_adjustment_textbook_case():
+    from benchmarks.stats import holm
+
+    # sorted 0.005, 0.01, 0.03, 0.04 -> x4, x3, x2, x1 = 0.02, 0.03, 0.06, 0.04 -> running max 0.02, 0.03, 0.06, 0.06
+    assert holm([0.01, 0.04, 0.03, 0.005]) == pytest.approx([0.03, 0.06, 0.06, 0.02])
+    assert holm([0.5, None, 0.9]) == [1.0, None, 1.0]  # None is not in the family (m = 2): 0.5 x 2, then the max
+    assert holm([0.3, None]) == [0.3, None]  # a family of one: unadjusted
