@@ -86,11 +86,26 @@ def conclusions(a: list[dict], b: list[dict]) -> list[dict]:
     return out
 
 
+def rerun_check(a: list[dict], b: list[dict], names: tuple[str, str] = ("first", "second")) -> dict:
+    """How much a rerun changed: episodes with any outcome difference, at-fault flips, and conclusions."""
+    ra = {r["key"]: r for r in a if r.get("status") == "ok"}
+    rb = {r["key"]: r for r in b if r.get("status") == "ok"}
+    keys = sorted(set(ra) & set(rb))
+    changed = {line.split(" ", 1)[0] for line in differences([ra[k] for k in keys], [rb[k] for k in keys])}
+    flips = [k for k in keys if bool(ra[k].get("at_fault")) != bool(rb[k].get("at_fault"))]
+    found = conclusions(a, b)
+    return {"first": names[0], "second": names[1], "episodes": len(keys), "episodes_changed": len(changed),
+            "at_fault_flipped": len(flips), "flipped": flips, "comparisons": found,
+            "conclusions_changed": sum(not c["same_conclusion"] for c in found)}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("first", type=Path, help="a bench output folder (or its episodes.jsonl)")
     p.add_argument("second", type=Path)
     p.add_argument("--paired", type=Path, help="write the paired at-fault / fallback comparison here (JSON)")
+    p.add_argument("--rerun", type=Path, help="write the rerun check here (JSON): episodes compared, episodes whose "
+                   "outcome differs, at-fault outcomes flipped, and every comparison's conclusion in both runs")
     args = p.parse_args(argv)
     rows = [read_jsonl(x / "episodes.jsonl" if x.is_dir() else x) for x in (args.first, args.second)]
     if args.paired:
@@ -109,6 +124,8 @@ def main(argv: list[str] | None = None) -> int:
               + ("same conclusion" if c["same_conclusion"] else "CONCLUSION DIFFERS"))
     common = len({r["key"] for r in rows[0]} & {r["key"] for r in rows[1]})
     print(f"{common} episodes in both runs; {len(diff)} difference(s)")
+    if args.rerun:
+        atomic.write_json(args.rerun, rerun_check(*rows, names=(str(args.first), str(args.second))), indent=2)
     return 1 if diff else 0
 
 

@@ -18,7 +18,7 @@ seeds, exact McNemar), ``calibration`` (the hard scenarios against their bands, 
 reports), ``semantic_dims`` (each semantic dim of several reports), ``style`` (an evaluate
 report's inferred-style validation), ``prediction_speed`` (``benchmarks.speed prediction``),
 ``study`` / ``study_modes`` / ``study_cost`` (a ``prefcvae study``: controlled vs random per K with the paired
-difference, McNemar p and MDE; the other modes at the headline K; what a pair index costs) and ``loop_speed``
+difference, McNemar p and MDE; the other modes at the headline K; what a pair index costs), ``rerun`` (``compare_runs --rerun``) and ``loop_speed``
 (``benchmarks.speed loop``). A block names one file, or several separated by commas
 (the table then gets the list).
 """
@@ -322,6 +322,15 @@ def study_cost(results: dict) -> str:
             f"{c['pairs_per_hour']['2']} | {c['pairs_per_hour']['32']} |\n")
 
 
+def rerun(result: dict) -> str:
+    """``compare_runs --rerun``: what a perturbed rerun changed, episodes and conclusions."""
+    out = ["| episodes in both runs | episodes with any outcome changed | at-fault outcomes flipped | "
+           "comparisons | conclusions changed (p < 0.05 in one run only) |", "|---:|---:|---:|---:|---:|",
+           f"| {result['episodes']} | {result['episodes_changed']} | {result['at_fault_flipped']} | "
+           f"{len(result['comparisons'])} | {result['conclusions_changed']} |"]
+    return "\n".join(out) + "\n"
+
+
 def loop_speed(rows: list) -> str:
     """``benchmarks.speed loop``: real-time factor per core and where the time goes."""
     out = ["| scenario | mode, K | real-time factor per core | episodes/s | sim | predict | plan | other | "
@@ -334,7 +343,7 @@ def loop_speed(rows: list) -> str:
     return "\n".join(out) + "\n"
 
 
-TABLES = {"study": study, "study_modes": study_modes, "study_cost": study_cost, "loop_speed": loop_speed, "evaluate": evaluate, "prediction_speed": prediction_speed, "semantic_dims": semantic_dims, "style": style, "planner_ab": planner_ab, "coverage": coverage, "matrix": matrix, "paired": paired, "calibration": calibration, "soak": soak, "kills": kills,
+TABLES = {"rerun": rerun, "study": study, "study_modes": study_modes, "study_cost": study_cost, "loop_speed": loop_speed, "evaluate": evaluate, "prediction_speed": prediction_speed, "semantic_dims": semantic_dims, "style": style, "planner_ab": planner_ab, "coverage": coverage, "matrix": matrix, "paired": paired, "calibration": calibration, "soak": soak, "kills": kills,
           "sublane": sublane, "mpc_recorded": mpc_recorded, "mpc_scenes": mpc_scenes}
 
 

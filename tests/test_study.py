@@ -153,6 +153,13 @@ def test_a_rerun_that_flips_episodes_is_checked_for_its_conclusion():
     tie = _rows([False] * n, [True] * 2 + [False] * (n - 2))  # ten flips turn it into a tie
     (c,) = conclusions(base, tie)
     assert not c["same_conclusion"]
+    from benchmarks.compare_runs import rerun_check
+
+    check = rerun_check(base, flipped)
+    assert (check["episodes"], check["episodes_changed"], check["at_fault_flipped"], check["conclusions_changed"]) == (
+        2 * n, 2, 2, 0)
+    assert sorted(check["flipped"]) == ["cut-in|controlled|k5|e0", "cut-in|random|k5|e11"]
+    assert rerun_check(base, tie)["conclusions_changed"] == 1
 
 
 def test_holm_adjustment_textbook_case():
