@@ -15,6 +15,7 @@ key anywhere is an :class:`InputError` naming the key and the file.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -132,15 +133,21 @@ def _merge_dataclass(obj, values: dict, section: str, source: str):
 
 def _parse_dims(value, source: str) -> list[SemanticDim]:
     if not isinstance(value, list) or not value:
-        raise InputError(f"{source}: pref.dims must be a non-empty list of {{dim, metric}}")
+        raise InputError(f"{source}: pref.dims must be a non-empty list of {{dim, metric[, weight]}}")
     dims = []
     for i, item in enumerate(value):
         if isinstance(item, SemanticDim):
             dims.append(item)
             continue
-        if not isinstance(item, dict) or set(item) - {"dim", "metric"}:
-            raise InputError(f"{source}: pref.dims[{i}] must be a mapping with keys dim, metric")
-        sd = SemanticDim(int(item.get("dim", 0)), str(item.get("metric", "average_velocity")))
+        if not isinstance(item, dict) or set(item) - {"dim", "metric", "weight"}:
+            raise InputError(f"{source}: pref.dims[{i}] must be a mapping with keys dim, metric (and weight)")
+        try:
+            weight = float(item.get("weight", 1.0))
+        except (TypeError, ValueError):
+            weight = math.nan
+        if not (math.isfinite(weight) and weight > 0):
+            raise InputError(f"{source}: pref.dims[{i}].weight must be a positive number, got {item.get('weight')!r}")
+        sd = SemanticDim(int(item.get("dim", 0)), str(item.get("metric", "average_velocity")), weight)
         if sd.metric not in SEMANTIC_METRICS:
             raise InputError(f"{source}: pref.dims[{i}].metric '{sd.metric}' unknown "
                              f"(known: {', '.join(SEMANTIC_METRICS)})")

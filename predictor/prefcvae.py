@@ -44,6 +44,7 @@ class SemanticDim:
 
     dim: int = 0
     metric: str = "average_velocity"
+    weight: float = 1.0  # this dim's share of lambda: its term is lambda * weight * L_pref
 
 
 @dataclass
@@ -75,7 +76,7 @@ def sample_pairs(shape: tuple[int, int], nz: int, dims: list[SemanticDim], z_ran
 
 
 def preference_term(model, ctx, batch: dict, cfg: PrefConfig, generator: torch.Generator | None = None):
-    """lambda * mean over agents of b * L_pref, summed over semantic dims; returns (loss, stats).
+    """lambda * weight_d * mean over agents of b * L_pref, summed over semantic dims d; returns (loss, stats).
 
     Needs only ``model.decode``: this is what makes the term model-agnostic.
     """
@@ -107,7 +108,7 @@ def preference_from_predictions(z: torch.Tensor, pred: torch.Tensor, batch: dict
         z0, z1 = z[:, :, 2 * p, sd.dim], z[:, :, 2 * p + 1, sd.dim]
         lp = preference_loss(z0, z1, m[..., 0], m[..., 1], cfg.eta)  # [B, N]
         keep = (torch.rand(b_, n_, device=mask.device, generator=generator) < cfg.use_rate) & mask
-        loss = loss + cfg.weight * (lp * keep).sum() / n_valid
+        loss = loss + cfg.weight * sd.weight * (lp * keep).sum() / n_valid
         with torch.no_grad():
             tag = sd.metric if len(cfg.dims) == 1 else f"{sd.metric}_{sd.dim}"
             stats[f"aligned_{tag}"] = float(((m[..., 0] < m[..., 1]) & mask).sum() / n_valid)

@@ -93,6 +93,28 @@ def test_use_rate_zero_contributes_nothing_and_one_uses_every_pair():
     assert float(loss1.detach()) == pytest.approx(2.0 * stats["lpref_average_velocity"], rel=1e-5)
 
 
+def test_each_semantic_dim_carries_its_own_share_of_lambda():
+    torch.manual_seed(0)
+    model = MLPCVAE(nz=2, hidden=32)
+    batch = synthetic_batch(4, 3, 0)
+    ctx = model.context(batch)
+    dims = [SemanticDim(0, "average_velocity", 1.0), SemanticDim(1, "lateral_displacement", 4.0)]
+    gen = torch.Generator().manual_seed(1)
+    loss, stats = preference_term(model, ctx, batch, PrefConfig(use_rate=1.0, weight=2.0, dims=dims), gen)
+    expected = 2.0 * (1.0 * stats["lpref_average_velocity_0"] + 4.0 * stats["lpref_lateral_displacement_1"])
+    assert float(loss.detach()) == pytest.approx(expected, rel=1e-5)
+
+
+def test_a_bad_semantic_dim_weight_is_a_one_line_error(tmp_path):
+    from common.errors import InputError
+    from predictor.config import load_config
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("pref:\n  dims:\n    - {dim: 0, metric: average_velocity, weight: -1}\n")
+    with pytest.raises(InputError, match=r"pref.dims\[0\].weight must be a positive number"):
+        load_config("small", bad)
+
+
 def _traversal_velocities(model, batch):
     ctx = model.context(batch)
     a, b = model.prior(ctx)
