@@ -146,7 +146,7 @@ def _k_top(results: dict, scenarios: list[str]) -> float:
     return min(1.0, max([0.25] + highs) * 1.05)
 
 
-def _k_panel(ax, results: dict, scenario: str, top: float) -> None:
+def _k_panel(ax, results: dict, scenario: str, top: float, counts: bool = True) -> None:
     """Controlled and random against K (offset so neither hides the other), oracle and cv as lines."""
     rows = [r for r in results["rows"] if r["scenario"] == scenario and r["at_fault_rate"] is not None]
     ks = sorted({r["k"] for r in rows if r["mode"] in (Mode.CONTROLLED, Mode.RANDOM)})
@@ -170,7 +170,8 @@ def _k_panel(ax, results: dict, scenario: str, top: float) -> None:
         ref = next((r for r in rows if r["mode"] == m), None)
         if ref is not None:
             ax.axhline(ref["at_fault_rate"], color=_colour(m.value, rows), ls=style, lw=1,
-                       label=f"{m.value} ({ref['at_fault_collisions']}/{ref['episodes']})")
+                       label=f"{m.value} ({ref['at_fault_collisions']}/{ref['episodes']})" if counts
+                       else f"{m.value}, K = {ref['k']}")
     ax.set_xticks(range(len(ks)), labels, fontsize=7)
     ax.set_xlim(-0.5, len(ks) - 0.5)
     ax.set_ylim(-0.02, top)
@@ -196,7 +197,7 @@ def plot_collision_vs_k(results: dict, path: Path) -> list[Path]:
                      transform=axes[0].transAxes)
         axes[0].set_axis_off()
     for ax, s in zip(axes, scenarios):
-        _k_panel(ax, results, s, _k_top(results, scenarios))
+        _k_panel(ax, results, s, _k_top(results, scenarios), counts=False)
     axes[0].set_ylabel("at-fault collision rate (Wilson 95 %)")
     fig.suptitle(f"At-fault collision rate vs samples per vehicle K (* : McNemar p < {SIGNIFICANT})", fontsize=10)
     if scenarios:

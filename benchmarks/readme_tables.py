@@ -32,7 +32,7 @@ import sys
 from pathlib import Path
 
 from benchmarks.cells import present_modes, primary_rows
-from benchmarks.report import CAUSE_SHORT, rate_text
+from benchmarks.report import CAUSE_SHORT, POOLED, rate_text
 from common import atomic
 from common.modes import Mode
 
@@ -289,12 +289,20 @@ def study(results: dict) -> str:
     ks = sorted({r["k"] for r in results["rows"] if r["mode"] == Mode.CONTROLLED})
     out = ["| scenario | oracle bound | K | controlled | random | controlled − random [95 % CI] | McNemar p | Holm p | "
            "MDE |", "|---|---|---:|---|---|---|---:|---:|---:|"]
-    for s in dict.fromkeys(r["scenario"] for r in results["rows"]):
-        oracle = _short(by.get((s, Mode.ORACLE.value, k0)))
+    pooled = [POOLED] if any(c["scenario"] == POOLED for c in results["comparisons"]) else []
+    for s in list(dict.fromkeys(r["scenario"] for r in results["rows"])) + pooled:
+        oracle = _short(by.get((s, Mode.ORACLE.value, k0))) if s != POOLED else "–"
         for i, k in enumerate(ks):
             c, r = by.get((s, Mode.CONTROLLED.value, k)), by.get((s, Mode.RANDOM.value, k))
-            out.append(f"| {s if i == 0 else ''} | {oracle if i == 0 else ''} | {k} | {_short(c)} | {_short(r)} | "
-                       + _difference(comp.get((s, Mode.CONTROLLED.value, Mode.RANDOM.value, k))) + " |")
+            d = comp.get((s, Mode.CONTROLLED.value, Mode.RANDOM.value, k))
+            if s == POOLED:  # the pooled rates come from the comparison itself
+                c = r = None
+                sides = (f"{d['a_at_fault']}/{d['pairs']}", f"{d['b_at_fault']}/{d['pairs']}") if d else ("–", "–")
+            else:
+                sides = (_short(c), _short(r))
+            name = "**all, pooled**" if s == POOLED else s
+            out.append(f"| {name if i == 0 else ''} | {oracle if i == 0 else ''} | {k} | {sides[0]} | {sides[1]} | "
+                       + _difference(d) + " |")
     return "\n".join(out) + "\n"
 
 
@@ -310,6 +318,9 @@ def study_modes(results: dict) -> str:
         cells = [_short(by.get((s, m.value))) for m in modes]
         out.append(f"| {s} | " + " | ".join(cells) + " | "
                    + _difference(comp.get((s, Mode.INFERRED.value, Mode.RANDOM.value, k0))) + " |")
+    d = comp.get((POOLED, Mode.INFERRED.value, Mode.RANDOM.value, k0))
+    if d:
+        out.append("| **all, pooled** | " + " | ".join("" for _ in modes) + " | " + _difference(d) + " |")
     return "\n".join(out) + "\n"
 
 

@@ -156,8 +156,9 @@ def compare(scenario: str, k: int, a_rows: list[dict], b_rows: list[dict], a: st
     """A vs B on the episode indices both finished: at-fault rates, their difference with Newcombe's 95 %
     interval, the exact McNemar p, the discordance, the smallest difference these pairs detect at 80 %
     power (``mde``) and the pairs a 30 % relative reduction of B's rate needs (``pairs_needed``)."""
-    rb = {r["episode"]: r for r in b_rows if r["status"] == "ok"}
-    pairs = [(r, rb[r["episode"]]) for r in a_rows if r["status"] == "ok" and r["episode"] in rb]
+    rb = {(r["scenario"], r["episode"]): r for r in b_rows if r["status"] == "ok"}
+    pairs = [(r, rb[(r["scenario"], r["episode"])]) for r in a_rows
+             if r["status"] == "ok" and (r["scenario"], r["episode"]) in rb]
     # the comparison is on at-fault collisions: being rear-ended says nothing about the predictions
     fa = [bool(x.get("at_fault")) for x, _ in pairs]
     fb = [bool(y.get("at_fault")) for _, y in pairs]
@@ -178,15 +179,26 @@ def compare(scenario: str, k: int, a_rows: list[dict], b_rows: list[dict], a: st
             "mde": _num(mcnemar_detectable(n, psi, POWER, ALPHA)) if n else None, "pairs_needed": needed}
 
 
+POOLED = "all"  # the scenario name of the comparisons pooled over every scenario (pairs stay within one)
+
+
 def comparison_rows(cells: dict[tuple, list[dict]]) -> list[dict]:
-    """:func:`compare` for every pair of COMPARISONS at every (scenario, K) where both modes ran."""
+    """:func:`compare` for every pair of COMPARISONS at every (scenario, K) where both modes ran, and, when
+    several scenarios did, pooled over them (scenario ``"all"``)."""
     out = []
     for (s, m, k), a_rows in cells.items():
         for a, b in COMPARISONS:
             if m == a and (s, b.value, k) in cells:
                 out.append(compare(s, k, a_rows, cells[(s, b.value, k)], a.value, b.value))
+    pooled: dict[tuple, list] = defaultdict(list)
+    for r in out:
+        pooled[(r["a"], r["b"], r["k"])].append(r["scenario"])
+    for (a, b, k), scenarios in pooled.items():
+        if len(scenarios) > 1:
+            out.append(compare(POOLED, k, [x for s in scenarios for x in cells[(s, a, k)]],
+                               [x for s in scenarios for x in cells[(s, b, k)]], a, b))
     order = {(a.value, b.value): i for i, (a, b) in enumerate(COMPARISONS)}
-    out = sorted(out, key=lambda r: (r["scenario"], order[(r["a"], r["b"])], r["k"]))
+    out = sorted(out, key=lambda r: (r["scenario"] == POOLED, r["scenario"], order[(r["a"], r["b"])], r["k"]))
     # the run's comparisons are one family: with dozens of them, a few p < 0.05 come by chance
     for r, adjusted in zip(out, holm([r["mcnemar_p"] if r["pairs"] else None for r in out])):
         r["p_holm"] = _num(adjusted)

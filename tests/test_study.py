@@ -169,3 +169,17 @@ def test_holm_adjustment_textbook_case():
     assert holm([0.01, 0.04, 0.03, 0.005]) == pytest.approx([0.03, 0.06, 0.06, 0.02])
     assert holm([0.5, None, 0.9]) == [1.0, None, 1.0]  # None is not in the family (m = 2): 0.5 x 2, then the max
     assert holm([0.3, None]) == [0.3, None]  # a family of one: unadjusted
+
+
+def test_comparisons_pool_the_scenarios_pair_by_pair():
+    from benchmarks.report import POOLED, comparison_rows, group
+
+    a = _rows([True, False, False], [False, False, True])
+    b = [{**r, "scenario": "braking", "key": r["key"].replace("cut-in", "braking")}
+         for r in _rows([False, False, False], [True, True, False])]
+    rows = comparison_rows(group(a + b))
+    pooled = next(r for r in rows if r["scenario"] == POOLED and r["a"] == "controlled")
+    # 6 pairs: the braking episodes pair with braking, never with cut-in's same index
+    assert (pooled["pairs"], pooled["a_at_fault"], pooled["b_at_fault"], pooled["only_a"], pooled["only_b"]) == (
+        6, 1, 3, 1, 3)
+    assert rows[-1]["scenario"] == POOLED and all(r["p_holm"] >= r["mcnemar_p"] for r in rows)
