@@ -206,10 +206,10 @@ def comparison_rows(cells: dict[tuple, list[dict]]) -> list[dict]:
 
 
 def paired_rows(comparisons: list[dict]) -> list[dict]:
-    """The controlled - random comparisons under their PAIRED_FIELDS names (results.json ``paired``)."""
+    """The per-scenario controlled - random comparisons under their PAIRED_FIELDS names (results.json ``paired``)."""
     out = []
     for c in comparisons:
-        if (c["a"], c["b"]) != (Mode.CONTROLLED.value, Mode.RANDOM.value):
+        if (c["a"], c["b"]) != (Mode.CONTROLLED.value, Mode.RANDOM.value) or c["scenario"] == POOLED:
             continue
         out.append({"scenario": c["scenario"], "k": c["k"], "pairs": c["pairs"],
                     "controlled_collisions": c["a_collisions"], "random_collisions": c["b_collisions"],
