@@ -1,6 +1,7 @@
-"""Kill -9 at random points of ``prefcvae bench`` and ``prefcvae train``, resume, and check nothing is lost or duplicated.
+"""Kill -9 at random points of ``prefcvae bench``, ``study`` and ``train``, resume, and check nothing is lost or duplicated.
 
     python -m benchmarks.kill_trials bench --trials 20 --out runs/kill-bench
+    python -m benchmarks.kill_trials study --trials 10 --out runs/kill-study
     python -m benchmarks.kill_trials train --trials 20 --out runs/kill-train --data ../shared/data/nuscenes_pred
 
 Each trial starts the command in a fresh folder, in its own process group, sends SIGKILL to the
@@ -8,8 +9,8 @@ whole group (main process and workers) after a random delay drawn from 5-95 % of
 run's duration, then resumes it to the end, and compares the result with an uninterrupted
 reference run of the same command:
 
-* bench: every episode key exactly once in ``episodes.jsonl``, no unreadable line, every
-  outcome field equal to the reference;
+* bench and study: every episode key exactly once in ``episodes.jsonl``, no unreadable line,
+  every outcome field equal to the reference (a study resumes by itself, in chunks);
 * train: every epoch checkpoint and ``best.pt`` with weights bitwise equal to the reference.
 
 It prints one line per trial and a summary, writes ``OUT/kill_trials.json``, exits 1 on a mismatch.
@@ -36,9 +37,15 @@ OUTCOME = ("status", "collision", "collision_time_s", "steps", "progress_m", "me
            "fallbacks", "plans")
 
 
+STUDY_ARGS = ["--scenarios", "highway,sumo-merge", "--modes", "controlled,cv", "--pairs", "3", "--chunk", "1",
+              "--duration", "3", "--workers", "2", "--no-progress"]
+
+
 def _command(kind: str, out: Path, data: str | None) -> list[str]:
     if kind == "bench":
         return [sys.executable, "-m", "benchmarks.cli", "bench", *BENCH_ARGS, "--out", str(out), "--resume"]
+    if kind == "study":
+        return [sys.executable, "-m", "benchmarks.cli", "study", *STUDY_ARGS, "--out", str(out)]
     return [sys.executable, "-m", "benchmarks.cli", "train", "--data", data, "--preset", "mlp", "--epochs", "12",
             "--max-windows", "256", "--val-windows", "64", "--threads", "1", "--batch-size", "8", "--seed", "0",
             "--out", str(out)]
@@ -100,7 +107,7 @@ def _compare_train(ref: Path, out: Path) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("kind", choices=("bench", "train"))
+    p.add_argument("kind", choices=("bench", "study", "train"))
     p.add_argument("--trials", type=int, default=20)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--data", default=os.environ.get("PREFCVAE_DATA", "../shared/data/nuscenes_pred"))
@@ -108,15 +115,16 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     rng = random.Random(args.seed)
     ref = args.out / "reference"
-    resume = [] if args.kind == "bench" else ["--resume"]  # bench always passes --resume
+    episodes = args.kind in ("bench", "study")
+    resume = [] if episodes else ["--resume"]  # bench always passes --resume; a study always resumes
     _, ref_s = _run(_command(args.kind, ref, args.data), None)  # also the duration to draw kills from
-    compare = _compare_bench if args.kind == "bench" else _compare_train
+    compare = _compare_bench if episodes else _compare_train
     trials, problems = [], []
     for i in range(args.trials):
         out = args.out / f"trial_{i:02d}"
         delay = rng.uniform(0.05, 0.95) * ref_s
         killed, took = _run(_command(args.kind, out, args.data), delay)
-        has_state = (out / "episodes.jsonl").exists() if args.kind == "bench" else any((out / "ckpt").glob("*.pt"))
+        has_state = (out / "episodes.jsonl").exists() if episodes else any((out / "ckpt").glob("*.pt"))
         _run(_command(args.kind, out, args.data) + (resume if any((out / "ckpt").glob("*.pt")) else []), None)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
