@@ -191,7 +191,8 @@ def run(args: argparse.Namespace) -> int:
         per_pair = cost(list(rows.values()))["core_s_per_pair"]
         left_s = (target - seen_all(rows, every)) * per_pair / max(cfg["workers"], 1)
         eta = (f", about {left_s / 3600:.1f} h" if left_s >= 3600 else f", about {left_s / 60:.0f} min") + \
-            f" with {max(cfg['workers'], 1)} workers at {per_pair:.0f} core-s per pair index" if per_pair else ""
+            f" with {max(cfg['workers'], 1)} worker{'s' if cfg['workers'] > 1 else ''} at {per_pair:.0f} core-s " \
+            "per pair index" if per_pair else ""
         print(f"prefcvae study: {target} pairs per cell ({sized}), {target * n_cells} episodes{eta}", file=sys.stderr)
         study = {"target_pairs": target, "sized_by": sized, "chunk": args.chunk, "pilot": args.pilot,
                  "effect": EFFECT, "power": POWER, "alpha": ALPHA, "power_analysis": power}
