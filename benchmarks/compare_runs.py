@@ -86,14 +86,16 @@ def conclusions(a: list[dict], b: list[dict]) -> list[dict]:
     return out
 
 
-def rerun_check(a: list[dict], b: list[dict], names: tuple[str, str] = ("first", "second")) -> dict:
-    """How much a rerun changed: episodes with any outcome difference, at-fault flips, and conclusions."""
+def rerun_check(a: list[dict], b: list[dict], names: tuple[str, str] = ("first", "second"),
+                found: list[dict] | None = None) -> dict:
+    """How much a rerun changed: episodes with any outcome difference, at-fault flips, and conclusions
+    (``found``: :func:`conclusions` of the same runs, when already computed)."""
     ra = {r["key"]: r for r in a if r.get("status") == "ok"}
     rb = {r["key"]: r for r in b if r.get("status") == "ok"}
     keys = sorted(set(ra) & set(rb))
     changed = {line.split(" ", 1)[0] for line in differences([ra[k] for k in keys], [rb[k] for k in keys])}
     flips = [k for k in keys if bool(ra[k].get("at_fault")) != bool(rb[k].get("at_fault"))]
-    found = conclusions(a, b)
+    found = conclusions(a, b) if found is None else found
     return {"first": names[0], "second": names[1], "episodes": len(keys), "episodes_changed": len(changed),
             "at_fault_flipped": len(flips), "flipped": flips, "comparisons": found,
             "conclusions_changed": sum(not c["same_conclusion"] for c in found)}
@@ -117,7 +119,8 @@ def main(argv: list[str] | None = None) -> int:
     diff = differences(*rows)
     for line in diff:
         print(line)
-    for c in conclusions(*rows):
+    found = conclusions(*rows)
+    for c in found:
         d1, d2 = c["first"], c["second"]
         print(f"{c['scenario']} K={c['k']} {c['comparison']} ({c['pairs']} pairs): {d1[0]:+.3f} [{d1[1]:+.2f}, {d1[2]:+.2f}] "
               f"p {d1[3]:.2f} vs {d2[0]:+.3f} [{d2[1]:+.2f}, {d2[2]:+.2f}] p {d2[3]:.2f}: "
@@ -125,7 +128,8 @@ def main(argv: list[str] | None = None) -> int:
     common = len({r["key"] for r in rows[0]} & {r["key"] for r in rows[1]})
     print(f"{common} episodes in both runs; {len(diff)} difference(s)")
     if args.rerun:
-        atomic.write_json(args.rerun, rerun_check(*rows, names=(str(args.first), str(args.second))), indent=2)
+        atomic.write_json(args.rerun, rerun_check(*rows, names=(str(args.first), str(args.second)), found=found),
+                          indent=2)
     return 1 if diff else 0
 
 

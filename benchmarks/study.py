@@ -161,8 +161,11 @@ def run(args: argparse.Namespace) -> int:
                     timeout_s=900.0, progress=not args.no_progress)
             rows.update({r["key"]: r for r in store.rows})
 
+    def finished(pairs: int) -> list[dict]:
+        return [rows[s.key] for s in every if s.episode < pairs and s.key in rows]
+
     def write(pairs: int, study: dict) -> dict:
-        sel = [rows[s.key] for s in every if s.episode < pairs and s.key in rows]
+        sel = finished(pairs)
         study = {**study, "cost": cost(sel)}
         return closed_loop.write_results({**cfg, "episodes": pairs, "study": study}, out, sel,
                                          {"resumed_episodes": len(done), "wall_s": round(time.perf_counter() - t0, 1)},
@@ -210,7 +213,6 @@ def run(args: argparse.Namespace) -> int:
                 break
     finally:
         store.close()
-    sel = [rows[s.key] for s in every if s.episode < reached and s.key in rows]
     if not reached:
         return 0
-    return closed_loop.finish("study", results, sel, time.perf_counter() - t0, out)
+    return closed_loop.finish("study", results, finished(reached), time.perf_counter() - t0, out)

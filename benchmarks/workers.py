@@ -163,7 +163,9 @@ def node_checkpoint(path: str | None) -> str | None:
     """The checkpoint on this node: the driver's path, else the same file name in this node's install."""
     if path is None or Path(path).is_file():
         return path
-    local = Path(__file__).resolve().parents[1] / "predictor" / "checkpoints" / Path(path).name
+    from predictor.api import DEFAULT_CHECKPOINT  # where the shipped checkpoints lie in this install
+
+    local = DEFAULT_CHECKPOINT.with_name(Path(path).name)
     return str(local) if local.is_file() else path
 
 
