@@ -91,27 +91,30 @@ def _lateral_error(z, ref):
     return e, cos_err
 
 
-def _state_cost(cfg: PlannerConfig) -> ca.Function:
-    """Tracking, speed, control magnitude and slack penalties of one stage's state."""
+def _state_residuals(cfg: PlannerConfig) -> ca.Function:
+    """Residuals r(z; ref, v_des) of one stage's state whose squares are its quadratic costs: the lateral
+    error, the heading ((cos yaw - cos_ref, sin yaw - sin_ref), |.|^2 = 2 (1 - cos yaw error)), the speed,
+    the controls and the slacks."""
     z, ref, vdes = ca.SX.sym("z", NZ), ca.SX.sym("ref", 6), ca.SX.sym("vdes")
-    e, cos_err = _lateral_error(z, ref)
-    slack = z[6] + z[7]
-    j = (cfg.w_lateral * e**2 + cfg.w_heading * 2.0 * (1.0 - cos_err) + cfg.w_speed * (z[3] - vdes) ** 2
-         + cfg.w_accel * z[4] ** 2 + cfg.w_steer * z[5] ** 2
-         + cfg.w_slack * slack + cfg.w_slack_sq * (z[6] ** 2 + z[7] ** 2))
-    return ca.Function("Lz", [z, ref, vdes], [j])
+    e, _ = _lateral_error(z, ref)
+    wh, ws = np.sqrt(cfg.w_heading), np.sqrt(cfg.w_slack_sq)
+    r = ca.vertcat(np.sqrt(cfg.w_lateral) * e, wh * (ca.cos(z[2]) - ref[2]), wh * (ca.sin(z[2]) - ref[3]),
+                   np.sqrt(cfg.w_speed) * (z[3] - vdes), np.sqrt(cfg.w_accel) * z[4], np.sqrt(cfg.w_steer) * z[5],
+                   ws * z[6], ws * z[7])
+    return ca.Function("Rz", [z, ref, vdes], [r])
 
 
-def _input_cost(cfg: PlannerConfig) -> ca.Function:
-    """Control rates and lateral jerk (d/dt of v^2 sin(beta) / l_r along the stage)."""
+def _input_residuals(cfg: PlannerConfig) -> ca.Function:
+    """Residuals r(z, w) of one stage's rates: jerk, steer rate and lateral jerk (d/dt of v^2 sin(beta) / l_r
+    along the stage)."""
     z, w = ca.SX.sym("z", NZ), ca.SX.sym("w", NW)
     v, d = ca.SX.sym("v"), ca.SX.sym("d")
     alat = kinematics.lateral_accel(v, d, cfg.wheelbase, lib=ca)
     grad = ca.Function("g", [v, d], [ca.gradient(alat, v), ca.gradient(alat, d)])
     dv, dd = grad(z[3], z[5])
     jlat = dv * z[4] + dd * w[1]
-    j = cfg.w_jerk * w[0] ** 2 + cfg.w_steer_rate * w[1] ** 2 + cfg.w_lat_jerk * jlat**2
-    return ca.Function("Lw", [z, w], [j])
+    r = ca.vertcat(np.sqrt(cfg.w_jerk) * w[0], np.sqrt(cfg.w_steer_rate) * w[1], np.sqrt(cfg.w_lat_jerk) * jlat)
+    return ca.Function("Rw", [z, w], [r])
 
 
 def _softmin(h: list, beta: float):
@@ -156,10 +159,11 @@ def slot_count(cfg: PlannerConfig) -> int:
     return max(1, min(cfg.max_obstacles * cfg.samples, cfg.constraint_slots))
 
 
-def build_nlp(cfg: PlannerConfig) -> tuple[dict, Layout, np.ndarray, np.ndarray, list[bool]]:
-    """The NLP dict {x, p, f, g}, its layout, lbg, ubg and the equality flags (stage-wise ordered)."""
+def build_nlp(cfg: PlannerConfig) -> tuple[dict, Layout, np.ndarray, np.ndarray, list[bool], ca.MX]:
+    """The NLP dict {x, p, f, g}, its layout, lbg, ubg, the equality flags (stage-wise ordered) and the
+    residuals r(x, p): f = |r|^2 + the slacks' linear penalties."""
     lay = Layout(cfg.horizon, slot_count(cfg), cfg.ego_discs, cfg.softmin_beta > 0)
-    F, Lz, Lw, G = _dynamics(cfg), _state_cost(cfg), _input_cost(cfg), _path_constraints(cfg, lay)
+    F, Rz, Rw, G = _dynamics(cfg), _state_residuals(cfg), _input_residuals(cfg), _path_constraints(cfg, lay)
     X = ca.MX.sym("X", lay.nx)
     P = ca.MX.sym("P", lay.np_)
     o = 0
@@ -172,12 +176,12 @@ def build_nlp(cfg: PlannerConfig) -> tuple[dict, Layout, np.ndarray, np.ndarray,
     obs = ca.reshape(P[o:o + lay.n * lay.c * SLOT], lay.c * SLOT, lay.n)
     zs = [X[lay.z_index(k):lay.z_index(k) + NZ] for k in range(lay.n + 1)]
     ws = [X[lay.z_index(k) + NZ:lay.z_index(k) + NZ + NW] for k in range(lay.n)]
-    f, g, eq, lbg = 0, [], [], []
+    linear, res, g, eq, lbg = 0, [], [], [], []
     n_path = lay.n_path
     # FATROP's detection wants, per stage k: the gap z_{k+1} - F(z_k, w_k) first, then k's path rows
     for k in range(lay.n + 1):
         if k < lay.n:
-            f += Lw(zs[k], ws[k])
+            res.append(Rw(zs[k], ws[k]))
             g.append(zs[k + 1] - F(zs[k], ws[k]))
             eq += [True] * NZ
             lbg += [0.0] * NZ
@@ -185,16 +189,32 @@ def build_nlp(cfg: PlannerConfig) -> tuple[dict, Layout, np.ndarray, np.ndarray,
             g.append(zs[0][:NINIT] - init)  # the initial state is a parameter, enforced as a constraint
             eq += [True] * NINIT
             lbg += [0.0] * NINIT
-            f += 1e-2 * cfg.w_slack * (zs[0][6] + zs[0][7])  # pins the unused stage-0 slacks to 0
+            linear += 1e-2 * cfg.w_slack * (zs[0][6] + zs[0][7])  # pins the unused stage-0 slacks to 0
         else:
             g.append(G(zs[k], ref[:, k - 1], obs[:, k - 1]))
             eq += [False] * n_path
             lbg += [0.0] * n_path
-            f += Lz(zs[k], ref[:, k - 1], vdes)
+            res.append(Rz(zs[k], ref[:, k - 1], vdes))
+            linear += cfg.w_slack * (zs[k][6] + zs[k][7])
     lbg = np.array(lbg)
     ubg = np.where(eq, 0.0, np.inf)
-    nlp = {"x": X, "p": P, "f": f, "g": ca.vertcat(*g)}
-    return nlp, lay, lbg, ubg, eq
+    r = ca.vertcat(*res)
+    nlp = {"x": X, "p": P, "f": ca.sumsqr(r) + linear, "g": ca.vertcat(*g)}
+    return nlp, lay, lbg, ubg, eq, r
+
+
+def gauss_newton_hessian(nlp: dict, residuals: ca.MX) -> ca.Function:
+    """hess_lag(x, p, lam_f, lam_g) = lam_f 2 J^T J, J = dr/dx: the Lagrangian's Hessian without the
+    curvature of the residuals and of the constraints. Always positive semi-definite, so every SQP
+    subproblem is a convex QP (the exact Hessian is indefinite wherever a collision row is active,
+    and an interior-point QP solver then stops at its iteration limit); the constraints' curvature
+    still enters through their linearisation at every iterate."""
+    x, p = nlp["x"], nlp["p"]
+    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", nlp["g"].shape[0])
+    jac = ca.jacobian(residuals, x)
+    hess = lam_f * 2.0 * ca.mtimes(jac.T, jac)
+    return ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [hess],
+                       ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"]).expand()
 
 
 def variable_bounds(cfg: PlannerConfig, lay: Layout, v_lo: np.ndarray, v_hi: np.ndarray):
@@ -205,7 +225,7 @@ def variable_bounds(cfg: PlannerConfig, lay: Layout, v_lo: np.ndarray, v_hi: np.
                   (lay.n + 1, 1))
     zlo[0, :6], zhi[0, :6] = -np.inf, np.inf  # stage 0 is fixed by the initial-state constraint
     zlo[1:, 3], zhi[1:, 3] = v_lo, v_hi
-    wlo = np.tile([-cfg.jerk_bound, -cfg.steer_rate_bound, 0.0, 0.0], (lay.n, 1))
+    wlo = np.tile([-cfg.jerk_bound, -cfg.steer_rate_bound, -np.inf, -np.inf], (lay.n, 1))
     whi = np.tile([cfg.jerk_bound, cfg.steer_rate_bound, np.inf, np.inf], (lay.n, 1))
     return lay.join(zlo, wlo), lay.join(zhi, whi)
 
@@ -249,13 +269,20 @@ def _merge(base: dict, extra: dict) -> dict:
     return out
 
 
+# HPIPM's own residual tolerances (res_*_max 1e-6 to 1e-8) are out of reach with the slack weights (1e3,
+# 1e4): it then stops at iter_max, and its "speed_abs" mode (no residual check) stops early with
+# multipliers whose stationarity is off by tens. Either way sqpmethod sees wrong multipliers and never
+# meets its own dual tolerance. These tolerances are met in ~6 iterations with exact multipliers.
+HPIPM = {"mode": "speed", "iter_max": 30, "res_g_max": 1e-3, "res_b_max": 1e-5, "res_d_max": 1e-5, "res_m_max": 1e-5}
+
+
 def _qp_options(cfg: PlannerConfig, lay: Layout) -> dict:
     """Options of the QP solver inside sqpmethod; HPIPM is told the stage structure (Riccati, O(N))."""
     if cfg.qpsol == "hpipm":
         # per stage k: x = z_k, u = w_k; rows = the gap to z_{k+1}, then stage k's own constraints
         # (the initial-state rows at k = 0, the path rows after)
         return {"error_on_fail": False, "N": lay.n, "nx": [NZ] * (lay.n + 1), "nu": [NW] * lay.n + [0],
-                "ng": [NINIT] + [lay.n_path] * lay.n, "hpipm": {"mode": "speed"}}
+                "ng": [NINIT] + [lay.n_path] * lay.n, "hpipm": HPIPM}
     if cfg.qpsol == "qrqp":
         return {"error_on_fail": False, "print_iter": False, "print_header": False}
     if cfg.qpsol == "osqp":
@@ -280,8 +307,10 @@ class Solvers:
 def make_solver(cfg: PlannerConfig) -> Solvers:
     """Build the nlpsol Functions once (one for all three roles unless the solver is sqp); with ``cfg.jit``
     their functions come compiled from the disk cache (:mod:`planner.compiled`)."""
-    nlp, lay, lbg, ubg, eq = build_nlp(cfg)
+    nlp, lay, lbg, ubg, eq, residuals = build_nlp(cfg)
     plugin, opts = solver_options(cfg, eq, lay)
+    if cfg.solver == "sqp" and cfg.hessian == "gauss-newton":
+        opts["hess_lag"] = gauss_newton_hessian(nlp, residuals)
     cold = ca.nlpsol("mpc", plugin, nlp, opts)
     g = ca.Function("mpc_g", [nlp["x"], nlp["p"]], [nlp["g"]]).expand()
     cache = {}
@@ -293,7 +322,7 @@ def make_solver(cfg: PlannerConfig) -> Solvers:
             cold = ca.nlpsol("mpc", plugin, nlp, {**opts, **cache})
     warm = retry = cold
     if cfg.solver == "sqp":
-        warm = ca.nlpsol("mpc_rti", plugin, nlp, {**solver_options(cfg, eq, lay, max_iter=cfg.sqp_iter)[1], **cache})
-        retry = ca.nlpsol("mpc_retry", plugin, nlp,
-                          {**solver_options(cfg, eq, lay, max_iter=cfg.sqp_retry_iter)[1], **cache})
+        def limited(name: str, max_iter: int) -> ca.Function:
+            return ca.nlpsol(name, plugin, nlp, {**opts, **solver_options(cfg, eq, lay, max_iter=max_iter)[1], **cache})
+        warm, retry = limited("mpc_rti", cfg.sqp_iter), limited("mpc_retry", cfg.sqp_retry_iter)
     return Solvers(warm, retry, cold, g, lay, lbg, ubg, np.asarray(eq, bool))

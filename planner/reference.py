@@ -37,27 +37,21 @@ class Polyline:
     def project(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Arc length and signed lateral offset (left +) of points [Q, 2], extrapolated at the ends."""
         q = np.atleast_2d(np.asarray(xy, dtype=float))  # [Q, 2]
-        # only segments that can hold a nearest point: |q - start| - length <= distance to the nearest vertex
-        start = self.points[:-1]
-        d_start = np.hypot(q[:, None, 0] - start[None, :, 0], q[:, None, 1] - start[None, :, 1])  # [Q, S]
-        nearest = np.minimum(d_start.min(axis=1), np.hypot(*(q - self.points[-1]).T))  # [Q]
-        cand = np.flatnonzero((d_start - self.seg_len[None] <= nearest[:, None]).any(axis=0))
-        rel = q[:, None, :] - start[None, cand, :]  # [Q, C, 2]
-        t = np.einsum("qsd,sd->qs", rel, self.tangent[cand])  # along each segment
-        tc = np.clip(t, 0.0, self.seg_len[None, cand])
-        foot = start[None, cand, :] + tc[..., None] * self.tangent[None, cand]
-        pick = np.argmin(np.linalg.norm(q[:, None, :] - foot, axis=2), axis=1)  # [Q] among the candidates
-        best = cand[pick]
-        # extrapolate along the end segments so that s and the offset stay smooth past the ends
-        tb = t[np.arange(len(q)), pick]
-        inner = (best > 0) & (best < len(self.seg_len) - 1)
-        tb = np.where(inner, np.clip(tb, 0.0, self.seg_len[best]), tb)
-        tb = np.where((best == 0) & (len(self.seg_len) > 1), np.minimum(tb, self.seg_len[0]), tb)
+        start, tan = self.points[:-1], self.tangent
+        rel = q[:, None, :] - start[None]  # [Q, S, 2]
+        t = rel[..., 0] * tan[:, 0] + rel[..., 1] * tan[:, 1]  # along each segment
+        tc = np.minimum(np.maximum(t, 0.0), self.seg_len)
+        ex, ey = rel[..., 0] - tc * tan[:, 0], rel[..., 1] - tc * tan[:, 1]  # from the segment's nearest point
+        best = np.argmin(ex * ex + ey * ey, axis=1)  # [Q] the nearest segment (lowest index on ties)
+        # the end segments extrapolate, so that s and the offset stay smooth past the ends
+        tb = t[np.arange(len(q)), best]
         last = len(self.seg_len) - 1
-        tb = np.where((best == last) & (last > 0), np.maximum(tb, 0.0), tb)
-        tan = self.tangent[best]
+        if last > 0:
+            tb = np.minimum(np.maximum(tb, np.where(best == 0, -np.inf, 0.0)),
+                            np.where(best == last, np.inf, self.seg_len[best]))
+        tn = tan[best]
         r = q - self.points[best]
-        lat = tan[:, 0] * r[:, 1] - tan[:, 1] * r[:, 0]
+        lat = tn[:, 0] * r[:, 1] - tn[:, 1] * r[:, 0]
         return self.s[best] + tb, lat
 
     def at(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

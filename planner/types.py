@@ -15,6 +15,7 @@ from common.checks import COORD_LIMIT, SPEED_LIMIT, number
 from common.errors import InputError
 
 SOLVERS = ("fatrop", "ipopt", "sqp")
+HESSIANS = ("gauss-newton", "exact")
 
 
 @dataclass
@@ -87,6 +88,9 @@ class PlannerConfig:
     dt: float = 0.2  # s per step
     solver: str = "sqp"  # "sqp" (sqpmethod + qpsol, real-time iterations) | "ipopt" | "fatrop"
     qpsol: str = "hpipm"  # QP solver for "sqp": hpipm (told the stage structure), qrqp, osqp, ...
+    # "sqp": the QPs' Hessian. "gauss-newton" = 2 J^T J of the cost's residuals (convex QPs);
+    # "exact" = CasADi's Lagrangian Hessian (indefinite where a collision row is active)
+    hessian: str = "gauss-newton"
     max_obstacles: int = 8  # M slots (padding deactivates unused ones)
     samples: int = 5  # K samples per obstacle (fewer are repeated, more are an InputError)
     ego_length: float = 5.0
@@ -135,10 +139,12 @@ class PlannerConfig:
     # sqp: SQP iterations per warm-started solve (real-time iterations), for a warm iterate whose
     # controls do not yet give a clear plan, and per solve from scratch; an unconverged iterate is
     # judged by its controls rolled out through the model (the plan is then exact), and checked
-    # against every sample as any solution; max_iter does not apply to sqp
+    # against every sample as any solution; max_iter does not apply to sqp. With convex (Gauss-Newton)
+    # QPs a solve from scratch rarely converges to the tolerances, but its iterate is a clear plan long
+    # before: 8 iterations, and an unfinished iterate is continued on the next plan
     sqp_iter: int = 1
-    sqp_retry_iter: int = 4
-    sqp_max_iter: int = 20
+    sqp_retry_iter: int = 2
+    sqp_max_iter: int = 8
     # a warm-started solve that finds no clear plan is solved once more from scratch (the roll-out guess)
     cold_rescue: bool = True
     # the NLP's functions compiled to machine code once per machine and problem structure, cached on disk
@@ -168,6 +174,8 @@ def check_config(cfg: PlannerConfig) -> None:
     """InputError on impossible settings (one line naming the field): types, NaN/inf, signs, ranges."""
     if cfg.solver not in SOLVERS:
         raise InputError(f"PlannerConfig.solver: expected one of {', '.join(SOLVERS)}, got {cfg.solver!r}")
+    if cfg.hessian not in HESSIANS:
+        raise InputError(f"PlannerConfig.hessian: expected one of {', '.join(HESSIANS)}, got {cfg.hessian!r}")
     for name, low in _COUNTS.items():
         v = getattr(cfg, name)
         if _number(name, v) != int(v) or int(v) < low:
