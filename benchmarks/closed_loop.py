@@ -34,6 +34,7 @@ from benchmarks.report import build_results, summary_table, write_all
 from benchmarks.workers import run_all
 from common.errors import InputError
 from common.modes import NAMES, Mode
+from planner.types import REVISION as PLANNER_REVISION
 
 CHECKPOINT_DIR = Path(__file__).resolve().parents[1] / "predictor" / "checkpoints"
 # which model drives each scenario by default: highway speeds are far outside nuScenes
@@ -263,6 +264,8 @@ def spec_hash(spec: EpisodeSpec) -> str:
     d["checkpoint"] = checkpoint_id(d["checkpoint"])
     if spec.agent is None and spec.mode in NAMES and not Mode(spec.mode).needs_model:
         d.pop("use_map")  # no model reads it (and runs from before the map was added keep their hashes)
+    if spec.agent is None and PLANNER_REVISION > 1:  # revision 1 is absent: runs from before keep their hashes
+        d["planner_revision"] = PLANNER_REVISION
     return hashlib.sha1(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 

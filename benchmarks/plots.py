@@ -230,7 +230,12 @@ def plot_paired_runs(result: dict, path: Path, labels: tuple[str, str] = ("first
         rate = np.array([r[f"{tag}_at_fault"] / max(r["pairs"], 1) for r in rows])
         ci = np.array([r[f"{tag}_ci"] for r in rows], dtype=float)
         err = np.vstack([np.clip(rate - ci[:, 0], 0, None), np.clip(ci[:, 1] - rate, 0, None)])
-        ax1.bar(x + (i - 0.5) * 0.38, rate, 0.38, yerr=err, capsize=2, color=colour, label=labels[i])
+        pos = x + (i - 0.5) * 0.38
+        ax1.bar(pos, rate, 0.38, yerr=err, capsize=2, color=colour, label=labels[i])
+        ax1.plot(pos, rate, "o", ms=3, color=colour)  # a zero rate is a dot, not a bare error bar
+        for p, r, hi in zip(pos, rows, ci[:, 1]):  # the count above its interval
+            ax1.annotate(str(r[f"{tag}_at_fault"]), (p, hi), xytext=(0, 2), textcoords="offset points",
+                         ha="center", fontsize=6, color=colour)
         ax2.bar(x + (i - 0.5) * 0.38, [100 * (r[f"{tag}_fallback_rate"] or 0) for r in rows], 0.38, color=colour,
                 label=labels[i])
     for ax, title in ((ax1, "at-fault collision rate (95 % CI)"), (ax2, "fallbacks, % of plans")):

@@ -8,7 +8,8 @@ Two tables, each with its baselines measured in the same run:
   whole ``plan()`` call timed (wall ms, Python included). Rows per planner variant, K and
   scenario group (default, hard, all): median, p95, cold start (the first plan of each
   episode), the fallback rate by cause, the rate of ``soft`` plans. Variants: the planner
-  as configured by default, the same uncompiled (``jit=False``), and with
+  as configured by default, the same uncompiled (``jit=False``), the same with CasADi's exact
+  Lagrangian Hessian instead of the Gauss-Newton one (``hessian="exact"``), and with
   ``--baseline-rev REV`` the planner of that git revision (``today's planner``: a temporary
   worktree, run in a subprocess). The naive Opti formulation is timed on
   ``--naive-problems`` of the recorded K = 5 problems (its obstacles padded to M = 8).
@@ -283,6 +284,7 @@ def run_recorded(args: argparse.Namespace) -> list[dict]:
     naive = {5: naive_on_recorded(episodes, args.naive_problems)}
     rows = summarize_records("planner", replay_records(episodes), naive)
     rows += summarize_records("planner, uncompiled", replay_records(episodes, jit=False), naive)
+    rows += summarize_records("planner, exact Hessian", replay_records(episodes, hessian="exact"), naive)
     if args.baseline_rev:
         rows += summarize_records(f"planner of {args.baseline_rev}", revision_records(args.baseline_rev, args.problems),
                                   naive)

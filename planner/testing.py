@@ -1,5 +1,5 @@
 """Test helpers (tests and benchmarks only, never used by the planner itself): synthetic roads, a
-Reference on them, a closed-loop roll-out, no obstacles, and exact footprint distances."""
+Reference on them, a closed-loop roll-out, a car ahead, no obstacles, and exact footprint distances."""
 
 from __future__ import annotations
 
@@ -48,6 +48,19 @@ def closed_loop(planner, state: np.ndarray, ref_fn, obstacles_fn, steps: int, dt
         plans.append(plan)
         states.append(simulate(s, plan.controls[:1], dt, planner.cfg.wheelbase)[-1])
     return np.array(states), plans
+
+
+def car_ahead(x0: float, v: float, lane_y: float, k: int = 3):
+    """``obstacles(t0) -> Obstacles``: one car driving at v along y = lane_y from x0, its K samples spread
+    +-10 % in speed (12 steps at 2 Hz)."""
+    def obstacles(t0: float) -> Obstacles:
+        t = t0 + 0.5 * np.arange(1, 13)
+        c = np.zeros((1, k, 12, 2))
+        for j, f in enumerate(np.linspace(-1.0, 1.0, k)):
+            c[0, j, :, 0] = x0 + v * (1.0 + 0.1 * f) * t
+            c[0, j, :, 1] = lane_y
+        return Obstacles(c, np.array([[5.0, 2.0]]), None, 0.5)
+    return obstacles
 
 
 def no_obstacles() -> Obstacles:

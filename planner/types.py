@@ -14,6 +14,10 @@ import numpy as np
 from common.checks import COORD_LIMIT, SPEED_LIMIT, number
 from common.errors import InputError
 
+# bumped whenever a change of the planner changes its plans: closed-loop episode fingerprints include
+# it, so a resumed run never mixes episodes planned by two planners (1: before revisions were counted;
+# 2: the Gauss-Newton SQP with exact QP multipliers)
+REVISION = 2
 SOLVERS = ("fatrop", "ipopt", "sqp")
 HESSIANS = ("gauss-newton", "exact")
 
@@ -139,9 +143,8 @@ class PlannerConfig:
     # sqp: SQP iterations per warm-started solve (real-time iterations), for a warm iterate whose
     # controls do not yet give a clear plan, and per solve from scratch; an unconverged iterate is
     # judged by its controls rolled out through the model (the plan is then exact), and checked
-    # against every sample as any solution; max_iter does not apply to sqp. With convex (Gauss-Newton)
-    # QPs a solve from scratch rarely converges to the tolerances, but its iterate is a clear plan long
-    # before: 8 iterations, and an unfinished iterate is continued on the next plan
+    # against every sample as any solution, and one close to feasible is continued on the next plan;
+    # max_iter does not apply to sqp
     sqp_iter: int = 1
     sqp_retry_iter: int = 2
     sqp_max_iter: int = 8

@@ -46,3 +46,19 @@ def test_the_map_flag_is_in_the_fingerprint_of_learned_modes_only():
 
     assert spec_hash(spec(Mode.CONTROLLED, True)) != spec_hash(spec(Mode.CONTROLLED, False))
     assert spec_hash(spec(Mode.CV, True)) == spec_hash(spec(Mode.CV, False))  # nothing reads it
+
+
+def test_episode_fingerprints_name_the_planner_revision(monkeypatch):
+    """A resumed run never mixes two planners' episodes: the fingerprint changes with planner.types.REVISION
+    (revision 1 leaves it out, so runs from before revisions were counted keep their hashes)."""
+    from benchmarks import closed_loop
+    from benchmarks.episode import EpisodeSpec
+    from common.modes import Mode
+
+    spec = EpisodeSpec(scenario="highway", mode=Mode.CV.value, k=1, episode=0, seed=7)
+    now = closed_loop.spec_hash(spec)
+    monkeypatch.setattr(closed_loop, "PLANNER_REVISION", 1)
+    legacy = closed_loop.spec_hash(spec)
+    assert legacy != now
+    monkeypatch.setattr(closed_loop, "PLANNER_REVISION", 3)
+    assert closed_loop.spec_hash(spec) not in (now, legacy)

@@ -8,20 +8,7 @@ import pytest
 from common.kinematics import simulate
 from planner import EgoState, MPCPlanner, PlannerConfig
 from planner.reference import Polyline, stage_reference
-from planner.testing import closed_loop, no_obstacles, reference, straight_road
-from planner.types import Obstacles
-
-
-def _car_ahead(x0: float, v: float, lane_y: float, k: int = 3) -> callable:
-    """A car driving at v in the lane at y = lane_y, K samples spread in speed."""
-    def obstacles(t0: float) -> Obstacles:
-        t = t0 + 0.5 * np.arange(1, 13)
-        c = np.zeros((1, k, 12, 2))
-        for j, f in enumerate(np.linspace(-1.0, 1.0, k)):
-            c[0, j, :, 0] = x0 + v * (1.0 + 0.1 * f) * t
-            c[0, j, :, 1] = lane_y
-        return Obstacles(c, np.array([[5.0, 2.0]]), None, 0.5)
-    return obstacles
+from planner.testing import car_ahead, closed_loop, no_obstacles, reference, straight_road
 
 
 def test_warm_plans_are_real_time_iterates_that_close_the_dynamics():
@@ -29,7 +16,7 @@ def test_warm_plans_are_real_time_iterates_that_close_the_dynamics():
     assert cfg.solver == "sqp" and cfg.sqp_iter < cfg.sqp_max_iter
     planner = MPCPlanner(cfg)
     lanes = straight_road()
-    obstacles = _car_ahead(45.0, 18.0, 4.0)
+    obstacles = car_ahead(45.0, 18.0, 4.0)
     states, plans = closed_loop(planner, np.array([0.0, 4.0, 0.0, 22.0]), lambda s: reference(lanes, 1, 25.0),
                                 obstacles, steps=12)
     assert all(p.status == "ok" and not p.fallback for p in plans)
@@ -51,7 +38,7 @@ def test_warm_plans_are_exact_roll_outs_of_their_controls():
     orig = planner.nlp.solve_once
     planner.nlp.solve_once = lambda solver, *a: (calls.append(solver), orig(solver, *a))[1]
     _, plans = closed_loop(planner, np.array([0.0, 4.0, 0.0, 22.0]), lambda s: reference(lanes, 1, 25.0),
-                           _car_ahead(45.0, 18.0, 4.0), steps=8)
+                           car_ahead(45.0, 18.0, 4.0), steps=8)
     assert all(p.status == "ok" for p in plans)
     for p in plans:
         np.testing.assert_allclose(p.states, simulate(p.states[0], p.controls, 0.2, 5.0, substeps=1), atol=1e-6)
@@ -74,7 +61,7 @@ def _project_brute(line: Polyline, q: np.ndarray) -> np.ndarray:
 
 
 @pytest.mark.parametrize("shape", ["zigzag", "hairpin", "long_segments"])
-def test_pruned_projection_matches_exhaustive_search(shape):
+def test_projection_matches_exhaustive_search(shape):
     rng = np.random.default_rng(0)
     pts = {"zigzag": np.column_stack([np.arange(0, 60, 3.0), rng.uniform(-2, 2, 20)]),
            "hairpin": np.array([[0, 0], [50, 0], [55, 2], [50, 4], [0, 4.0]]),
