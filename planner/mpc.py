@@ -430,9 +430,13 @@ class MPCPlanner:
                 return self._finish(Plan(controls=controls, states=states, status=status, solve_ms=_ms(t0),
                                          slack=slack, fallback=True, target_lane=self._last.target_lane,
                                          fallback_mode="previous"))
-        brakes = [fallback.brake_plan(ego, lines[ego_lane], cfg.horizon, cfg.dt, cfg.wheelbase, decel, cfg.steer_bound)
-                  for decel in fallback.brake_levels(cfg.brake_decel)]
-        harms = [self._harm(states, scene) for _, states in brakes]
+        brakes, harms = [], []
+        for decel in fallback.brake_levels(cfg.brake_decel):  # gentlest first: the first clear one is the pick
+            brakes.append(fallback.brake_plan(ego, lines[ego_lane], cfg.horizon, cfg.dt, cfg.wheelbase, decel,
+                                              cfg.steer_bound))
+            harms.append(self._harm(brakes[-1][1], scene))
+            if harms[-1] == clear:
+                break
         pick = harms.index(clear) if clear in harms else min(range(len(brakes)), key=harms.__getitem__)
         if harms[pick] != clear and soft:
             harm, _, c = min((self._harm(c.z[:, :4], scene), i, c) for i, c in enumerate(soft))
