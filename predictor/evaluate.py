@@ -62,6 +62,7 @@ from predictor.metrics import (
     TRAVERSAL_LEVELS,
     encoder_metrics,
     traversal_velocity_stats,
+    violation_profile,
     violation_rates,
 )
 from predictor.model import beta as beta_latent
@@ -145,6 +146,7 @@ def summarize(res: dict[str, np.ndarray], levels: np.ndarray = TRAVERSAL_LEVELS)
         "vel_max": vel["vel_max"],
         "monotonic": vel["monotonic"],
         **violation_rates(res["metric"], res["window"], res["scene"].astype(str)),
+        "violations": violation_profile(res["metric"]),
     }
     try:
         enc = encoder_metrics(res["z_hat"], levels)
@@ -261,7 +263,8 @@ def evaluate_checkpoint(checkpoint, data_root, split: str = "val", *, encoder_ch
                 run_batches(model, encoder, loader, sd, seed=seed, total=len(loader), progress=progress))
             report["per_dim"][f"{sd.dim}:{sd.metric}"] = {
                 "dim": sd.dim, "metric": sd.metric, "metric_min": one["vel_min"], "metric_max": one["vel_max"],
-                "monotonic": one["monotonic"], **{k: one[k] for k in ("vr_agent", "vr_minibatch", "vr_scene", "jsd")},
+                "monotonic": one["monotonic"],
+                **{k: one[k] for k in ("vr_agent", "vr_minibatch", "vr_scene", "violations", "jsd")},
                 "per_level": one["per_level"]}
     if has_styles(data_root, split):
         from predictor.api import Predictor

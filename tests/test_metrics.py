@@ -130,3 +130,16 @@ def test_semantic_metrics_still_there():
     past = torch.zeros(1, 4, 2)
     fut = torch.stack([torch.arange(1, 13) * 1.0, torch.zeros(12)], -1)[None]  # 1 m per 0.5 s step
     assert metrics.SEMANTIC_METRICS["average_velocity"](past, fut).item() == pytest.approx(2.0)
+
+
+def test_violation_profile_says_where_and_how_large_the_falls_are():
+    metric = np.array([[0.0, 1.0, 2.0, 3.0],  # monotonic
+                       [0.0, 1.0, 0.95, 3.0],  # a 5 cm wiggle from level 1 to 2
+                       [0.0, 2.0, 1.0, 0.4]])  # falls 1.0 then 0.6 more: 1.6 below its running maximum
+    prof = metrics.violation_profile(metric)
+    np.testing.assert_allclose(prof["step_share"], [0.0, 2 / 3, 1 / 3], atol=1e-5)
+    assert prof["drop_p50"] == pytest.approx(np.median([0.05, 1.6]))
+    assert prof["drop_p90"] == pytest.approx(np.percentile([0.05, 1.6], 90))
+    assert prof["vr_agent_over"] == {"0.1": pytest.approx(1 / 3), "0.5": pytest.approx(1 / 3)}
+    clean = metrics.violation_profile(metric[:1])
+    assert clean["drop_p50"] == 0.0 and clean["vr_agent_over"]["0.1"] == 0.0
