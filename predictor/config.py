@@ -131,6 +131,17 @@ def _merge_dataclass(obj, values: dict, section: str, source: str):
         setattr(obj, key, value)
 
 
+def _positive(value, where: str) -> float:
+    """``value`` as a finite number > 0, else an InputError naming ``where``."""
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        out = math.nan
+    if not (math.isfinite(out) and out > 0):
+        raise InputError(f"{where} must be a positive number, got {value!r}")
+    return out
+
+
 def _parse_dims(value, source: str) -> list[SemanticDim]:
     if not isinstance(value, list) or not value:
         raise InputError(f"{source}: pref.dims must be a non-empty list of {{dim, metric[, weight]}}")
@@ -139,15 +150,11 @@ def _parse_dims(value, source: str) -> list[SemanticDim]:
         if isinstance(item, SemanticDim):
             dims.append(item)
             continue
-        if not isinstance(item, dict) or set(item) - {"dim", "metric", "weight"}:
-            raise InputError(f"{source}: pref.dims[{i}] must be a mapping with keys dim, metric (and weight)")
-        try:
-            weight = float(item.get("weight", 1.0))
-        except (TypeError, ValueError):
-            weight = math.nan
-        if not (math.isfinite(weight) and weight > 0):
-            raise InputError(f"{source}: pref.dims[{i}].weight must be a positive number, got {item.get('weight')!r}")
-        sd = SemanticDim(int(item.get("dim", 0)), str(item.get("metric", "average_velocity")), weight)
+        if not isinstance(item, dict) or set(item) - {"dim", "metric", "weight", "eta"}:
+            raise InputError(f"{source}: pref.dims[{i}] must be a mapping with keys dim, metric (and weight, eta)")
+        weight = _positive(item.get("weight", 1.0), f"{source}: pref.dims[{i}].weight")
+        eta = None if item.get("eta") is None else _positive(item["eta"], f"{source}: pref.dims[{i}].eta")
+        sd = SemanticDim(int(item.get("dim", 0)), str(item.get("metric", "average_velocity")), weight, eta)
         if sd.metric not in SEMANTIC_METRICS:
             raise InputError(f"{source}: pref.dims[{i}].metric '{sd.metric}' unknown "
                              f"(known: {', '.join(SEMANTIC_METRICS)})")

@@ -45,6 +45,7 @@ class SemanticDim:
     dim: int = 0
     metric: str = "average_velocity"
     weight: float = 1.0  # this dim's share of lambda: its term is lambda * weight * L_pref
+    eta: float | None = None  # this dim's oracle sharpness per metric unit (None: PrefConfig.eta)
 
 
 @dataclass
@@ -106,7 +107,7 @@ def preference_from_predictions(z: torch.Tensor, pred: torch.Tensor, batch: dict
         sl = slice(2 * p, 2 * p + 2)
         m = SEMANTIC_METRICS[sd.metric](past[:, :, sl], pred[:, :, sl], heading[:, :, sl])  # [B, N, 2]
         z0, z1 = z[:, :, 2 * p, sd.dim], z[:, :, 2 * p + 1, sd.dim]
-        lp = preference_loss(z0, z1, m[..., 0], m[..., 1], cfg.eta)  # [B, N]
+        lp = preference_loss(z0, z1, m[..., 0], m[..., 1], cfg.eta if sd.eta is None else sd.eta)  # [B, N]
         keep = (torch.rand(b_, n_, device=mask.device, generator=generator) < cfg.use_rate) & mask
         loss = loss + cfg.weight * sd.weight * (lp * keep).sum() / n_valid
         with torch.no_grad():

@@ -105,6 +105,31 @@ def test_each_semantic_dim_carries_its_own_share_of_lambda():
     assert float(loss.detach()) == pytest.approx(expected, rel=1e-5)
 
 
+def test_a_semantic_dim_can_have_its_own_oracle_sharpness(tmp_path):
+    """SemanticDim.eta replaces PrefConfig.eta for that dim only (a metric in other units needs another one)."""
+    from predictor.config import load_config
+    from predictor.prefcvae import preference_loss
+
+    torch.manual_seed(0)
+    model = MLPCVAE(nz=2, hidden=32)
+    batch = synthetic_batch(4, 3, 0)
+    ctx = model.context(batch)
+    terms = {}
+    for eta in (None, 10.0, 50.0):
+        dims = [SemanticDim(0, "average_velocity"), SemanticDim(1, "lateral_displacement", 1.0, eta)]
+        _, terms[eta] = preference_term(model, ctx, batch, PrefConfig(use_rate=1.0, eta=10.0, dims=dims),
+                                        torch.Generator().manual_seed(1))
+    assert terms[None] == terms[10.0]  # None: the shared eta
+    assert terms[50.0]["lpref_average_velocity_0"] == terms[None]["lpref_average_velocity_0"]
+    assert terms[50.0]["lpref_lateral_displacement_1"] != terms[None]["lpref_lateral_displacement_1"]
+    z0, z1, m0, m1 = torch.tensor(0.3), torch.tensor(0.6), torch.tensor(1.0), torch.tensor(1.08)
+    assert preference_loss(z0, z1, m0, m1, 50.0) < preference_loss(z0, z1, m0, m1, 10.0)  # aligned: sharper = lower
+    cfg = tmp_path / "eta.yaml"
+    cfg.write_text("pref:\n  dims:\n    - {dim: 0, metric: average_velocity}\n"
+                   "    - {dim: 1, metric: lateral_displacement, eta: 50}\n")
+    assert [d.eta for d in load_config("small", cfg).pref.dims] == [None, 50.0]
+
+
 def test_a_bad_semantic_dim_weight_is_a_one_line_error(tmp_path):
     from common.errors import InputError
     from predictor.config import load_config
@@ -112,6 +137,9 @@ def test_a_bad_semantic_dim_weight_is_a_one_line_error(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("pref:\n  dims:\n    - {dim: 0, metric: average_velocity, weight: -1}\n")
     with pytest.raises(InputError, match=r"pref.dims\[0\].weight must be a positive number"):
+        load_config("small", bad)
+    bad.write_text("pref:\n  dims:\n    - {dim: 0, metric: average_velocity, eta: 0}\n")
+    with pytest.raises(InputError, match=r"pref.dims\[0\].eta must be a positive number"):
         load_config("small", bad)
 
 
