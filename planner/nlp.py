@@ -84,11 +84,8 @@ def _dynamics(cfg: PlannerConfig) -> ca.Function:
 
 
 def _lateral_error(z, ref):
-    """Signed lateral offset (left +) of the ego from the reference tangent line, and cos(yaw error)."""
-    dx, dy = z[0] - ref[0], z[1] - ref[1]
-    e = -ref[3] * dx + ref[2] * dy
-    cos_err = ca.cos(z[2]) * ref[2] + ca.sin(z[2]) * ref[3]
-    return e, cos_err
+    """Signed lateral offset (left +) of the ego from the reference tangent line."""
+    return -ref[3] * (z[0] - ref[0]) + ref[2] * (z[1] - ref[1])
 
 
 def _state_residuals(cfg: PlannerConfig) -> ca.Function:
@@ -96,7 +93,7 @@ def _state_residuals(cfg: PlannerConfig) -> ca.Function:
     error, the heading ((cos yaw - cos_ref, sin yaw - sin_ref), |.|^2 = 2 (1 - cos yaw error)), the speed,
     the controls and the slacks."""
     z, ref, vdes = ca.SX.sym("z", NZ), ca.SX.sym("ref", 6), ca.SX.sym("vdes")
-    e, _ = _lateral_error(z, ref)
+    e = _lateral_error(z, ref)
     wh, ws = np.sqrt(cfg.w_heading), np.sqrt(cfg.w_slack_sq)
     r = ca.vertcat(np.sqrt(cfg.w_lateral) * e, wh * (ca.cos(z[2]) - ref[2]), wh * (ca.sin(z[2]) - ref[3]),
                    np.sqrt(cfg.w_speed) * (z[3] - vdes), np.sqrt(cfg.w_accel) * z[4], np.sqrt(cfg.w_steer) * z[5],
@@ -148,7 +145,7 @@ def _path_constraints(cfg: PlannerConfig, lay: Layout) -> ca.Function:
         hm = [_softmin(h, cfg.softmin_beta)] if cfg.softmin_beta > 0 else h
         # unused slots read as clear: act = 0 -> 1 + sigma >= 0
         g += [act * hi + (1.0 - act) + z[6] for hi in hm]
-    e, _ = _lateral_error(z, ref)
+    e = _lateral_error(z, ref)
     half = 0.5 * cfg.ego_width
     g += [e - ref[4] - half + z[7], ref[5] - half - e + z[7]]
     return ca.Function("G", [z, ref, obs], [ca.vertcat(*g)])
@@ -225,6 +222,8 @@ def variable_bounds(cfg: PlannerConfig, lay: Layout, v_lo: np.ndarray, v_hi: np.
                   (lay.n + 1, 1))
     zlo[0, :6], zhi[0, :6] = -np.inf, np.inf  # stage 0 is fixed by the initial-state constraint
     zlo[1:, 3], zhi[1:, 3] = v_lo, v_hi
+    # the slack inputs are unbounded: sigma_{k+1} = nu_k >= 0 is bounded on the state, and a second, equal
+    # bound on nu_k made the active bounds degenerate (the QP's split of their multipliers is arbitrary)
     wlo = np.tile([-cfg.jerk_bound, -cfg.steer_rate_bound, -np.inf, -np.inf], (lay.n, 1))
     whi = np.tile([cfg.jerk_bound, cfg.steer_rate_bound, np.inf, np.inf], (lay.n, 1))
     return lay.join(zlo, wlo), lay.join(zhi, whi)
