@@ -80,6 +80,9 @@ def violating_pairs(metric: np.ndarray) -> np.ndarray:
     return ((diff < 0) & later).sum((1, 2))
 
 
+VIOLATION_THRESHOLDS = (0.1, 0.5)  # falls (metric units) counted by violation_profile's vr_agent_over
+
+
 def violation_profile(metric: np.ndarray) -> dict:
     """Where and how large the violations are, metric [A, L] (levels ascending).
 
@@ -90,15 +93,12 @@ def violation_profile(metric: np.ndarray) -> dict:
     reads differently from one that reverses.
     """
     drop = (np.maximum.accumulate(metric, axis=1) - metric).max(1)  # [A]
-    bad = violating_pairs(metric) > 0
+    bad = drop > 0  # a fall below the running maximum is a violating pair (violating_pairs > 0)
     steps = (np.diff(metric, axis=1) < 0).mean(0) if len(metric) else np.zeros(max(metric.shape[1] - 1, 0))
     return {"step_share": [round(float(v), 5) for v in steps],
             "drop_p50": float(np.median(drop[bad])) if bad.any() else 0.0,
             "drop_p90": float(np.percentile(drop[bad], 90)) if bad.any() else 0.0,
             "vr_agent_over": {str(t): float((drop > t).mean()) if len(drop) else 0.0 for t in VIOLATION_THRESHOLDS}}
-
-
-VIOLATION_THRESHOLDS = (0.1, 0.5)  # falls (metric units) counted by violation_profile's vr_agent_over
 
 
 def violation_rates(metric: np.ndarray, window: np.ndarray, scene: np.ndarray) -> dict:
