@@ -26,6 +26,7 @@ import time
 import warnings
 from pathlib import Path
 
+import sim
 from benchmarks.agents import load_factory
 from benchmarks.episode import EpisodeSpec, episode_seed
 from benchmarks.episode_store import open_store
@@ -266,6 +267,9 @@ def spec_hash(spec: EpisodeSpec) -> str:
         d.pop("use_map")  # no model reads it (and runs from before the map was added keep their hashes)
     if spec.agent is None and PLANNER_REVISION > 1:  # revision 1 is absent: runs from before keep their hashes
         d["planner_revision"] = PLANNER_REVISION
+    scenario_revision = sim.env_class(spec.scenario).revision if spec.scenario in sim.SCENARIOS else 1
+    if scenario_revision > 1:  # likewise
+        d["scenario_revision"] = scenario_revision
     return hashlib.sha1(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 

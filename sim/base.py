@@ -69,6 +69,9 @@ class DrivingEnv(gym.Env):
     backend_config: dict[str, Any] = {}  # options only this backend has, with their defaults
     scenario_config: dict[str, Any] = {}
     event_plan: EventPlan | None = None  # the hard scenarios' scripted events (sim.events)
+    # raised whenever a change to the scenario changes its episodes; episode fingerprints carry it
+    # (benchmarks.closed_loop.spec_hash), so a resumed run never mixes two versions of a scenario
+    revision: int = 1
 
     def __init__(self, seed: int | None = None, render_mode: str | None = "rgb_array", **options):
         config = check_options(self.name, self.defaults(), options)  # a bad option fails here, not mid-episode

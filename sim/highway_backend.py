@@ -176,10 +176,12 @@ class HighwayEnvScenario(DrivingEnv):
         if ev.kind == "brake":  # IDM toward a standstill: it brakes at its limit (ACC_MAX)
             ev.saved = v.target_speed
             v.target_speed = self.event_plan.brake_speed + 0.1
-        else:  # into the ego's lane now, whatever MOBIL would say
-            ev.saved = v.enable_lane_change
+        else:  # into the ego's lane now, whatever MOBIL would say (braking as it moves in if the plan says so)
+            ev.saved = (v.enable_lane_change, v.target_speed)
             v.target_lane_index = self.ego_vehicle.lane_index
             v.enable_lane_change = False
+            if self.event_plan.cut_in_decel > 0:
+                v.target_speed = max(0.1, v.speed - self.event_plan.cut_in_decel * self.event_plan.duration)
 
     def _event_end(self, ev) -> None:
         v = self._vehicle(ev.vehicle)
@@ -188,7 +190,7 @@ class HighwayEnvScenario(DrivingEnv):
         if ev.kind == "brake":
             v.target_speed = ev.saved
         else:
-            v.enable_lane_change = ev.saved
+            v.enable_lane_change, v.target_speed = ev.saved
 
     def _remove(self, vids: list[int]) -> None:
         gone = set(vids)

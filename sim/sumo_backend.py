@@ -273,14 +273,17 @@ class SumoScenario(DrivingEnv):
         sid, plan = self._sumo_id(ev.vehicle), self.event_plan
         if sid is None:
             return
+        ids, states = self._traffic()
+        speed = float(states[ids == ev.vehicle][0, 3]) if (ids == ev.vehicle).any() else 0.0
         if ev.kind == "brake":
-            ids, states = self._traffic()
-            speed = float(states[ids == ev.vehicle][0, 3]) if (ids == ev.vehicle).any() else 0.0
             slow = max(plan.brake_speed, speed - plan.decel * plan.duration)
             self._commands.append(("brake", sid, [slow, plan.duration, plan.decel]))
         elif self.ego_in_sumo is not None:
             lane = int(str(self.ego_in_sumo[2]).rsplit("_", 1)[-1])
-            self._commands.append(("cut-in", sid, [lane, plan.duration]))
+            self._commands.append(("cut-in", sid, [lane]))
+            if plan.cut_in_decel > 0:  # and it brakes as it moves in
+                slow = max(0.0, speed - plan.cut_in_decel * plan.duration)
+                self._commands.append(("brake", sid, [slow, plan.duration, plan.cut_in_decel]))
 
     def _event_end(self, ev) -> None:
         sid = self._sumo_id(ev.vehicle)

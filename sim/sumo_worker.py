@@ -75,7 +75,9 @@ def _command(traci, action: str, vid: str, args: list) -> None:
         v.slowDown(vid, float(args[0]), float(args[1]))
     elif action == "cut-in":
         v.setLaneChangeMode(vid, 0)  # no safety checks: it changes lanes whoever is there
-        v.setMaxSpeedLat(vid, 3.0)  # (sublane model) across a lane in ~1.2 s, not SUMO's leisurely 1 m/s
+        # (sublane model) up to 3 m/s, not SUMO's 1 m/s; reached at SUMO's lateral acceleration (1 m/s^2), so
+        # a lane is crossed in about 3 s, smoothly (a faster swerve is easier to foresee from its velocity)
+        v.setMaxSpeedLat(vid, 3.0)
         v.setMinGapLat(vid, 0.0)
         here = v.getLaneIndex(vid)
         width = traci.lane.getWidth(v.getLaneID(vid))

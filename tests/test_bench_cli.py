@@ -62,3 +62,22 @@ def test_episode_fingerprints_name_the_planner_revision(monkeypatch):
     assert legacy != now
     monkeypatch.setattr(closed_loop, "PLANNER_REVISION", 3)
     assert closed_loop.spec_hash(spec) not in (now, legacy)
+
+
+def test_episode_fingerprints_name_the_scenario_revision(monkeypatch):
+    """A scenario whose events changed reruns its episodes: its revision (above 1) is in the fingerprint;
+    the scenarios still at revision 1 keep the hashes they had."""
+    import sim
+    from benchmarks import closed_loop
+    from benchmarks.episode import EpisodeSpec
+    from common.modes import Mode
+
+    spec = EpisodeSpec(scenario="sumo-cut-in", mode=Mode.CV.value, k=1, episode=0, seed=7)
+    cls = sim.env_class("sumo-cut-in")
+    assert cls.revision >= 2 and sim.env_class("cut-in").revision == 1
+    now = closed_loop.spec_hash(spec)
+    monkeypatch.setattr(cls, "revision", 1)
+    legacy = closed_loop.spec_hash(spec)
+    assert legacy != now
+    monkeypatch.setattr(cls, "revision", 99)
+    assert closed_loop.spec_hash(spec) not in (now, legacy)

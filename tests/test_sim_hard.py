@@ -11,6 +11,7 @@ from gymnasium.utils.env_checker import check_env
 import sim
 from sim.events import EventPlan, pick_target, schedule, survivable_gap
 from sim.lane_follower import lane_follow_action
+from sim.scenarios import hard
 
 
 @pytest.mark.parametrize("name", sim.HARD_SCENARIOS)
@@ -50,6 +51,22 @@ def test_a_cut_in_is_staged_only_where_braking_can_avoid_it():
     assert pick(12.0, 15.0) == 7 and pick(8.0, 15.0) is None  # closing at 10 m/s needs 10 m at 5 m/s^2
     assert pick(3.0, 25.0) == 7 and pick(-0.5, 25.0) is None  # never alongside
     assert pick(21.0, 25.0) is None and pick(19.0, 25.0) == 7  # at most 20 m ahead by default
+
+
+def test_a_braking_cut_in_needs_a_wider_gap():
+    assert survivable_gap(25.0, 15.0, 5.0, lead_decel=3.0) == pytest.approx(25.0)  # 10^2 / (2 * 2)
+    assert survivable_gap(25.0, 30.0, 5.0, lead_decel=3.0) == 1.0  # not closing in: never alongside, nothing more
+    ego = np.array([0.0, 0.0, 0.0, 25.0, 5.0, 2.0])
+    states = np.array([[5.0 + 15.0, 3.6, 0.0, 15.0, 5.0, 2.0]])  # 15 m ahead, 10 m/s slower
+    assert pick_target("cut-in", ego, np.array([7]), states, set(), EventPlan("cut-in", survivable_decel=5.0)) == 7
+    assert pick_target("cut-in", ego, np.array([7]), states, set(),
+                       EventPlan("cut-in", survivable_decel=5.0, cut_in_decel=3.0, max_gap=30.0)) is None
+
+
+@pytest.mark.parametrize("bad", [dict(kind="swerve"), dict(kind="cut-in", cut_in_decel=5.0), dict(kind="cut-in", cut_in_decel=-1.0)])
+def test_event_plans_are_checked(bad):
+    with pytest.raises(ValueError, match="EventPlan"):
+        EventPlan(**bad)
 
 
 def _drive(name, seed, steps=200):
@@ -93,6 +110,10 @@ def test_a_cut_in_driver_really_changes_into_the_ego_lane(name, seed):
         return out
 
     assert lateral(ev["time"], ev["time"] + 0.15)[0] > 2.2 and min(lateral(ev["time"], ev["time"] + 3.0)) < 1.0
+    plan = {"cut-in": hard.CUT_IN, "sumo-cut-in": hard.SUMO_CUT_IN}[name]
+    if plan.cut_in_decel > 0:  # and it brakes as it moves in
+        speeds = [st[ev["vehicle"]][3] for t, st, _ in trace if ev["time"] <= t <= ev["time"] + plan.duration and ev["vehicle"] in st]
+        assert speeds[0] - min(speeds) > 0.6 * plan.cut_in_decel * plan.duration, speeds
 
 
 def test_same_seed_same_events():

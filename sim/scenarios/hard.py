@@ -28,21 +28,24 @@ BRAKING = EventPlan("brake", first=(2.0, 4.0), every=(4.0, 7.0), duration=2.5, b
 # all aggressive, more frequent events, leaders that brake as hard as a car can (SUMO's emergency
 # deceleration is 9 m/s^2), cut-ins survivable at 5 m/s^2 (highway-env's at 4: its planner falls back
 # more often there, and the oracle must survive)
-SUMO_CUT_IN = EventPlan("cut-in", first=(2.0, 3.0), every=(3.0, 5.0), duration=3.0)
+# the merge's drivers force their way in at short gaps, more often than on the highway
+MERGE_CUT_IN = EventPlan("cut-in", first=(2.0, 3.0), every=(3.0, 5.0), duration=3.0, survivable_decel=4.0)
+SUMO_CUT_IN = EventPlan("cut-in", first=(2.0, 3.0), every=(3.0, 5.0), duration=4.0, cut_in_decel=4.0)
 SUMO_BRAKING = EventPlan("brake", first=(2.0, 3.0), every=(3.0, 5.0), duration=2.0, brake_speed=0.0, decel=8.0)
 
 
-def _hard(cls_name: str, base: type, name: str, plan: EventPlan | None, **config) -> type:
+def _hard(cls_name: str, base: type, name: str, plan: EventPlan | None, revision: int = 1, **config) -> type:
     """``base`` with a name, the events of ``plan`` and 20 s episodes (config overrides on top)."""
     scenario_config = {**base.scenario_config, "duration": 20.0, **config}
     return type(cls_name, (base,), {"name": name, "event_plan": plan, "scenario_config": scenario_config,
+                                    "revision": revision,
                                     "__module__": __name__, "__qualname__": cls_name,
                                     "__doc__": f"``{name}``: {base.name} with {plan.kind if plan else 'no'} events."})
 
 
 CutIn = _hard("CutIn", Highway, "cut-in", CUT_IN)
-Braking = _hard("Braking", Highway, "braking", BRAKING)
-MergeDense = _hard("MergeDense", Merge, "merge-dense", None, density=2.0, mix="aggressive",
+Braking = _hard("Braking", Highway, "braking", BRAKING, revision=2, density=1.5)
+MergeDense = _hard("MergeDense", Merge, "merge-dense", MERGE_CUT_IN, revision=2, density=2.0, mix="aggressive",
                    duration=Merge.scenario_config["duration"])
-SumoCutIn = _hard("SumoCutIn", SumoHighway, "sumo-cut-in", SUMO_CUT_IN, density=2.0, mix="aggressive")
+SumoCutIn = _hard("SumoCutIn", SumoHighway, "sumo-cut-in", SUMO_CUT_IN, revision=2, density=2.0, mix="aggressive")
 SumoBraking = _hard("SumoBraking", SumoHighway, "sumo-braking", SUMO_BRAKING, density=2.0, mix="aggressive")
