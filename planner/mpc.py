@@ -37,6 +37,7 @@ from .obstacles import (
     clearance,
     ego_discs,
     ellipse_axes,
+    ellipse_measure,
     fill_slots,
     fit_samples,
     motion_headings,
@@ -51,6 +52,7 @@ from .solve import Candidate, NLPRunner, Scene, feasible_slacks
 from .types import EgoState, Obstacles, Plan, PlannerConfig, Reference, check_config
 
 PAD_OFFSET = 500.0  # m: unused obstacle slots sit this far away (and are switched off)
+STANDING_SPEED = 0.5  # m/s: the ego counts as standing (``ignore_standing_hits``)
 
 
 class MPCPlanner:
@@ -84,6 +86,7 @@ class MPCPlanner:
         self._forget_other_road(len(lines))
         drivable = _drivable(reference, len(lines))
         scene = self.prepare_obstacles(obstacles, state, lines, self._expected_path(state))  # InputError: K too big
+        scene = self._without_standing_hits(state, scene)
         self._drop_undrivable_target(drivable)
         self._age_warm_starts()
         cands = self._solve_lanes(t0, state, reference, lines, drivable, scene)
@@ -217,6 +220,20 @@ class MPCPlanner:
             heads = motion_headings(centers, lambda xy: nearest_lane_headings(xy, lines))
         return Scene(centers, heads, ellipse_axes(sizes[idx], self.disc_radius, cfg.margin).reshape(-1, 2),
                      ego[:2] + PAD_OFFSET)
+
+    def _without_standing_hits(self, state: np.ndarray, scene: Scene) -> Scene:
+        """(``ignore_standing_hits``) While the ego stands, the steps at which a sample covers it where it
+        stands are not constrained (moved to ``scene.far``): a car that drives into a standing ego is not
+        the ego's to avoid (the at-fault rule), and no plan that stays could."""
+        if not self.cfg.ignore_standing_hits or state[3] > STANDING_SPEED or scene.centers.shape[0] == 0:
+            return scene
+        pose = np.tile(np.array([state[0], state[1], state[2], 0.0]), (scene.centers.shape[2], 1))
+        hit = ellipse_measure(pose, scene.centers, scene.headings, scene.axes, self.disc_offsets) < 0.0  # [m, K, N]
+        if not hit.any():
+            return scene
+        centers = scene.centers.copy()
+        centers[hit] = scene.far
+        return Scene(centers, scene.headings, scene.axes, scene.far)
 
     # ---------------------------------------------------------------- solving
 

@@ -142,6 +142,9 @@ class PlannerConfig:
     # call solves at most 1 + this many NLPs while the committed lane is fine; each neighbour is then
     # rechecked less often)
     lane_recheck_others: int = 0
+    # while the ego stands (< 0.5 m/s), drop the steps at which a sample would hit it where it stands
+    # (its fault, not the ego's; off: those plans are infeasible and fall back to braking in place)
+    ignore_standing_hits: bool = False
     max_iter: int = 60
     tol: float = 1e-3
     # sqp: SQP iterations per warm-started solve (real-time iterations), for a warm iterate whose

@@ -128,3 +128,21 @@ def test_the_desired_speed_keeps_a_time_gap_behind_a_leader(headway):
     else:
         assert gap < 9.0 and states[-1, 3] >= 20.0
     assert planner.cfg.headway_s == headway
+
+
+@pytest.mark.parametrize("ignore", [False, True])
+def test_a_car_predicted_into_a_standing_ego_is_not_the_ego_to_avoid(ignore):
+    """The ego stands; a car behind it is predicted to drive on into it (a rear-ending sample). No plan can
+    clear that sample: by default the planner returns its least harmful plan (soft) or falls back; with
+    ``ignore_standing_hits`` the steps at which the sample covers the standing ego are dropped and the
+    plan is an ordinary one, standing (a moving ego keeps every constraint)."""
+    p = one_lane_planner(ignore_standing_hits=ignore)
+    ref = reference(straight_road(1), 0, desired=0.0)
+    ego, rear_ender = EgoState(0.0, 0.0, 0.0, 0.0), cars((-9.0, 0.0, 8.0))  # at its rear in 0.5 s
+    plan = p.plan(ego, ref, rear_ender)
+    assert (plan.status == "ok") is ignore, plan.status
+    if ignore:
+        assert not plan.fallback and abs(plan.states[-1, 0]) < 1.0  # it stays (desired speed 0)
+    moving = p._without_standing_hits(np.array([0.0, 0.0, 0.0, 3.0]), p.prepare_obstacles(
+        rear_ender, np.array([0.0, 0.0, 0.0, 3.0]), p._lane_lines(ref), np.zeros((20, 2))))
+    assert (moving.centers < 100).all()  # a moving ego keeps every sample
