@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import json
 import re
+import statistics
 import sys
 from pathlib import Path
 
@@ -171,6 +172,28 @@ def mpc_recorded(rows: list) -> str:
             out.append(f"| {r['variant']} | {r['K']} | {r['group']} | {r['plans']} | {r['median_ms']:.1f} | "
                        f"{r['p95_ms']:.1f} | {r['cold_median_ms']:.1f} | {100 * r['fallback_rate']:.1f} % | "
                        f"{_causes(r['fallback_causes'])} | {100 * r['soft_rate']:.1f} % | {naive} |")
+    return "\n".join(out) + "\n"
+
+
+def mpc_options(runs: list) -> str:
+    """Several runs of ``benchmarks.speed mpc --tables recorded``: the default planner and the options not
+    (yet) on by default, all recorded scenarios, medians over the runs (each run's figure in brackets)."""
+    out = ["| planner | K | plans | median ms | p95 ms | fallbacks | by cause | soft plans |",
+           "|---|---:|---:|---|---|---:|---|---:|"]
+    keys = [(r["variant"], r["K"]) for r in runs[0] if r.get("table") == "recorded" and r["group"] == "all"
+            and r["variant"] not in ("planner, uncompiled", "planner, exact Hessian")]
+    for variant, k in keys:
+        rs = [next(r for r in run if r.get("table") == "recorded" and r["group"] == "all" and r["variant"] == variant
+                   and r["K"] == k) for run in runs]
+
+        def each(key: str, rs=rs) -> str:
+            vals = [r[key] for r in rs]
+            return f"{statistics.median(vals):.1f} ({', '.join(f'{v:.1f}' for v in vals)})"
+
+        first = rs[0]
+        out.append(f"| {variant} | {k} | {first['plans']} | {each('median_ms')} | {each('p95_ms')} | "
+                   f"{100 * first['fallback_rate']:.1f} % | {_causes(first['fallback_causes'])} | "
+                   f"{100 * first['soft_rate']:.1f} % |")
     return "\n".join(out) + "\n"
 
 
@@ -354,7 +377,7 @@ def loop_speed(rows: list) -> str:
     return "\n".join(out) + "\n"
 
 
-TABLES = {"rerun": rerun, "study": study, "study_modes": study_modes, "study_cost": study_cost, "loop_speed": loop_speed, "evaluate": evaluate, "prediction_speed": prediction_speed, "semantic_dims": semantic_dims, "style": style, "planner_ab": planner_ab, "coverage": coverage, "matrix": matrix, "paired": paired, "calibration": calibration, "soak": soak, "kills": kills,
+TABLES = {"rerun": rerun, "study": study, "study_modes": study_modes, "study_cost": study_cost, "loop_speed": loop_speed, "evaluate": evaluate, "prediction_speed": prediction_speed, "semantic_dims": semantic_dims, "style": style, "planner_ab": planner_ab, "coverage": coverage, "matrix": matrix, "paired": paired, "calibration": calibration, "mpc_options": mpc_options, "soak": soak, "kills": kills,
           "sublane": sublane, "mpc_recorded": mpc_recorded, "mpc_scenes": mpc_scenes}
 
 

@@ -285,11 +285,9 @@ def run_recorded(args: argparse.Namespace) -> list[dict]:
     rows = summarize_records("planner", replay_records(episodes), naive)
     rows += summarize_records("planner, uncompiled", replay_records(episodes, jit=False), naive)
     rows += summarize_records("planner, exact Hessian", replay_records(episodes, hessian="exact"), naive)
-    trials = {"one neighbour per recheck": dict(lane_recheck_others=1),  # options not (yet) on by default
-              "standing hits ignored": dict(ignore_standing_hits=True)}
-    trials["both"] = {**trials["one neighbour per recheck"], **trials["standing hits ignored"]}
-    for name, options in trials.items():
-        rows += summarize_records(f"planner, {name}", replay_records(episodes, **options), naive)
+    # an option not (yet) on by default
+    rows += summarize_records("planner, standing hits ignored", replay_records(episodes, ignore_standing_hits=True),
+                              naive)
     if args.baseline_rev:
         rows += summarize_records(f"planner of {args.baseline_rev}", revision_records(args.baseline_rev, args.problems),
                                   naive)

@@ -132,8 +132,7 @@ class MPCPlanner:
     def _solve_lanes(self, t0: float, state: np.ndarray, reference: Reference, lines: list[Polyline | None],
                      drivable: np.ndarray, scene: Scene) -> list[Candidate]:
         """One candidate per lane, committed target first; the other lanes only every
-        ``lane_recheck_every`` calls (``lane_recheck_others`` of them in turn, if set) or whenever the
-        committed one is not feasible."""
+        ``lane_recheck_every`` calls or whenever the committed one is not feasible."""
         cfg = self.cfg
         last_u = self._last.controls[0] if self._last is not None else np.zeros(2)
         init = np.concatenate([state, [np.clip(last_u[0], *cfg.accel_bounds),
@@ -143,18 +142,11 @@ class MPCPlanner:
         first = self._last is None
         recheck = not first and (self._target is None or self._calls % max(cfg.lane_recheck_every, 1) == 0)
         v_free = float(min(reference.desired_speed, reference.speed_limit))
-        lanes = self._candidate_lanes(reference, lines, drivable)
-        quota = len(lanes)  # lanes solved while the first is fine
-        if recheck and 0 < cfg.lane_recheck_others < len(lanes) - 1:
-            turn = (self._calls // max(cfg.lane_recheck_every, 1)) % (len(lanes) - 1)
-            lanes = lanes[:1] + lanes[1 + turn:] + lanes[1:1 + turn]
-            quota = 1 + cfg.lane_recheck_others
         cands: list[Candidate] = []
-        for lane in lanes:
+        for lane in self._candidate_lanes(reference, lines, drivable):
             if cfg.time_budget_ms is not None and cands and _ms(t0) > cfg.time_budget_ms:
                 break  # no time for more lanes
-            fine = bool(cands) and cands[0].status == "ok" and (first or cands[0].lane == self._target)
-            if fine and (not recheck or len(cands) >= quota):
+            if not recheck and cands and cands[0].status == "ok" and (first or cands[0].lane == self._target):
                 break  # the committed lane is still fine
             # a lane solved from scratch again only while no lane has a plan (a recheck is no emergency)
             rescue = cfg.cold_rescue and not any(c.status == "ok" for c in cands)

@@ -138,10 +138,6 @@ class PlannerConfig:
     # the adjacent lanes are solved on every n-th call only (and whenever the committed lane is not
     # feasible): most calls then solve one NLP instead of three; 1 = every lane on every call
     lane_recheck_every: int = 3
-    # a recheck solves every lane (0), or the committed one and this many others, taking turns (so a
-    # call solves at most 1 + this many NLPs while the committed lane is fine; each neighbour is then
-    # rechecked less often)
-    lane_recheck_others: int = 0
     # while the ego stands (< 0.5 m/s), drop the steps at which a sample would hit it where it stands
     # (its fault, not the ego's; off: those plans are infeasible and fall back to braking in place)
     ignore_standing_hits: bool = False
@@ -165,7 +161,7 @@ class PlannerConfig:
 
 
 _COUNTS = {"horizon": 1, "max_obstacles": 1, "samples": 1, "ego_discs": 1, "constraint_slots": 1,
-           "lane_recheck_every": 1, "lane_recheck_others": 0, "max_iter": 1, "sqp_iter": 1, "sqp_retry_iter": 0, "sqp_max_iter": 1}
+           "lane_recheck_every": 1, "max_iter": 1, "sqp_iter": 1, "sqp_retry_iter": 0, "sqp_max_iter": 1}
 _POSITIVE = ("dt", "ego_length", "ego_width", "wheelbase", "steer_bound", "jerk_bound", "steer_rate_bound",
              "brake_decel", "slack_tol", "tol")
 _NON_NEGATIVE = ("margin", "headway_s", "headway_gap", "softmin_beta", "w_lateral", "w_heading", "w_speed", "w_accel", "w_steer", "w_jerk",

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner import EgoState, MPCPlanner, PlannerConfig
+from planner import MPCPlanner, PlannerConfig
 from planner.testing import arc_road, closed_loop, no_obstacles, reference, straight_road
 
 
@@ -48,33 +48,3 @@ def test_curved_lane_is_tracked(planner):
     assert np.abs(lateral).max() < 0.5  # on the right (outer) lane's arc throughout
     assert states[-1, 2] > 1.0  # it turned (~ 110 m of arc at 15 m/s -> > 60 deg)
 
-
-@pytest.mark.parametrize("others", [0, 1])
-def test_lane_rechecks_solve_the_neighbours_in_turn(others):
-    """On a free three-lane road, from the middle lane: a recheck call solves every lane (others = 0),
-    or the committed lane and one neighbour, left and right taking turns (others = 1); the calls between
-    rechecks solve the committed lane alone."""
-    p = MPCPlanner(PlannerConfig(time_budget_ms=None, samples=1, max_obstacles=2, lane_recheck_every=2,
-                                 lane_recheck_others=others))
-    solved: list[list[int]] = []
-    solve_lane = p._solve_lane
-
-    def spy(lane, *args, **kwargs):
-        solved[-1].append(lane)
-        return solve_lane(lane, *args, **kwargs)
-
-    p._solve_lane = spy
-    ref = reference(straight_road(3), 1)
-    state = np.array([0.0, 4.0, 0.0, 25.0])
-    for _ in range(7):
-        solved.append([])
-        plan = p.plan(EgoState(*state), ref, no_obstacles())
-        assert plan.status == "ok" and plan.target_lane == 1
-        state = state + np.array([25.0 * 0.2, 0.0, 0.0, 0.0])
-    rechecks = [s for s in solved[1:] if len(s) > 1]
-    assert all(s == [1] for s in solved[1:] if len(s) == 1) and len(rechecks) == 3
-    if others == 0:
-        assert all(sorted(s) == [0, 1, 2] for s in rechecks)
-    else:
-        assert all(len(s) == 2 and s[0] == 1 for s in rechecks)
-        assert {s[1] for s in rechecks} == {0, 2}  # both neighbours, in turn

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from benchmarks.readme_tables import BLOCK, REPO, calibration, matrix, render
+from benchmarks.readme_tables import BLOCK, REPO, calibration, matrix, mpc_options, render
 
 
 def test_every_generated_block_matches_its_results_file():
@@ -39,3 +39,16 @@ def test_calibration_says_which_band_a_scenario_misses():
     assert lines[0].startswith("| scenario | controlled | random | cv | static | oracle | bands (")
     assert lines[2].endswith("| met |")
     assert lines[3].endswith("| missed: static 0.20 < 0.25; oracle 0.05 > 0.03; random 0.30 outside [0.05, 0.20] |")
+
+
+def test_mpc_options_takes_the_median_of_the_runs():
+    def row(variant, median, p95):
+        return {"table": "recorded", "variant": variant, "K": 5, "group": "all", "plans": 10, "median_ms": median,
+                "p95_ms": p95, "fallback_rate": 0.1, "fallback_causes": {"solver_failed": 0.1}, "soft_rate": 0.0}
+
+    runs = [[row("planner", m, 10 * m), row("planner, uncompiled", m, m), row("planner, both", m / 2, 5 * m)]
+            for m in (4.0, 6.0, 5.0)]
+    lines = mpc_options(runs).splitlines()
+    assert len(lines) == 4  # header, rule, two planners (the uncompiled variant is left out)
+    assert lines[2].startswith("| planner | 5 | 10 | 5.0 (4.0, 6.0, 5.0) | 50.0 (40.0, 60.0, 50.0) | 10.0 % |")
+    assert lines[3].startswith("| planner, both | 5 | 10 | 2.5 (2.0, 3.0, 2.5) |")

@@ -3,16 +3,22 @@
 ==================  ==================================================================
 cut-in              highway: every 4-7 s a driver beside the ego, 1-20 m ahead, cuts in (only
                     where braking at 4 m/s^2 from its first move avoids it, sim.events)
-braking             highway: every 4-7 s the ego's leader brakes toward a standstill for 2.5 s
-merge-dense         merge at twice the traffic, every driver aggressive
-sumo-cut-in         sumo-highway at 2 x traffic, all aggressive, cut-ins every 3-5 s (survivable at
-                    5 m/s^2; SUMO changeSublane, no checks)
+braking             highway at 1.5 x traffic: every 4-7 s the ego's leader brakes toward a
+                    standstill for 2.5 s
+merge-dense         merge at twice the traffic, every driver aggressive, and every 3-5 s a driver
+                    beside the ego (main road or ramp) forces its way in, as in cut-in
+sumo-cut-in         sumo-highway at 2 x traffic, all aggressive, cut-ins every 3-5 s whose drivers
+                    brake at 4 m/s^2 for 4 s as they move in (survivable at 5 m/s^2; SUMO
+                    changeSublane, no checks, and slowDown)
 sumo-braking        sumo-highway at 2 x traffic, all aggressive, every 3-5 s the ego's leader brakes
                     at 8 m/s^2 for 2 s (SUMO slowDown, the driver's deceleration limit raised)
 ==================  ==================================================================
 
 Each is its parent scenario plus events; all options of the parent apply. Their calibration
-(how often each mode collides at fault) is in the README.
+(how often each mode collides at fault) is in the README. Revision 2 (``braking``, ``merge-dense``,
+``sumo-cut-in``) tuned the events to the calibration bands: with the Gauss-Newton planner ``braking``'s
+``static`` and ``merge-dense``'s ``cv`` collided too rarely, and SUMO's smooth cut-ins were foreseen
+by a constant-velocity guess; a driver who brakes as it cuts in is not.
 """
 
 from __future__ import annotations
