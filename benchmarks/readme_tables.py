@@ -81,10 +81,13 @@ def paired(results: dict) -> str:
 CALIBRATION_BANDS = {Mode.STATIC: (0.25, 1.0), Mode.CV: (0.15, 1.0), Mode.ORACLE: (0.0, 0.03)}
 
 
-def _band_misses(by: dict, scenario: str) -> list[str]:
-    """What a scenario misses of CALIBRATION_BANDS (point estimates), e.g. ["static 0.18 < 0.25"]."""
+def _band_misses(by: dict, scenario: str, ran: set[str]) -> list[str]:
+    """What a scenario misses of CALIBRATION_BANDS (point estimates), e.g. ["static 0.18 < 0.25"]; the bands
+    of modes the run did not have (``ran``: the modes of all its rows) are not judged."""
     misses = []
     for mode, (lo, hi) in CALIBRATION_BANDS.items():
+        if mode.value not in ran:
+            continue
         r = by.get((scenario, mode.value))
         if r is None or r["at_fault_rate"] is None:
             misses.append(f"no {mode.value}")
@@ -106,9 +109,13 @@ def calibration(results: dict) -> str:
     bands = ", ".join(f"{m.value} {'≤ ' + format(hi, '.0%') if lo == 0 else '≥ ' + format(lo, '.0%')}"
                       for m, (lo, hi) in CALIBRATION_BANDS.items())
 
+    ran = {r["mode"] for r in results["rows"]}
+    unjudged = [m.value for m in CALIBRATION_BANDS if m.value not in ran]
+    note = f" (no {', '.join(unjudged)} run)" if unjudged else ""
+
     def verdict(by: dict, scenario: str) -> str:
-        misses = _band_misses(by, scenario)
-        return "met" if not misses else "missed: " + "; ".join(misses)
+        misses = _band_misses(by, scenario, ran)
+        return ("met" if not misses else "missed: " + "; ".join(misses)) + note
 
     return _mode_table(results, (f"bands ({bands})", verdict))
 

@@ -39,6 +39,8 @@ def test_calibration_says_which_band_a_scenario_misses():
     assert lines[0].startswith("| scenario | controlled | random | cv | static | oracle | bands (")
     assert lines[2].endswith("| met |")
     assert lines[3].endswith("| missed: static 0.20 < 0.25; oracle 0.05 > 0.03; random 0.30 outside [0.05, 0.20] |")
+    no_oracle = calibration({"config": {"primary_k": 5}, "rows": [row("static", 30), row("cv", 10)]}).splitlines()
+    assert no_oracle[2].endswith("| missed: cv 0.10 < 0.15 (no oracle run) |")
 
 
 def test_mpc_options_takes_the_median_of_the_runs():
