@@ -3,6 +3,8 @@ by the simulators' own drivers."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -114,6 +116,29 @@ def test_a_cut_in_driver_really_changes_into_the_ego_lane(name, seed):
     if plan.cut_in_decel > 0:  # and it brakes as it moves in
         speeds = [st[ev["vehicle"]][3] for t, st, _ in trace if ev["time"] <= t <= ev["time"] + plan.duration and ev["vehicle"] in st]
         assert speeds[0] - min(speeds) > 0.6 * plan.cut_in_decel * plan.duration, speeds
+
+
+def test_a_braking_cut_in_on_highway_env_slows_down():
+    """highway-env carries ``cut_in_decel`` out through the driver's IDM target speed."""
+    env = sim.make("cut-in", seed=0)
+    env.unwrapped.event_plan = dataclasses.replace(hard.CUT_IN, cut_in_decel=3.0)
+    obs, info = env.reset(seed=1)
+    speeds: dict[int, list[float]] = {}
+    for _ in range(200):
+        obs, _, term, trunc, info = env.step(lane_follow_action(obs))
+        for vid, st in zip(*env.unwrapped._traffic()):
+            speeds.setdefault(int(vid), []).append(float(st[3]))
+        if info["events"] or term or trunc:
+            break
+    assert info["events"], "a cut-in fired"
+    vid, start = info["events"][0]["vehicle"], len(speeds[info["events"][0]["vehicle"]])
+    for _ in range(25):
+        obs, _, term, trunc, info = env.step(lane_follow_action(obs))
+        ids, states = env.unwrapped._traffic()
+        if vid in ids.tolist():
+            speeds[vid].append(float(states[ids.tolist().index(vid), 3]))
+    env.close()
+    assert speeds[vid][start - 1] - min(speeds[vid][start:]) > 3.0, speeds[vid]
 
 
 def test_same_seed_same_events():

@@ -30,18 +30,19 @@ from sim.scenarios.sumo_highway import SumoHighway
 
 CUT_IN = EventPlan("cut-in", first=(2.0, 4.0), every=(4.0, 7.0), duration=3.0, survivable_decel=4.0)
 BRAKING = EventPlan("brake", first=(2.0, 4.0), every=(4.0, 7.0), duration=2.5, brake_speed=0.0, decel=6.0)
+# the merge's drivers force their way in at short gaps, more often than on the highway
+MERGE_CUT_IN = EventPlan("cut-in", first=(2.0, 3.0), every=(3.0, 5.0), duration=3.0, survivable_decel=4.0)
 # SUMO's drivers keep larger gaps and change lanes more gently than highway-env's: twice the traffic,
 # all aggressive, more frequent events, leaders that brake as hard as a car can (SUMO's emergency
 # deceleration is 9 m/s^2), cut-ins survivable at 5 m/s^2 (highway-env's at 4: its planner falls back
-# more often there, and the oracle must survive)
-# the merge's drivers force their way in at short gaps, more often than on the highway
-MERGE_CUT_IN = EventPlan("cut-in", first=(2.0, 3.0), every=(3.0, 5.0), duration=3.0, survivable_decel=4.0)
+# more often there, and the oracle must survive) whose drivers brake as they move in (a smooth SUMO
+# lane change alone is foreseen by a constant-velocity guess)
 SUMO_CUT_IN = EventPlan("cut-in", first=(2.0, 3.0), every=(3.0, 5.0), duration=4.0, cut_in_decel=4.0)
 SUMO_BRAKING = EventPlan("brake", first=(2.0, 3.0), every=(3.0, 5.0), duration=2.0, brake_speed=0.0, decel=8.0)
 
 
 def _hard(cls_name: str, base: type, name: str, plan: EventPlan | None, revision: int = 1, **config) -> type:
-    """``base`` with a name, the events of ``plan`` and 20 s episodes (config overrides on top)."""
+    """``base`` with a name, the events of ``plan``, its ``revision`` and 20 s episodes (config overrides on top)."""
     scenario_config = {**base.scenario_config, "duration": 20.0, **config}
     return type(cls_name, (base,), {"name": name, "event_plan": plan, "scenario_config": scenario_config,
                                     "revision": revision,
