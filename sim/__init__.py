@@ -11,7 +11,7 @@ sumo-highway        SUMO, 3 lanes x 2.5 km at 33 m/s, 5400 veh/h, 40 s
 sumo-merge          SUMO, 2 lanes + on-ramp with a 250 m acceleration lane, 30 s
 sumo-intersection   SUMO priority junction at 50 km/h, ego straight S -> N, 25 s
 cut-in, braking,    the hard scenarios (``HARD_SCENARIOS``, :mod:`sim.scenarios.hard`): scripted
-merge-dense,        cut-ins and braking leaders from the seed, a dense all-aggressive merge;
+merge-dense,        cut-ins and braking leaders from the seed, a dense merge with forced cut-ins;
 sumo-cut-in,        ``prefcvae bench`` runs ``DEFAULT_SCENARIOS`` (the six above) unless told
 sumo-braking        otherwise
 ==================  ==============================================================
