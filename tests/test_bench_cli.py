@@ -48,36 +48,28 @@ def test_the_map_flag_is_in_the_fingerprint_of_learned_modes_only():
     assert spec_hash(spec(Mode.CV, True)) == spec_hash(spec(Mode.CV, False))  # nothing reads it
 
 
-def test_episode_fingerprints_name_the_planner_revision(monkeypatch):
-    """A resumed run never mixes two planners' episodes: the fingerprint changes with planner.types.REVISION
-    (revision 1 leaves it out, so runs from before revisions were counted keep their hashes)."""
-    from benchmarks import closed_loop
-    from benchmarks.episode import EpisodeSpec
-    from common.modes import Mode
-
-    spec = EpisodeSpec(scenario="highway", mode=Mode.CV.value, k=1, episode=0, seed=7)
-    now = closed_loop.spec_hash(spec)
-    monkeypatch.setattr(closed_loop, "PLANNER_REVISION", 1)
-    legacy = closed_loop.spec_hash(spec)
-    assert legacy != now
-    monkeypatch.setattr(closed_loop, "PLANNER_REVISION", 3)
-    assert closed_loop.spec_hash(spec) not in (now, legacy)
-
-
-def test_episode_fingerprints_name_the_scenario_revision(monkeypatch):
-    """A scenario whose events changed reruns its episodes: its revision (above 1) is in the fingerprint;
-    the scenarios still at revision 1 keep the hashes they had."""
+@pytest.mark.parametrize("scenario, owner, attr", [("highway", "planner", "PLANNER_REVISION"),
+                                                   ("sumo-cut-in", "scenario", "revision")])
+def test_episode_fingerprints_name_the_revisions(monkeypatch, scenario, owner, attr):
+    """A resumed run never mixes two planners' episodes, or two versions of a scenario's: the fingerprint
+    changes with planner.types.REVISION and with the scenario class's revision (revision 1 leaves it out,
+    so runs from before revisions were counted keep their hashes)."""
     import sim
     from benchmarks import closed_loop
     from benchmarks.episode import EpisodeSpec
     from common.modes import Mode
 
-    spec = EpisodeSpec(scenario="sumo-cut-in", mode=Mode.CV.value, k=1, episode=0, seed=7)
-    cls = sim.env_class("sumo-cut-in")
-    assert cls.revision >= 2 and sim.env_class("cut-in").revision == 1
+    target = closed_loop if owner == "planner" else sim.env_class(scenario)
+    spec = EpisodeSpec(scenario=scenario, mode=Mode.CV.value, k=1, episode=0, seed=7)
     now = closed_loop.spec_hash(spec)
-    monkeypatch.setattr(cls, "revision", 1)
+    monkeypatch.setattr(target, attr, 1)
     legacy = closed_loop.spec_hash(spec)
     assert legacy != now
-    monkeypatch.setattr(cls, "revision", 99)
+    monkeypatch.setattr(target, attr, 99)
     assert closed_loop.spec_hash(spec) not in (now, legacy)
+
+
+def test_only_the_retuned_scenarios_are_revised():
+    import sim
+
+    assert sim.env_class("sumo-cut-in").revision >= 2 and sim.env_class("cut-in").revision == 1

@@ -71,8 +71,11 @@ def test_event_plans_are_checked(bad):
         EventPlan(**bad)
 
 
-def _drive(name, seed, steps=200):
+def _drive(name, seed, steps=200, plan=None):
+    """Follow the lane for ``steps``; (last info, [(time, {vehicle: state}, ego)] per step). ``plan``: other events."""
     env = sim.make(name, seed=0)
+    if plan is not None:
+        env.unwrapped.event_plan = plan
     obs, info = env.reset(seed=seed)
     trace = []
     for _ in range(steps):
@@ -85,15 +88,17 @@ def _drive(name, seed, steps=200):
     return info, trace
 
 
+def _speeds_after(trace, ev, span):
+    """The event vehicle's speeds from the event's start to ``span`` s after it."""
+    return [st[ev["vehicle"]][3] for t, st, _ in trace if ev["time"] <= t <= ev["time"] + span and ev["vehicle"] in st]
+
+
 @pytest.mark.parametrize("name, seed", [("braking", 1), ("sumo-braking", 4)])
 def test_a_braking_leader_really_brakes(name, seed):
     info, trace = _drive(name, seed)
     assert info["events"], "a leader was in place for at least one event"
-    ev = info["events"][0]
-    speeds = [(t, st[ev["vehicle"]][3]) for t, st, _ in trace if ev["vehicle"] in st]
-    before = next(v for t, v in speeds if t >= ev["time"])
-    after = min(v for t, v in speeds if ev["time"] <= t <= ev["time"] + 2.5)
-    assert after < before - 5.0, (before, after)
+    speeds = _speeds_after(trace, info["events"][0], 2.5)
+    assert min(speeds) < speeds[0] - 5.0, speeds
 
 
 @pytest.mark.parametrize("name, seed", [("cut-in", 1), ("sumo-cut-in", 3)])
@@ -114,31 +119,16 @@ def test_a_cut_in_driver_really_changes_into_the_ego_lane(name, seed):
     assert lateral(ev["time"], ev["time"] + 0.15)[0] > 2.2 and min(lateral(ev["time"], ev["time"] + 3.0)) < 1.0
     plan = {"cut-in": hard.CUT_IN, "sumo-cut-in": hard.SUMO_CUT_IN}[name]
     if plan.cut_in_decel > 0:  # and it brakes as it moves in
-        speeds = [st[ev["vehicle"]][3] for t, st, _ in trace if ev["time"] <= t <= ev["time"] + plan.duration and ev["vehicle"] in st]
+        speeds = _speeds_after(trace, ev, plan.duration)
         assert speeds[0] - min(speeds) > 0.6 * plan.cut_in_decel * plan.duration, speeds
 
 
 def test_a_braking_cut_in_on_highway_env_slows_down():
     """highway-env carries ``cut_in_decel`` out through the driver's IDM target speed."""
-    env = sim.make("cut-in", seed=0)
-    env.unwrapped.event_plan = dataclasses.replace(hard.CUT_IN, cut_in_decel=3.0)
-    obs, info = env.reset(seed=1)
-    speeds: dict[int, list[float]] = {}
-    for _ in range(200):
-        obs, _, term, trunc, info = env.step(lane_follow_action(obs))
-        for vid, st in zip(*env.unwrapped._traffic()):
-            speeds.setdefault(int(vid), []).append(float(st[3]))
-        if info["events"] or term or trunc:
-            break
+    info, trace = _drive("cut-in", 1, plan=dataclasses.replace(hard.CUT_IN, cut_in_decel=3.0))
     assert info["events"], "a cut-in fired"
-    vid, start = info["events"][0]["vehicle"], len(speeds[info["events"][0]["vehicle"]])
-    for _ in range(25):
-        obs, _, term, trunc, info = env.step(lane_follow_action(obs))
-        ids, states = env.unwrapped._traffic()
-        if vid in ids.tolist():
-            speeds[vid].append(float(states[ids.tolist().index(vid), 3]))
-    env.close()
-    assert speeds[vid][start - 1] - min(speeds[vid][start:]) > 3.0, speeds[vid]
+    speeds = _speeds_after(trace, info["events"][0], 2.5)
+    assert speeds[0] - min(speeds) > 3.0, speeds
 
 
 def test_same_seed_same_events():
