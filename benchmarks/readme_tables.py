@@ -187,11 +187,13 @@ def mpc_options(runs: list) -> str:
     (yet) on by default, all recorded scenarios, medians over the runs (each run's figure in brackets)."""
     out = ["| planner | K | plans | median ms | p95 ms | fallbacks | by cause | soft plans |",
            "|---|---:|---:|---|---|---:|---|---:|"]
-    keys = [(r["variant"], r["K"]) for r in runs[0] if r.get("table") == "recorded" and r["group"] == "all"
-            and r["variant"] not in ("planner, uncompiled", "planner, exact Hessian")]
+    def all_scenarios(run: list) -> dict:
+        return {(r["variant"], r["K"]): r for r in run if r.get("table") == "recorded" and r["group"] == "all"}
+
+    per_run = [all_scenarios(run) for run in runs]
+    keys = [key for key in per_run[0] if key[0] not in ("planner, uncompiled", "planner, exact Hessian")]
     for variant, k in keys:
-        rs = [next(r for r in run if r.get("table") == "recorded" and r["group"] == "all" and r["variant"] == variant
-                   and r["K"] == k) for run in runs]
+        rs = [rows[variant, k] for rows in per_run]
 
         def each(key: str, rs=rs) -> str:
             vals = [r[key] for r in rs]
