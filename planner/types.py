@@ -16,8 +16,8 @@ from common.errors import InputError
 
 # bumped whenever a change of the planner changes its plans: closed-loop episode fingerprints include
 # it, so a resumed run never mixes episodes planned by two planners (1: before revisions were counted;
-# 2: the Gauss-Newton SQP with exact QP multipliers)
-REVISION = 2
+# 2: the Gauss-Newton SQP with exact QP multipliers; 3: ignore_standing_hits on by default)
+REVISION = 3
 SOLVERS = ("fatrop", "ipopt", "sqp")
 HESSIANS = ("gauss-newton", "exact")
 
@@ -139,8 +139,9 @@ class PlannerConfig:
     # feasible): most calls then solve one NLP instead of three; 1 = every lane on every call
     lane_recheck_every: int = 3
     # while the ego stands (< 0.5 m/s), drop the steps at which a sample would hit it where it stands
-    # (its fault, not the ego's; off: those plans are infeasible and fall back to braking in place)
-    ignore_standing_hits: bool = False
+    # (its fault, not the ego's; off, as before revision 3: those plans are infeasible and fall back to
+    # braking in place; a moving ego keeps every constraint either way)
+    ignore_standing_hits: bool = True
     max_iter: int = 60
     tol: float = 1e-3
     # sqp: SQP iterations per warm-started solve (real-time iterations), for a warm iterate whose
