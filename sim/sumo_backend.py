@@ -138,6 +138,7 @@ class SumoScenario(DrivingEnv):
     # SUMO's sublane model (m per sublane; 0 = off): other drivers see the ego's true lateral
     # position instead of the lane it is snapped to
     backend_config = {"lateral_resolution": 0.8}
+    revision = 2  # 2: the drivers' speed factors take effect (before, SUMO reset them to 1 on styling)
 
     def flows(self, density: float) -> list[tuple[str, str, float]]:
         """(from edge, to edge, vehicles per hour) of the traffic."""

@@ -42,7 +42,6 @@ EGO = "ego"
 def _apply_style(traci, vid: str, p: dict) -> None:
     """Per-vehicle car-following (Krauss) and lane-change (LC2013) parameters from a style."""
     v = traci.vehicle
-    v.setSpeedFactor(vid, p["speed_factor"])
     v.setTau(vid, p["time_headway"])
     v.setMinGap(vid, p["min_gap"])
     v.setAccel(vid, p["max_accel"])
@@ -50,6 +49,9 @@ def _apply_style(traci, vid: str, p: dict) -> None:
     v.setParameter(vid, "laneChangeModel.lcAssertive", str(p["assertiveness"]))
     v.setParameter(vid, "laneChangeModel.lcCooperative", str(p["politeness"]))
     v.setParameter(vid, "laneChangeModel.lcSpeedGain", str(1.0 + 2.0 * p["aggressiveness"]))
+    # last: the first per-vehicle type change (setTau) gives the vehicle its own type and draws its speed
+    # factor again from that type (1.0 here), so a factor set before it is lost
+    v.setSpeedFactor(vid, p["speed_factor"])
 
 
 def _add_ego(traci, spec: dict) -> None:

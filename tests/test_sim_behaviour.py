@@ -1,4 +1,4 @@
-"""Behaviour both backends must share: determinism per seed, and styles that change headways."""
+"""Behaviour both backends must share: determinism per seed, and styles that change headways and speeds."""
 
 from __future__ import annotations
 
@@ -42,3 +42,25 @@ def test_aggressive_drivers_keep_shorter_headways(name, steps, settle):
 
     aggressive, conservative = headway("aggressive"), headway("conservative")
     assert aggressive < 0.75 * conservative, (aggressive, conservative)
+
+
+@pytest.mark.parametrize("name", ["highway", "sumo-highway"])
+def test_aggressive_drivers_drive_faster(name):
+    """A style's speed factor (0.85 to 1.15 of the normal driver's desired speed: highway-env's traffic
+    speed, SUMO's speed limit) shows in sparse traffic: the median all-aggressive driver goes faster than a
+    normal driver wants to, the median all-conservative one slower. (SUMO lost the factor when the other
+    style parameters gave the vehicle its own type, so no driver went faster than the limit.)"""
+    def median_speed(mix):
+        env = sim.make(name, seed=5, mix=mix, density=0.5)
+        obs, _ = env.reset()
+        base = env.unwrapped.traffic_speed if name == "highway" else float(obs["speed_limit"][0])
+        medians = []
+        for t in range(120):
+            *_, info = env.step(np.zeros(2, np.float32))
+            if t >= 80 and t % 10 == 0:  # highway-env's drivers start at 70-80 % of the lane's limit
+                medians.append(float(np.median(env.unwrapped._traffic()[1][:, 3])))
+        env.close()
+        return float(np.median(medians)) / base
+
+    aggressive, conservative = median_speed("aggressive"), median_speed("conservative")
+    assert aggressive > 1.05 and conservative < 0.95, (aggressive, conservative)

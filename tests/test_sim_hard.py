@@ -93,7 +93,7 @@ def _speeds_after(trace, ev, span):
     return [st[ev["vehicle"]][3] for t, st, _ in trace if ev["time"] <= t <= ev["time"] + span and ev["vehicle"] in st]
 
 
-@pytest.mark.parametrize("name, seed", [("braking", 1), ("sumo-braking", 4)])
+@pytest.mark.parametrize("name, seed", [("braking", 1), ("sumo-braking", 2)])
 def test_a_braking_leader_really_brakes(name, seed):
     info, trace = _drive(name, seed)
     assert info["events"], "a leader was in place for at least one event"
@@ -132,6 +132,6 @@ def test_a_braking_cut_in_on_highway_env_slows_down():
 
 
 def test_same_seed_same_events():
-    a, _ = _drive("sumo-braking", 4, steps=80)
-    b, _ = _drive("sumo-braking", 4, steps=80)
+    a, _ = _drive("sumo-braking", 2, steps=80)
+    b, _ = _drive("sumo-braking", 2, steps=80)
     assert a["events"] == b["events"] and a["events"]

@@ -49,7 +49,7 @@ def test_two_sumo_envs_live_in_one_process():
 
 
 def test_driving_into_the_leader_is_a_collision():
-    env = sim.make("sumo-highway", seed=4)
+    env = sim.make("sumo-highway", seed=5)  # (seed 4's leader changes lanes as the ego closes in)
     obs, _ = env.reset()
     obs, info = chase(env, obs, target_of(obs, ahead=True, same_lane=True))
     assert info["collision"] and info["collision_with"] in info["styles"]

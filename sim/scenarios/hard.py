@@ -41,11 +41,13 @@ SUMO_CUT_IN = EventPlan("cut-in", first=(2.0, 3.0), every=(3.0, 5.0), duration=4
 SUMO_BRAKING = EventPlan("brake", first=(2.0, 3.0), every=(3.0, 5.0), duration=2.0, brake_speed=0.0, decel=8.0)
 
 
-def _hard(cls_name: str, base: type, name: str, plan: EventPlan | None, revision: int = 1, **config) -> type:
-    """``base`` with a name, the events of ``plan``, its ``revision`` and 20 s episodes (config overrides on top)."""
+def _hard(cls_name: str, base: type, name: str, plan: EventPlan | None, revision: int | None = None,
+          **config) -> type:
+    """``base`` with a name, the events of ``plan``, its ``revision`` (default: the base's) and 20 s episodes
+    (config overrides on top)."""
     scenario_config = {**base.scenario_config, "duration": 20.0, **config}
     return type(cls_name, (base,), {"name": name, "event_plan": plan, "scenario_config": scenario_config,
-                                    "revision": revision,
+                                    "revision": base.revision if revision is None else revision,
                                     "__module__": __name__, "__qualname__": cls_name,
                                     "__doc__": f"``{name}``: {base.name} with {plan.kind if plan else 'no'} events."})
 
@@ -54,5 +56,5 @@ CutIn = _hard("CutIn", Highway, "cut-in", CUT_IN)
 Braking = _hard("Braking", Highway, "braking", BRAKING, revision=2, density=1.5)
 MergeDense = _hard("MergeDense", Merge, "merge-dense", MERGE_CUT_IN, revision=2, density=2.0, mix="aggressive",
                    duration=Merge.scenario_config["duration"])
-SumoCutIn = _hard("SumoCutIn", SumoHighway, "sumo-cut-in", SUMO_CUT_IN, revision=2, density=2.0, mix="aggressive")
+SumoCutIn = _hard("SumoCutIn", SumoHighway, "sumo-cut-in", SUMO_CUT_IN, revision=3, density=2.0, mix="aggressive")
 SumoBraking = _hard("SumoBraking", SumoHighway, "sumo-braking", SUMO_BRAKING, density=2.0, mix="aggressive")
