@@ -25,7 +25,7 @@ import yaml
 from common import atomic
 from common.errors import InputError
 from predictor.metrics import SEMANTIC_METRICS
-from predictor.prefcvae import PrefConfig, SemanticDim
+from predictor.prefcvae import PAIR_REST, PrefConfig, SemanticDim
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 PRESETS = ("small", "paper", "mlp")
@@ -206,6 +206,8 @@ def validate(cfg: Config) -> None:
     for i, sd in enumerate(cfg.pref.dims):
         if not 0 <= sd.dim < nz:
             raise InputError(f"config: pref.dims[{i}].dim = {sd.dim} outside the latent (nz = {nz})")
+    if cfg.pref.pair_rest not in PAIR_REST:
+        raise InputError(f"config: pref.pair_rest = {cfg.pref.pair_rest!r} must be one of {', '.join(PAIR_REST)}")
     if not 0.0 <= cfg.pref.use_rate <= 1.0:
         raise InputError(f"config: pref.use_rate = {cfg.pref.use_rate} must be in [0, 1]")
     if cfg.train.epochs < 1 or cfg.train.batch_size < 1:

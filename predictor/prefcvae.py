@@ -57,20 +57,32 @@ class PrefConfig:
     eta: float = 10.0  # sigmoid sharpness of the oracle preference
     z_range: tuple[float, float] = (0.05, 0.95)  # U(z_min, z_max) for the auxiliary latents
     dims: list[SemanticDim] = field(default_factory=lambda: [SemanticDim()])
+    # the pair's other latent dims: "independent" (the paper: each of the two samples draws its own) or
+    # "shared" (both samples carry the same values there, so only the semantic dim differs, as when the
+    # knob is traversed with the rest held; with two knobs, the other knob no longer confounds the pair)
+    pair_rest: str = "independent"
+
+
+PAIR_REST = ("independent", "shared")
 
 
 def sample_pairs(shape: tuple[int, int], nz: int, dims: list[SemanticDim], z_range, device,
-                 generator: torch.Generator | None = None) -> torch.Tensor:
+                 generator: torch.Generator | None = None, shared_rest: bool = False) -> torch.Tensor:
     """Auxiliary latents [B, N, 2P, nz]: pair p (slots 2p, 2p+1) is sorted on semantic dim p only.
 
     Each semantic dimension gets its own pair so that its ordering is not confounded with the
-    ordering of another semantic dimension; all other dims are independent uniforms.
+    ordering of another semantic dimension; all other dims are independent uniforms, or (``shared_rest``)
+    one uniform draw that both samples of the pair carry.
     """
     lo, hi = z_range
     n_pairs = len(dims)
     z = torch.rand(*shape, 2 * n_pairs, nz, device=device, generator=generator) * (hi - lo) + lo
     z = z.view(*shape, n_pairs, 2, nz)
     for p, sd in enumerate(dims):
+        if shared_rest:  # the second sample takes the first's values on every dim but its own
+            own = z[..., p, 1, sd.dim].clone()
+            z[..., p, 1, :] = z[..., p, 0, :]
+            z[..., p, 1, sd.dim] = own
         sorted_d, _ = z[..., p, :, sd.dim].sort(dim=-1)  # [B, N, 2], z0 < z1
         z[..., p, :, sd.dim] = sorted_d
     return z.view(*shape, 2 * n_pairs, nz)
@@ -82,7 +94,8 @@ def preference_term(model, ctx, batch: dict, cfg: PrefConfig, generator: torch.G
     Needs only ``model.decode``: this is what makes the term model-agnostic.
     """
     mask = batch["agent_mask"]  # [B, N]
-    z = sample_pairs(tuple(mask.shape), model.nz, cfg.dims, cfg.z_range, mask.device, generator)  # [B, N, 2P, nz]
+    z = sample_pairs(tuple(mask.shape), model.nz, cfg.dims, cfg.z_range, mask.device, generator,
+                     cfg.pair_rest == "shared")  # [B, N, 2P, nz]
     return preference_from_predictions(z, model.decode(ctx, z), batch, cfg, generator)
 
 

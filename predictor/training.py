@@ -61,7 +61,8 @@ class LossModule(nn.Module):
         z_prior = beta_latent.rsample(ap, bp, n=t.sample_k)  # [B, N, K, nz]
         zs = [z_post, z_prior]
         if use_pref:
-            z_pair = sample_pairs((b_, n_), model.nz, p.dims, p.z_range, agents.device)  # [B, N, 2P, nz]
+            z_pair = sample_pairs((b_, n_), model.nz, p.dims, p.z_range, agents.device,
+                                  shared_rest=p.pair_rest == "shared")  # [B, N, 2P, nz]
             zs.append(z_pair)
         pred = model.decode(ctx, torch.cat(zs, dim=2)).float()  # [B, N, S, 12, 2]
         sq = ((pred - fut.unsqueeze(2)) ** 2).sum(-1) * fmask.unsqueeze(2)  # [B, N, S, 12]

@@ -7,6 +7,8 @@ import math
 import pytest
 import torch
 
+from common.errors import InputError
+from predictor.config import load_config
 from predictor.model import beta
 from predictor.model.mlp_cvae import MLPCVAE
 from predictor.prefcvae import (
@@ -80,6 +82,21 @@ def test_pairs_sorted_on_the_semantic_dim_only():
     assert (z[:, :, 0, 0] < z[:, :, 1, 0]).all() and (z[:, :, 2, 2] < z[:, :, 3, 2]).all()
     assert 0.3 < float((z[:, :, 0, 2] < z[:, :, 1, 2]).float().mean()) < 0.7  # other dims unordered
     assert float(z.min()) >= 0.05 and float(z.max()) <= 0.95
+
+
+def test_shared_rest_pairs_differ_on_their_own_dim_only():
+    """``pair_rest: shared``: both samples of a pair carry the same values on every dim but the pair's
+    semantic dim (the other knob included), which stays sorted and drawn twice."""
+    dims = [SemanticDim(0, "average_velocity"), SemanticDim(2, "lateral_displacement")]
+    z = sample_pairs((64, 8), 3, dims, (0.05, 0.95), "cpu", torch.Generator().manual_seed(0), shared_rest=True)
+    for p, own in enumerate((0, 2)):
+        a, b = z[:, :, 2 * p], z[:, :, 2 * p + 1]
+        rest = [d for d in range(3) if d != own]
+        assert torch.equal(a[..., rest], b[..., rest])
+        assert (a[..., own] < b[..., own]).all()
+    assert not torch.equal(z[:, :, 0, 1], z[:, :, 2, 1])  # each pair has its own draw of the rest
+    with pytest.raises(InputError, match="pref.pair_rest"):
+        load_config("small", overrides={"pref": {"pair_rest": "both"}})
 
 
 def test_use_rate_zero_contributes_nothing_and_one_uses_every_pair():
