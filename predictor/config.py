@@ -5,7 +5,7 @@ A config has four sections (plus the preset name):
 * ``model`` — keyword arguments of the model constructor plus ``arch`` (passed to
   ``predictor.checkpoint.build``); its allowed keys are the ones of the chosen preset file.
 * ``train`` — :class:`TrainConfig` (optimiser, losses, epochs, run options).
-* ``pref`` — :class:`predictor.prefcvae.PrefConfig` (lambda, use rate nu, eta, z range, dims).
+* ``pref`` — :class:`predictor.prefcvae.PrefConfig` (lambda, use rate nu, eta, z range, dims, pair_rest).
 * ``data`` — :class:`DataConfig` (arguments of ``predictor.data.TrajectoryDataset``).
 
 Presets live in ``predictor/configs/<name>.yaml`` (``small``, ``paper``, ``mlp``). An unknown
