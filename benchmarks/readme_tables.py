@@ -183,8 +183,8 @@ def mpc_recorded(rows: list) -> str:
 
 
 def mpc_options(runs: list) -> str:
-    """Several runs of ``benchmarks.speed mpc --tables recorded``: the default planner and the options not
-    (yet) on by default, all recorded scenarios, medians over the runs (each run's figure in brackets)."""
+    """Several runs of ``benchmarks.speed mpc --tables recorded``: every variant but the uncompiled and the
+    exact-Hessian one, all recorded scenarios, medians over the runs (each run's figure in brackets)."""
     out = ["| planner | K | plans | median ms | p95 ms | fallbacks | by cause | soft plans |",
            "|---|---:|---:|---|---|---:|---|---:|"]
     def all_scenarios(run: list) -> dict:

@@ -62,6 +62,11 @@ class PrefConfig:
     # knob is traversed with the rest held; with two knobs, the other knob no longer confounds the pair)
     pair_rest: str = "independent"
 
+    @property
+    def shared_rest(self) -> bool:
+        """Whether the two samples of a pair share every dim but their own (``pair_rest == "shared"``)."""
+        return self.pair_rest == "shared"
+
 
 PAIR_REST = ("independent", "shared")
 
@@ -95,7 +100,7 @@ def preference_term(model, ctx, batch: dict, cfg: PrefConfig, generator: torch.G
     """
     mask = batch["agent_mask"]  # [B, N]
     z = sample_pairs(tuple(mask.shape), model.nz, cfg.dims, cfg.z_range, mask.device, generator,
-                     cfg.pair_rest == "shared")  # [B, N, 2P, nz]
+                     cfg.shared_rest)  # [B, N, 2P, nz]
     return preference_from_predictions(z, model.decode(ctx, z), batch, cfg, generator)
 
 

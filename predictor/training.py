@@ -62,7 +62,7 @@ class LossModule(nn.Module):
         zs = [z_post, z_prior]
         if use_pref:
             z_pair = sample_pairs((b_, n_), model.nz, p.dims, p.z_range, agents.device,
-                                  shared_rest=p.pair_rest == "shared")  # [B, N, 2P, nz]
+                                  shared_rest=p.shared_rest)  # [B, N, 2P, nz]
             zs.append(z_pair)
         pred = model.decode(ctx, torch.cat(zs, dim=2)).float()  # [B, N, S, 12, 2]
         sq = ((pred - fut.unsqueeze(2)) ** 2).sum(-1) * fmask.unsqueeze(2)  # [B, N, S, 12]

@@ -56,7 +56,7 @@ def test_aggressive_drivers_drive_faster(name):
         base = env.unwrapped.traffic_speed if name == "highway" else float(obs["speed_limit"][0])
         medians = []
         for t in range(120):
-            *_, info = env.step(np.zeros(2, np.float32))
+            env.step(np.zeros(2, np.float32))
             if t >= 80 and t % 10 == 0:  # highway-env's drivers start at 70-80 % of the lane's limit
                 medians.append(float(np.median(env.unwrapped._traffic()[1][:, 3])))
         env.close()

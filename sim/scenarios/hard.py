@@ -18,7 +18,9 @@ Each is its parent scenario plus events; all options of the parent apply. Their 
 (how often each mode collides at fault) is in the README. Revision 2 (``braking``, ``merge-dense``,
 ``sumo-cut-in``) tuned the events to the calibration bands: with the Gauss-Newton planner ``braking``'s
 ``static`` and ``merge-dense``'s ``cv`` collided too rarely, and SUMO's smooth cut-ins were foreseen
-by a constant-velocity guess; a driver who brakes as it cuts in is not.
+by a constant-velocity guess; a driver who brakes as it cuts in is not. The SUMO scenarios inherit
+SUMO revision 2 (the drivers' speed factors take effect), so ``sumo-braking`` is at 2 and
+``sumo-cut-in`` at 3.
 """
 
 from __future__ import annotations
