@@ -249,7 +249,8 @@ def evaluate(reports: list) -> str:
 
 
 def semantic_dims(reports: list) -> str:
-    """Per semantic dim of each report: the traversal's range, monotonicity and violation rates."""
+    """Per semantic dim of each report: the traversal's range, monotonicity and violation rates (a model
+    with several knobs named with its preference pairs' ``pair_rest``; reports from before it: independent)."""
     out = ["| checkpoint | minADE_5 / minFDE_5 (m) | dim | metric | traversal (mean per-agent min → max) | "
            "monotonic | VR agent / window / scene |", "|---|---|---|---|---|---|---|"]
     for r in reports if isinstance(reports, list) else [reports]:
@@ -257,9 +258,12 @@ def semantic_dims(reports: list) -> str:
                                           "metric_min": r["vel_min"], "metric_max": r["vel_max"],
                                           "monotonic": r["monotonic"], "vr_agent": r["vr_agent"],
                                           "vr_minibatch": r["vr_minibatch"], "vr_scene": r["vr_scene"]}}
+        name = _ckpt(r)
+        if len(dims) > 1:
+            name += f" ({r['train_config']['pref'].get('pair_rest', 'independent')} pairs)"
         for d in dims.values():
             unit = "m/s" if d["metric"] == "average_velocity" else "m"
-            out.append(f"| {_ckpt(r)} | {r['minADE_5']:.3f} / {r['minFDE_5']:.3f} | {d['dim']} | {d['metric']} | "
+            out.append(f"| {name} | {r['minADE_5']:.3f} / {r['minFDE_5']:.3f} | {d['dim']} | {d['metric']} | "
                        f"{d['metric_min']:.2f} → {d['metric_max']:.2f} {unit} "
                        f"(range {d['metric_max'] - d['metric_min']:.2f}) | {'yes' if d['monotonic'] else 'no'} | "
                        f"{d['vr_agent']:.4f} / {d['vr_minibatch']:.4f} / {d['vr_scene']:.3f} |")
