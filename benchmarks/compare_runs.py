@@ -1,6 +1,11 @@
 """Compare two ``prefcvae bench`` runs episode by episode: which outcome fields differ.
 
     python -m benchmarks.compare_runs results/a results/b [--paired FILE]
+    python -m benchmarks.compare_runs results/a,results/a-seed1 results/b,results/b-seed1 --paired FILE
+
+Each side is a bench output folder (or its episodes.jsonl), or several, comma-separated, whose
+episodes are pooled: runs of one command with other ``--seed``s, each episode then keyed by its
+episode seed as well (the runs share their keys).
 
 ``--paired FILE`` also writes the paired comparison of two agents or planners on the same
 episodes (JSON, atomically; and the same as a PNG beside it): per scenario (and K, when the runs
@@ -101,21 +106,30 @@ def rerun_check(a: list[dict], b: list[dict], names: tuple[str, str] = ("first",
             "conclusions_changed": sum(not c["same_conclusion"] for c in found)}
 
 
+def load_side(spec: str) -> list[dict]:
+    """The episodes of one side of the comparison (see the module docstring)."""
+    runs = [read_jsonl(x / "episodes.jsonl" if x.is_dir() else x) for x in map(Path, spec.split(","))]
+    if len(runs) == 1:
+        return runs[0]
+    return [{**r, "key": f"{r['key']}|seed{r['seed']}"} for run in runs for r in run]
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("first", type=Path, help="a bench output folder (or its episodes.jsonl)")
-    p.add_argument("second", type=Path)
+    p.add_argument("first", help="a bench output folder (or its episodes.jsonl), or several comma-separated")
+    p.add_argument("second")
     p.add_argument("--paired", type=Path, help="write the paired at-fault / fallback comparison here (JSON)")
     p.add_argument("--rerun", type=Path, help="write the rerun check here (JSON): episodes compared, episodes whose "
                    "outcome differs, at-fault outcomes flipped, and every comparison's conclusion in both runs")
     args = p.parse_args(argv)
-    rows = [read_jsonl(x / "episodes.jsonl" if x.is_dir() else x) for x in (args.first, args.second)]
+    rows = [load_side(x) for x in (args.first, args.second)]
     if args.paired:
         from benchmarks.plots import plot_paired_runs
 
-        result = {"first": str(args.first), "second": str(args.second), **paired(*rows)}
+        result = {"first": args.first, "second": args.second, **paired(*rows)}
         atomic.write_json(args.paired, result, indent=2)
-        plot_paired_runs(result, args.paired.with_suffix(".png"), (args.first.name, args.second.name))
+        plot_paired_runs(result, args.paired.with_suffix(".png"),
+                         tuple(Path(x.split(",")[0]).name for x in (args.first, args.second)))
     diff = differences(*rows)
     for line in diff:
         print(line)
@@ -128,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
     common = len({r["key"] for r in rows[0]} & {r["key"] for r in rows[1]})
     print(f"{common} episodes in both runs; {len(diff)} difference(s)")
     if args.rerun:
-        atomic.write_json(args.rerun, rerun_check(*rows, names=(str(args.first), str(args.second)), found=found),
+        atomic.write_json(args.rerun, rerun_check(*rows, names=(args.first, args.second), found=found),
                           indent=2)
     return 1 if diff else 0
 

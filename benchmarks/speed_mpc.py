@@ -285,10 +285,12 @@ def run_recorded(args: argparse.Namespace) -> list[dict]:
     rows = summarize_records("planner", replay_records(episodes), naive)
     rows += summarize_records("planner, uncompiled", replay_records(episodes, jit=False), naive)
     rows += summarize_records("planner, exact Hessian", replay_records(episodes, hessian="exact"), naive)
-    # the default before planner revision 3, and an option not (yet) on by default
+    # the defaults before planner revisions 3 and 4, and an option not on by default
     rows += summarize_records("planner, standing hits kept (revision 2)",
                               replay_records(episodes, ignore_standing_hits=False), naive)
     rows += summarize_records("planner, one retry iteration", replay_records(episodes, sqp_retry_iter=1), naive)
+    rows += summarize_records("planner, lean recheck off (revision 3)", replay_records(episodes, lean_recheck=False),
+                              naive)
     if args.baseline_rev:
         rows += summarize_records(f"planner of {args.baseline_rev}", revision_records(args.baseline_rev, args.problems),
                                   naive)

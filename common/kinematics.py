@@ -77,11 +77,18 @@ def simulate(state: np.ndarray, controls: np.ndarray, dt: float, wheelbase: floa
     s = tuple(float(v) for v in state)
     out = [s]
     for a, d in np.asarray(controls, dtype=float).tolist():
-        for _ in range(substeps):
-            s = rk4_floats(*s, a, d, dt / substeps, wheelbase)
-            s = (*s[:3], max(s[3], 0.0))
+        s = hold_controls(s, a, d, dt, wheelbase, substeps)
         out.append(s)
     return np.array(out)
+
+
+def hold_controls(state: tuple, accel: float, steer: float, dt: float, wheelbase: float, substeps: int = 4) -> tuple:
+    """One step of :func:`simulate` in plain floats: the state (x, y, yaw, v) after dt with the controls held."""
+    s = state
+    for _ in range(substeps):
+        s = rk4_floats(*s, accel, steer, dt / substeps, wheelbase)
+        s = (*s[:3], max(s[3], 0.0))
+    return s
 
 
 def euler_step(state: np.ndarray, accel: float, steer: float, wheelbase: float, dt: float) -> np.ndarray:

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from common.kinematics import pure_pursuit_steer, simulate
+from common.kinematics import hold_controls, pure_pursuit_steer
 
 from .reference import Polyline
 
@@ -30,13 +30,13 @@ def pure_pursuit(state: np.ndarray, line: Polyline | None, wheelbase: float, ste
     x, y, yaw, v = (float(c) for c in state[:4])
     if s is None:
         s = float(line.project(np.array([x, y]))[0][0])
-    target, _ = line.at(s + max(6.0, v))
-    return pure_pursuit_steer((x, y, yaw), target[0], wheelbase, steer_bound)
+    tx, ty, _ = line.at_point(s + max(6.0, v))
+    return pure_pursuit_steer((x, y, yaw), (tx, ty), wheelbase, steer_bound)
 
 
 def advance_arc(line: Polyline, s: float, before, after) -> float:
     """Arc length after moving from point ``before`` to ``after`` (first order, along the tangent at s)."""
-    _, (yaw,) = line.at(s)
+    yaw = line.at_point(s)[2]
     return s + (after[0] - before[0]) * math.cos(yaw) + (after[1] - before[1]) * math.sin(yaw)
 
 
@@ -51,15 +51,14 @@ def brake_levels(max_decel: float) -> list[float]:
 def brake_plan(state: np.ndarray, line: Polyline | None, n: int, dt: float, wheelbase: float,
                decel: float, steer_bound: float) -> tuple[np.ndarray, np.ndarray]:
     """Controls [N, 2] and states [N+1, 4] of braking at `decel` to a stop while following `line`."""
-    states = [np.asarray(state, dtype=float)]
+    states = [tuple(float(v) for v in state[:4])]  # plain floats: up to five of these run per fallback
     controls = []
-    s_line = None if line is None else float(line.project(states[0][None, :2])[0][0])
+    s_line = None if line is None else float(line.project(np.array(states[0][:2]))[0][0])
     for _ in range(n):
         s = states[-1]
         accel = -min(decel, s[3] / dt) if s[3] > 0 else 0.0  # stop at 0, never reverse
-        u = np.array([accel, pure_pursuit(s, line, wheelbase, steer_bound, s=s_line)])
-        controls.append(u)
-        states.append(simulate(s, u[None], dt, wheelbase)[-1])
+        controls.append((accel, pure_pursuit(s, line, wheelbase, steer_bound, s=s_line)))
+        states.append(hold_controls(s, *controls[-1], dt, wheelbase))
         if line is not None:
             s_line = advance_arc(line, s_line, s, states[-1])
     return np.array(controls), np.array(states)

@@ -148,11 +148,12 @@ class MPCPlanner:
                 break  # no time for more lanes
             if not recheck and cands and cands[0].status == "ok" and (first or cands[0].lane == self._target):
                 break  # the committed lane is still fine
-            # a lane solved from scratch again only while no lane has a plan (a recheck is no emergency)
-            rescue = cfg.cold_rescue and not any(c.status == "ok" for c in cands)
+            # the extra effort (a retry, a rescue from scratch) goes to a lane only while no lane has a plan:
+            # a recheck is no emergency
+            urgent = not any(c.status == "ok" for c in cands)
             s_ego = float(lines[lane].project(state[:2])[0][0])
             v_des = min(v_free, self._headway_speed(lines[lane], 0.5 * float(reference.widths[lane]), s_ego, scene))
-            cand = self._solve_lane(lane, init, state, s_ego, v_des, reference, lines, drivable, scene, rescue)
+            cand = self._solve_lane(lane, init, state, s_ego, v_des, reference, lines, drivable, scene, urgent)
             # the lane is judged at the speed it could be driven at: what the leader's headway takes away is
             # paid as if the plan fell short of it (else a lane behind a slow car would look the cheapest)
             cand.cost += cfg.w_speed * cfg.horizon * (v_free - v_des) ** 2
@@ -342,11 +343,14 @@ class MPCPlanner:
         return cfg.dt * np.cumsum(np.maximum(v, 0.0))
 
     def _solve_lane(self, lane: int, init: np.ndarray, ego: np.ndarray, s_ego: float, v_des: float, ref: Reference,
-                    lines: list[Polyline | None], drivable: np.ndarray, scene: Scene, rescue: bool) -> Candidate:
+                    lines: list[Polyline | None], drivable: np.ndarray, scene: Scene, urgent: bool) -> Candidate:
         """Solve the NLP tracking `lane` (the ego at arc length ``s_ego`` on it) at desired speed ``v_des``;
-        never raises (a CasADi error is a failed solve). ``rescue``: a warm-started solve that finds no
-        clear plan is solved once more from the roll-out guess."""
+        never raises (a CasADi error is a failed solve). ``urgent`` (no lane has a plan yet): a warm-started
+        solve that finds no clear plan is solved once more from the roll-out guess (``cold_rescue``), and the
+        solver's full effort (its retry; a full solve from scratch) is always spent, else only without
+        ``lean_recheck``."""
         cfg, lay = self.cfg, self.layout
+        rescue = urgent and cfg.cold_rescue
         ref_k = stage_reference(lines, np.asarray(ref.widths, float), drivable, lane, s_ego,
                                 self._progress(lane, ego[3], v_des))
         x0, lam = self._initial_guess(lane, init, lines[lane], v_des, scene)
@@ -358,7 +362,8 @@ class MPCPlanner:
             judge = partial(self._rolled_out, init=init, slots=slots, ref_k=ref_k)
             p = lay.pack(init, v_des, ref_k, slots)
             x0 = feasible_slacks(x0, lay, slots, ref_k, self.disc_offsets, 0.5 * cfg.ego_width)
-            cand = self.nlp.solve(lane, x0, lam, p, lbx, ubx, judge=judge)
+            cand = self.nlp.solve(lane, x0, lam, p, lbx, ubx, judge=judge,
+                                  full_effort=urgent or not cfg.lean_recheck)
             if cand.status != "ok" and lam is not None and rescue:
                 self._warm.pop(lane, None)  # start over from the roll-out guess, as after a reset
                 guess, _ = self._initial_guess(lane, init, lines[lane], v_des, scene)
@@ -394,7 +399,7 @@ class MPCPlanner:
         slack = float(np.max(z[1:, 6:8])) - 1e-3
         return Candidate(lane=cand.lane, z=z, x=x, lam_g=cand.lam_g, cost=cand.cost, slack=max(slack, 0.0),
                          status="ok" if slack <= cfg.slack_tol else "solver_failed", lam_x=cand.lam_x,
-                         resumable=cand.resumable, usable=True)
+                         infeasibility=cand.infeasibility, usable=True)
 
     def _candidate_lanes(self, ref: Reference, lines: list[Polyline | None], drivable: np.ndarray) -> list[int]:
         """The committed target first, then the ego lane and its drivable neighbours."""

@@ -9,6 +9,8 @@ accurate to O(curvature * ds^2) without a path-relative model.
 
 from __future__ import annotations
 
+import bisect
+
 import numpy as np
 
 from common.checks import COORD_LIMIT, SPEED_LIMIT, float_array, integer, number
@@ -28,6 +30,9 @@ class Polyline:
         self.seg_len = np.maximum(np.linalg.norm(seg, axis=1), 1e-9)
         self.tangent = seg / self.seg_len[:, None]
         self.s = np.concatenate([[0.0], np.cumsum(self.seg_len)])  # [P]
+        # the same in plain floats, for :meth:`at_point`
+        self._s_list, self._pts = self.s[:-1].tolist(), self.points.tolist()
+        self._tan, self._yaw = self.tangent.tolist(), np.arctan2(self.tangent[:, 1], self.tangent[:, 0]).tolist()
 
     @property
     def length(self) -> float:
@@ -61,6 +66,13 @@ class Polyline:
         tan = self.tangent[i]
         pts = self.points[i] + (s - self.s[i])[:, None] * tan
         return pts, np.arctan2(tan[:, 1], tan[:, 0])
+
+    def at_point(self, s: float) -> tuple[float, float, float]:
+        """:meth:`at` for one arc length in plain floats, (x, y, heading): the same values, without NumPy's
+        per-call cost (the roll-outs ask once per step)."""
+        i = min(max(bisect.bisect_right(self._s_list, s) - 1, 0), len(self._tan) - 1)
+        (px, py), (tx, ty), ds = self._pts[i], self._tan[i], s - self._s_list[i]
+        return px + ds * tx, py + ds * ty, self._yaw[i]
 
 
 def lane_polylines(lanes: np.ndarray) -> list[Polyline | None]:

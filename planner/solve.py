@@ -9,7 +9,9 @@ feasible by setting its slacks to its own violations.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import functools
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -39,8 +41,15 @@ class Candidate:
     slack: float
     status: str  # "ok" | "solver_failed" | "slack_violation"
     lam_x: np.ndarray | None = None  # bound multipliers (IPOPT's warm start needs them as well as lam_g)
-    resumable: bool = False  # an unfinished sqp iterate worth continuing from
     usable: bool = False  # z is a dynamically exact plan (a converged solve, or an iterate's controls rolled out)
+    # sqp, an iterate stopped at its iteration limit: () -> its largest constraint violation, measured when
+    # first asked (most iterates are judged clear by their roll-out and never need it), then remembered
+    infeasibility: Callable[[], float] | None = field(default=None, repr=False)
+
+    @property
+    def resumable(self) -> bool:
+        """An unfinished sqp iterate worth continuing from, now or on the next plan: infeasibility < 1."""
+        return self.infeasibility is not None and self.infeasibility() < 1.0
 
     @property
     def multipliers(self) -> dict:
@@ -58,12 +67,13 @@ class NLPRunner:
         self.cfg, self.solvers = cfg, solvers
 
     def solve(self, lane: int, x0: np.ndarray, lam: dict | None, p: np.ndarray,
-              lbx: np.ndarray, ubx: np.ndarray, judge=None) -> Candidate:
+              lbx: np.ndarray, ubx: np.ndarray, judge=None, full_effort: bool = True) -> Candidate:
         """Solve the NLP from x0; a CasADi error is a failed solve, never an exception.
 
         sqp, from a warm start (``lam`` given): ``cfg.sqp_iter`` real-time iterations; an
         iterate that ``judge`` does not accept gets ``cfg.sqp_retry_iter`` more when it is close
-        enough to continue from. From scratch: up to ``cfg.sqp_max_iter`` iterations.
+        enough to continue from. From scratch: up to ``cfg.sqp_max_iter`` iterations. ``full_effort=False`` (a
+        lane that is no emergency, ``lean_recheck``): no retry, and from scratch ``cfg.sqp_retry_iter`` iterations.
         ``judge(candidate) -> candidate`` rules on every result before it is kept or retried
         (the planner judges an unconverged iterate by its controls rolled out,
         :meth:`planner.mpc.MPCPlanner._rolled_out`).
@@ -71,10 +81,11 @@ class NLPRunner:
         s = self.solvers
         judge = judge or (lambda c: c)
         if lam is None or self.cfg.solver != "sqp":
-            return judge(self.solve_once(s.cold, lane, x0, lam, p, lbx, ubx))
+            cold = s.cold if full_effort or self.cfg.solver != "sqp" else s.retry
+            return judge(self.solve_once(cold, lane, x0, lam, p, lbx, ubx))
         raw = self.solve_once(s.warm, lane, x0, lam, p, lbx, ubx)
         cand = judge(raw)
-        if cand.status != "ok" and raw.resumable:  # continued from the iterate itself
+        if full_effort and cand.status != "ok" and raw.resumable:  # continued from the iterate itself
             cand = judge(self.solve_once(s.retry, lane, raw.x, raw.multipliers, p, lbx, ubx))
         return cand
 
@@ -94,14 +105,14 @@ class NLPRunner:
         x = np.asarray(sol["x"]).ravel()
         finite = bool(np.isfinite(x).all())
         ok = bool(stats.get("success", False)) and finite
-        resumable = False
+        infeasibility = None
         if cfg.solver == "sqp" and not ok and finite and stats.get("return_status") == "Maximum_Iterations_Exceeded":
-            resumable = self.infeasibility(x, p) < 1.0  # close enough to continue from (now or on the next plan)
+            infeasibility = functools.cache(functools.partial(self.infeasibility, x, p))
         z, _ = lay.split(x)
         slack = float(np.max(z[1:, 6:8])) if finite else np.inf
         status = "ok" if ok and slack <= cfg.slack_tol else ("slack_violation" if ok else "solver_failed")
         return Candidate(lane=lane, z=z, x=x, lam_g=np.asarray(sol["lam_g"]).ravel(), cost=float(sol["f"]),
-                         slack=slack, status=status, lam_x=np.asarray(sol["lam_x"]).ravel(), resumable=resumable,
+                         slack=slack, status=status, lam_x=np.asarray(sol["lam_x"]).ravel(), infeasibility=infeasibility,
                          usable=ok)
 
     def infeasibility(self, x: np.ndarray, p: np.ndarray) -> float:

@@ -16,8 +16,9 @@ from common.errors import InputError
 
 # bumped whenever a change of the planner changes its plans: closed-loop episode fingerprints include
 # it, so a resumed run never mixes episodes planned by two planners (1: before revisions were counted;
-# 2: the Gauss-Newton SQP with exact QP multipliers; 3: ignore_standing_hits on by default)
-REVISION = 3
+# 2: the Gauss-Newton SQP with exact QP multipliers; 3: ignore_standing_hits on by default; 4: lean_recheck
+# on by default)
+REVISION = 4
 SOLVERS = ("fatrop", "ipopt", "sqp")
 HESSIANS = ("gauss-newton", "exact")
 
@@ -154,6 +155,11 @@ class PlannerConfig:
     sqp_max_iter: int = 8
     # a warm-started solve that finds no clear plan is solved once more from scratch (the roll-out guess)
     cold_rescue: bool = True
+    # a lane solved once another lane already has a plan (a recheck) gets its warm-started iteration only,
+    # no retry, and without a warm start sqp_retry_iter iterations from the roll-out guess, not sqp_max_iter:
+    # an unfinished iterate is continued on the next recheck (off, as before revision 4: every lane gets the
+    # full effort)
+    lean_recheck: bool = True
     # the NLP's functions compiled to machine code once per machine and problem structure, cached on disk
     # (planner.compiled): ~20 % less solve time, identical plans; the first planner of a structure waits
     # about a minute for the compiler. PREFCVAE_JIT=0 in the environment turns it off (the tests do)

@@ -77,3 +77,24 @@ def test_paired_comparison_counts_discordant_at_fault_pairs_and_fallbacks(tmp_pa
     assert [r["scenario"] for r in two_k["rows"]] == ["cut-in, K = 5", "cut-in, K = 9", "highway, K = 5"]
     png = plot_paired_runs(res, tmp_path / "paired.png")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_runs_of_other_seeds_are_pooled_as_distinct_episodes(tmp_path):
+    """``compare_runs A,A2 B,B2``: the runs of two base seeds share their keys; pooled, every episode is its
+    own pair (keyed by its episode seed too), so 2 + 2 episodes make 4 pairs, not 2."""
+    from benchmarks.compare_runs import load_side, paired
+
+    def write(name, seed, at_fault):
+        path = tmp_path / name / "episodes.jsonl"
+        path.parent.mkdir()
+        path.write_text("".join(json.dumps({"key": f"cut-in|random|k5|e{e}", "status": "ok", "scenario": "cut-in",
+                                            "k": 5, "seed": seed * 100 + e, "at_fault": f, "fallbacks": 0,
+                                            "plans": 10}) + "\n" for e, f in enumerate(at_fault)))
+        return str(path.parent)
+
+    first = ",".join([write("a0", 0, [True, False]), write("a1", 1, [False, False])])
+    second = ",".join([write("b0", 0, [True, False]), write("b1", 1, [True, False])])
+    assert len(load_side(first)) == 4 and len({r["key"] for r in load_side(first)}) == 4
+    total = paired(load_side(first), load_side(second))["total"]
+    assert (total["pairs"], total["first_at_fault"], total["second_at_fault"], total["only_second"]) == (4, 1, 2, 1)
+    assert len(load_side(first.split(",")[0])) == 2  # one run: its own keys

@@ -46,6 +46,39 @@ def test_warm_plans_are_exact_roll_outs_of_their_controls():
     assert len(warm) >= 7 and sum(c is planner.solvers.retry for c in calls) < len(warm) / 2
 
 
+def test_lean_recheck_spends_no_extra_effort_on_a_lane_once_another_has_a_plan():
+    """Overtaking a slower car on three lanes: without ``lean_recheck`` the neighbour lanes get their
+    full solve from scratch (``sqp_max_iter``) the first time and retries of their unfinished iterates
+    on rechecks; with it they get the retry solver's iterations from scratch and their one real-time
+    iteration after (the committed lane always has a plan here, so no lane is an emergency after the
+    first plan), and the ego still overtakes."""
+    lanes = straight_road()
+    runs = {}
+    for lean in (False, True):
+        planner = MPCPlanner(PlannerConfig(max_obstacles=2, samples=3, lean_recheck=lean))
+        calls = []
+        orig = planner.nlp.solve_once
+        planner.nlp.solve_once = lambda solver, *a, calls=calls, orig=orig: (calls.append(solver), orig(solver, *a))[1]
+        states, plans = closed_loop(planner, np.array([0.0, 4.0, 0.0, 22.0]), lambda s: reference(lanes, 1, 25.0),
+                                    car_ahead(30.0, 15.0, 4.0), steps=30)
+        assert all(p.status == "ok" for p in plans)
+        assert plans[-1].target_lane != 1 and abs(states[-1, 1] - 4.0) > 3.0  # out of the slow car's lane
+        assert calls[0] is planner.solvers.cold  # the first plan: the ego lane from scratch, in full
+        runs[lean] = [sum(c is f for c in calls[1:]) for f in (planner.solvers.cold, planner.solvers.retry)]
+    assert runs[False][0] > 0 and runs[False][1] > 0  # full solves of new lanes, retries on rechecks
+    assert runs[True][0] == 0 and runs[True][1] > 0  # no full solve after the first plan: new lanes get the retry's
+
+
+def test_a_polyline_point_in_floats_is_the_array_lookup_exactly():
+    """``Polyline.at_point`` (the roll-outs' per-step lookup) gives bit for bit what ``at`` gives,
+    past both ends included."""
+    rng = np.random.default_rng(1)
+    line = Polyline(np.column_stack([np.cumsum(rng.uniform(1, 6, 30)), rng.uniform(-3, 3, 30)]))
+    for s in np.concatenate([rng.uniform(-20, line.length + 20, 500), line.s, [0.0, line.length]]):
+        pts, yaw = line.at(s)
+        assert line.at_point(float(s)) == (pts[0, 0], pts[0, 1], yaw[0])
+
+
 def _project_brute(line: Polyline, q: np.ndarray) -> np.ndarray:
     """Arc length of the nearest point on every segment, by exhaustive search (no pruning)."""
     out = []
