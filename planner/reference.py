@@ -30,9 +30,10 @@ class Polyline:
         self.seg_len = np.maximum(np.linalg.norm(seg, axis=1), 1e-9)
         self.tangent = seg / self.seg_len[:, None]
         self.s = np.concatenate([[0.0], np.cumsum(self.seg_len)])  # [P]
+        self.heading = np.arctan2(self.tangent[:, 1], self.tangent[:, 0])  # [P-1] of each segment
         # the same in plain floats, for :meth:`at_point`
         self._s_list, self._pts = self.s[:-1].tolist(), self.points.tolist()
-        self._tan, self._yaw = self.tangent.tolist(), np.arctan2(self.tangent[:, 1], self.tangent[:, 0]).tolist()
+        self._tan, self._yaw = self.tangent.tolist(), self.heading.tolist()
 
     @property
     def length(self) -> float:
@@ -63,9 +64,8 @@ class Polyline:
         """Points [Q, 2] and headings [Q] at arc lengths s (linear extrapolation past the ends)."""
         s = np.atleast_1d(np.asarray(s, dtype=float))
         i = np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, len(self.seg_len) - 1)
-        tan = self.tangent[i]
-        pts = self.points[i] + (s - self.s[i])[:, None] * tan
-        return pts, np.arctan2(tan[:, 1], tan[:, 0])
+        pts = self.points[i] + (s - self.s[i])[:, None] * self.tangent[i]
+        return pts, self.heading[i]
 
     def at_point(self, s: float) -> tuple[float, float, float]:
         """:meth:`at` for one arc length in plain floats, (x, y, heading): the same values, without NumPy's

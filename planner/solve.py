@@ -81,7 +81,7 @@ class NLPRunner:
         s = self.solvers
         judge = judge or (lambda c: c)
         if lam is None or self.cfg.solver != "sqp":
-            cold = s.cold if full_effort or self.cfg.solver != "sqp" else s.retry
+            cold = s.cold if full_effort else s.retry  # the same function unless sqp
             return judge(self.solve_once(cold, lane, x0, lam, p, lbx, ubx))
         raw = self.solve_once(s.warm, lane, x0, lam, p, lbx, ubx)
         cand = judge(raw)
