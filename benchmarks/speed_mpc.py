@@ -10,7 +10,7 @@ Two tables, each with its baselines measured in the same run:
   episode), the fallback rate by cause, the rate of ``soft`` plans. Variants: the planner
   as configured by default, the same uncompiled (``jit=False``), the same with CasADi's exact
   Lagrangian Hessian instead of the Gauss-Newton one (``hessian="exact"``), and with
-  ``--baseline-rev REV`` the planner of that git revision (``today's planner``: a temporary
+  ``--baseline-rev REV[,REV2]`` the planner of each git revision (``today's planner``: a temporary
   worktree, run in a subprocess). The naive Opti formulation is timed on
   ``--naive-problems`` of the recorded K = 5 problems (its obstacles padded to M = 8).
 * **scenes**: seeded random highway scenes (3 lanes, cars ahead and behind at 15-30 m/s,
@@ -61,7 +61,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--problems", type=Path, default=mpc_problems.DEFAULT_PATH,
                    help="the recorded problem set (recorded with the defaults of benchmarks.mpc_problems when missing)")
     p.add_argument("--baseline-rev", default=None,
-                   help="git revision whose planner is timed on the recorded set too (today's planner)")
+                   help="git revision(s), comma-separated, whose planner is timed on the recorded set too "
+                        "(today's planner)")
     p.add_argument("--naive-problems", type=int, default=20, help="recorded K = 5 problems for the naive baseline")
     p.add_argument("--repeats", type=int, default=6, help="scenes per (solver, M, K) cell")
     p.add_argument("--solvers", default="sqp,ipopt,fatrop", help="comma-separated solvers to time")
@@ -291,9 +292,8 @@ def run_recorded(args: argparse.Namespace) -> list[dict]:
     rows += summarize_records("planner, one retry iteration", replay_records(episodes, sqp_retry_iter=1), naive)
     rows += summarize_records("planner, lean recheck off (revision 3)", replay_records(episodes, lean_recheck=False),
                               naive)
-    if args.baseline_rev:
-        rows += summarize_records(f"planner of {args.baseline_rev}", revision_records(args.baseline_rev, args.problems),
-                                  naive)
+    for rev in filter(None, (args.baseline_rev or "").split(",")):
+        rows += summarize_records(f"planner of {rev}", revision_records(rev, args.problems), naive)
     print(markdown(rows, RECORDED_KEYS))
     return rows
 

@@ -221,7 +221,8 @@ class MPCPlanner:
         if not self.cfg.ignore_standing_hits or state[3] > STANDING_SPEED or scene.centers.shape[0] == 0:
             return scene
         pose = np.tile(np.array([state[0], state[1], state[2], 0.0]), (scene.centers.shape[2], 1))
-        hit = ellipse_measure(pose, scene.centers, scene.headings, scene.axes, self.disc_offsets) < 0.0  # [m, K, N]
+        hit = ellipse_measure(pose, scene.centers, scene.headings, scene.axes, self.disc_offsets,
+                              scene.trig) < 0.0  # [m, K, N]
         if not hit.any():
             return scene
         centers = scene.centers.copy()
@@ -313,18 +314,23 @@ class MPCPlanner:
             return np.inf
         return max(float(gap[ahead].min()) - cfg.headway_gap, 0.0) / cfg.headway_s
 
-    def _gap_ahead(self, state: np.ndarray, scene: Scene, k: int) -> float | None:
-        """Bumper gap (>= 0.5 m) to the nearest sample at step k ahead in the ego's path; None when none blocks."""
+    def _gap_ahead(self, state, scene: Scene, k: int) -> float | None:
+        """Bumper gap (>= 0.5 m) to the nearest sample at step k ahead in the ego's path; None when none blocks.
+
+        Plain floats (the cold roll-out asks once per step): a sample blocks when it lies ahead of the
+        ego and within its obstacle's semi-axis b + 0.5 m of the ego's heading line."""
         if scene.centers.shape[0] == 0:
             return None
-        rel = scene.centers[:, :, k] - state[:2]  # [m, K, 2]
+        points, axes = scene.samples_by_step
+        x, y = float(state[0]), float(state[1])
         cy, sy = math.cos(state[2]), math.sin(state[2])
-        ahead, side = rel[..., 0] * cy + rel[..., 1] * sy, -rel[..., 0] * sy + rel[..., 1] * cy
-        blocking = (ahead > 0) & (np.abs(side) < scene.axes[:, None, 1] + 0.5)
-        if not blocking.any():
-            return None
-        gap = ahead - scene.axes[:, None, 0] - 0.5 * self.cfg.ego_length
-        return max(float(gap[blocking].min()), 0.5)
+        half_length, best = 0.5 * self.cfg.ego_length, math.inf
+        for (px, py), (a, b) in zip(points[k], axes):
+            rx, ry = px - x, py - y
+            ahead = rx * cy + ry * sy
+            if ahead > 0 and abs(-rx * sy + ry * cy) < b + 0.5:
+                best = min(best, ahead - a - half_length)
+        return None if best == math.inf else max(best, 0.5)
 
     def _age(self, lane: int) -> int:
         """Calls since `lane` was last solved (its warm start is shifted by that many steps)."""
@@ -358,7 +364,7 @@ class MPCPlanner:
         cand = None
         for _ in range(2):  # the second pass re-fills the slots around the first solution
             slots = fill_slots(lay.split(x0)[0][1:], scene.centers, scene.headings, scene.axes,
-                               self.disc_offsets, lay.c, scene.far)
+                               self.disc_offsets, lay.c, scene.far, scene.trig)
             judge = partial(self._rolled_out, init=init, slots=slots, ref_k=ref_k)
             p = lay.pack(init, v_des, ref_k, slots)
             x0 = feasible_slacks(x0, lay, slots, ref_k, self.disc_offsets, 0.5 * cfg.ego_width)
@@ -373,7 +379,7 @@ class MPCPlanner:
             if cand.status != "ok":
                 return cand
             worst = -float(np.min(clearance(cand.z[1:], scene.centers, scene.headings, scene.axes,
-                                            self.disc_offsets), initial=np.inf))
+                                            self.disc_offsets, scene.trig), initial=np.inf))
             cand.slack = max(cand.slack, worst)
             if worst <= cfg.slack_tol:
                 return cand
@@ -476,7 +482,7 @@ class MPCPlanner:
         first overlap), that overlap's depth in the ellipse measure); (-N, 0) when clear of every sample.
         A later first contact leaves the next plans more time; contact is never a pass-through, so the
         depth counts only where it begins."""
-        h = clearance(states[1:], scene.centers, scene.headings, scene.axes, self.disc_offsets)
+        h = clearance(states[1:], scene.centers, scene.headings, scene.axes, self.disc_offsets, scene.trig)
         hit = np.flatnonzero(h < 0.0)
         return (-len(h), 0.0) if hit.size == 0 else (-int(hit[0]), float(-h[hit[0]]))
 

@@ -24,10 +24,16 @@ class Polyline:
 
     def __init__(self, points: np.ndarray):
         pts = np.asarray(points, dtype=float)  # [P, 2]
-        keep = np.concatenate([[True], np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-6])
-        self.points = pts[keep]
-        seg = np.diff(self.points, axis=0)  # [P-1, 2]
-        self.seg_len = np.maximum(np.linalg.norm(seg, axis=1), 1e-9)
+        seg = np.diff(pts, axis=0)  # [P-1, 2]
+        seg_len = np.sqrt(np.add.reduce(seg * seg, axis=1))  # np.linalg.norm's own sum, without its checks
+        keep = seg_len > 1e-6
+        if not keep.all():  # repeated points dropped
+            self.points = pts[np.concatenate([[True], keep])]
+            seg = np.diff(self.points, axis=0)
+            seg_len = np.sqrt(np.add.reduce(seg * seg, axis=1))
+        else:
+            self.points = pts
+        self.seg_len = np.maximum(seg_len, 1e-9)
         self.tangent = seg / self.seg_len[:, None]
         self.s = np.concatenate([[0.0], np.cumsum(self.seg_len)])  # [P]
         self.heading = np.arctan2(self.tangent[:, 1], self.tangent[:, 0])  # [P-1] of each segment
@@ -85,22 +91,30 @@ def lane_polylines(lanes: np.ndarray) -> list[Polyline | None]:
     return out
 
 
-def drivable_neighbours(offsets: np.ndarray, widths: np.ndarray, drivable: np.ndarray, target: int) -> list[int]:
-    """Lanes reachable sideways from `target` without a gap: the road the ego may use."""
-    order = [i for i in np.argsort(offsets) if drivable[i] and np.isfinite(offsets[i])]
-    if target not in order:
-        return [target]
-    pos = order.index(target)
-    keep = [target]
-    for step in (-1, 1):
-        j = pos
-        while 0 <= j + step < len(order):
-            a, b = order[j], order[j + step]
-            if abs(offsets[b] - offsets[a]) > 0.5 * (widths[a] + widths[b]) + 0.75:
-                break
-            keep.append(b)
-            j += step
-    return keep
+def road_lanes(offsets: np.ndarray, widths: np.ndarray, target: int) -> np.ndarray:
+    """[L, N] bool: the lanes reachable sideways from `target` at each step without a gap (the road the ego
+    may use), `target` itself excluded.
+
+    ``offsets`` [L, N]: each lane's lateral offset from the target at each step, NaN where a lane is not
+    drivable. At each step the lanes are sorted by offset; two neighbours in that order are joined when
+    their centrelines lie at most half their widths + 0.75 m apart, and the road is the run of joined
+    lanes around the target (all steps at once: lanes in one run have the same count of gaps before them).
+    """
+    n_lanes, n = offsets.shape
+    order = np.argsort(offsets, axis=0)  # [L, N], NaN (not drivable) last
+    off = np.take_along_axis(offsets, order, axis=0)
+    valid = np.isfinite(off)
+    w = np.asarray(widths, dtype=float)[order]
+    with np.errstate(invalid="ignore"):
+        gap = np.abs(np.diff(off, axis=0)) > 0.5 * (w[1:] + w[:-1]) + 0.75  # [L-1, N] between neighbours
+    runs = np.vstack([np.zeros((1, n), int), np.cumsum(gap | ~valid[1:], axis=0)])  # [L, N] gaps before each
+    pos = np.argmax(order == target, axis=0)  # the target's place in each step's order
+    here = valid[pos, np.arange(n)]  # the target drivable at that step
+    joined = valid & here & (runs == runs[pos, np.arange(n)])
+    used = np.zeros((n_lanes, n), dtype=bool)
+    np.put_along_axis(used, order, joined, axis=0)
+    used[target] = False
+    return used
 
 
 def stage_reference(
@@ -125,15 +139,12 @@ def stage_reference(
     for j, other in enumerate(lines):
         if other is None or not drivable[j]:
             continue
+        if j == target:  # its own points: offset 0 (a projection would give rounding noise)
+            offsets[j] = 0.0
+            continue
         _, lat = other.project(pts)
         offsets[j] = -lat  # the target point's offset from lane j, negated = lane j's offset from the target
-    used = np.zeros(offsets.shape, dtype=bool)  # [L, N] lane j is part of the road at step k
-    for k in range(len(pts)):
-        if k and np.array_equal(offsets[:, k], offsets[:, k - 1], equal_nan=True):
-            used[:, k] = used[:, k - 1]  # parallel lanes: the same neighbours at every step
-            continue
-        used[drivable_neighbours(offsets[:, k], widths, drivable, target), k] = True
-    used[target] = False
+    used = road_lanes(offsets, widths, target)  # [L, N] lane j is part of the road at step k
     half = 0.5 * np.asarray(widths, dtype=float)[:, None]
     lo = np.minimum(lo, np.where(used, offsets - half, np.inf).min(axis=0))
     hi = np.maximum(hi, np.where(used, offsets + half, -np.inf).max(axis=0))

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .nlp import NZ, Layout, Solvers
+from .obstacles import heading_trig
 from .types import PlannerConfig
 
 
@@ -27,6 +28,19 @@ class Scene:
     headings: np.ndarray  # [m, K, N]
     axes: np.ndarray  # [m, 2] ellipse semi-axes the ego disc centres must stay out of
     far: np.ndarray  # [2] where unused constraint slots sit
+
+    @functools.cached_property
+    def trig(self) -> tuple[np.ndarray, np.ndarray]:
+        """cos and sin of the headings (:func:`planner.obstacles.heading_trig`), once per scene."""
+        return heading_trig(self.headings)
+
+    @functools.cached_property
+    def samples_by_step(self) -> tuple[list, list]:
+        """The samples in plain floats, for the roll-outs that look at one step at a time: [N][m K] (x, y)
+        and [m K] (semi-axis a, semi-axis b) of each sample's obstacle."""
+        m, k, n = self.centers.shape[:3]
+        return (self.centers.transpose(2, 0, 1, 3).reshape(n, m * k, 2).tolist(),
+                np.repeat(self.axes, k, axis=0).tolist())
 
 
 @dataclass

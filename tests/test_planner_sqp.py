@@ -7,7 +7,8 @@ import pytest
 
 from common.kinematics import simulate
 from planner import EgoState, MPCPlanner, PlannerConfig
-from planner.reference import Polyline, stage_reference
+from planner.reference import Polyline, road_lanes, stage_reference
+from planner.solve import Scene
 from planner.testing import car_ahead, closed_loop, no_obstacles, reference, straight_road
 
 
@@ -116,6 +117,59 @@ def test_corridor_per_step_follows_a_lane_that_turns_away():
     assert np.all(ref[x < 45, 4] == pytest.approx(-6.0))  # corridor reaches the right lane's outer edge
     assert np.all(ref[x > 60, 4] == pytest.approx(-2.0))  # once the ramp has left: the ego lane only
     assert np.all(ref[:, 5] == pytest.approx(2.0))
+
+
+def _road_walk(offsets: np.ndarray, widths: np.ndarray, target: int) -> np.ndarray:
+    """road_lanes step by step: sort the drivable lanes by offset, walk out from the target until a gap."""
+    used = np.zeros(offsets.shape, bool)
+    for k in range(offsets.shape[1]):
+        order = [i for i in np.argsort(offsets[:, k], kind="stable") if np.isfinite(offsets[i, k])]
+        if target not in order:
+            continue
+        pos = order.index(target)
+        for step in (-1, 1):
+            j = pos
+            while 0 <= j + step < len(order):
+                a, b = order[j], order[j + step]
+                if abs(offsets[b, k] - offsets[a, k]) > 0.5 * (widths[a] + widths[b]) + 0.75:
+                    break
+                used[b, k] = True
+                j += step
+    return used
+
+
+def test_the_road_around_the_target_is_the_step_by_step_walk():
+    """``road_lanes`` (every step at once) joins the same lanes as walking out from the target at each step:
+    random lane offsets, gaps, lanes that are not drivable (NaN) at some steps or at all, one to six lanes."""
+    rng = np.random.default_rng(3)
+    for _ in range(400):
+        n_lanes = int(rng.integers(1, 7))
+        offsets = np.cumsum(rng.choice([3.5, 4.0, 6.0, 9.0], (n_lanes, 1)), axis=0) + rng.normal(0, 1.5, (n_lanes, 20))
+        offsets[rng.random(offsets.shape) < 0.1] = np.nan
+        if rng.random() < 0.3:
+            offsets[int(rng.integers(n_lanes))] = np.nan
+        widths = rng.choice([3.0, 3.5, 4.0], n_lanes)
+        target = int(rng.integers(n_lanes))
+        np.testing.assert_array_equal(road_lanes(offsets, widths, target), _road_walk(offsets, widths, target))
+
+
+def test_the_cold_roll_outs_gap_ahead_is_the_nearest_blocking_sample():
+    """The plain-float gap to the leader: the nearest sample ahead within its half-width + 0.5 m of the
+    heading line, bumper to bumper, at least 0.5 m; None when nothing blocks (checked against arrays)."""
+    rng = np.random.default_rng(4)
+    planner = MPCPlanner(PlannerConfig(samples=3))
+    for _ in range(200):
+        m = int(rng.integers(1, 5))
+        centers = rng.uniform(-40, 40, (m, 3, 20, 2))
+        axes = rng.uniform(1.5, 4.0, (m, 2))
+        scene = Scene(centers, np.zeros((m, 3, 20)), axes, np.array([1e4, 1e4]))
+        state, k = (rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(-np.pi, np.pi), 10.0), int(rng.integers(20))
+        rel = centers[:, :, k] - np.array(state[:2])
+        ahead = rel[..., 0] * np.cos(state[2]) + rel[..., 1] * np.sin(state[2])
+        side = -rel[..., 0] * np.sin(state[2]) + rel[..., 1] * np.cos(state[2])
+        blocking = (ahead > 0) & (np.abs(side) < axes[:, None, 1] + 0.5)
+        want = None if not blocking.any() else max(float((ahead - axes[:, None, 0] - 2.5)[blocking].min()), 0.5)
+        assert planner._gap_ahead(state, scene, k) == want
 
 
 def test_a_new_road_between_calls_is_not_planned_on_stale_lanes():
