@@ -13,6 +13,7 @@ import functools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import casadi as ca
 import numpy as np
 
 from .nlp import NZ, Layout, Solvers
@@ -74,11 +75,66 @@ class Candidate:
         return out
 
 
+class BufferedCall:
+    """A CasADi Function called through its buffer (:meth:`casadi.Function.buffer`): NumPy arrays in and out.
+
+    A keyword call converts every argument to a DM and every result back, about 0.1 ms per thousand
+    numbers: a solve passes ~3,000 (parameters, bounds, multipliers), a third of a one-iteration
+    solve. The buffer reads and writes the arrays in place and gives the same results to the bit. An
+    argument left out takes the Function's default (:meth:`casadi.Function.default_in`). The buffer is
+    made on the first call and not copied with the object (a copy makes its own).
+    """
+
+    def __init__(self, f: ca.Function):
+        self.f = f
+        self.names = [f.name_in(i) for i in range(f.n_in())]
+        self.defaults = [np.full(f.nnz_in(i), f.default_in(i)) for i in range(f.n_in())]
+        self._buffer = None
+
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "_buffer": None}
+
+    def __call__(self, *positional, **args) -> dict[str, np.ndarray]:
+        """The results by output name (copies). Arguments by name, or the first ones in order."""
+        args.update(zip(self.names, positional))
+        if self._buffer is None:
+            buf, trigger = self.f.buffer()
+            outs = {self.f.name_out(i): np.zeros(self.f.nnz_out(i)) for i in range(self.f.n_out())}
+            for i, out in enumerate(outs.values()):
+                buf.set_res(i, memoryview(out))
+            self._buffer = (buf, trigger, outs)
+        buf, trigger, outs = self._buffer
+        held = []  # the arrays the buffer points at, alive until the call returns
+        for i, (name, default) in enumerate(zip(self.names, self.defaults)):
+            arr = default if args.get(name) is None else np.ascontiguousarray(args[name], dtype=np.float64).ravel()
+            if arr.size != default.size:
+                raise ValueError(f"{self.f.name()}: argument {name} has {arr.size} numbers, expected {default.size}")
+            held.append(arr)
+            buf.set_arg(i, memoryview(arr))
+        trigger()
+        return {k: v.copy() for k, v in outs.items()}
+
+    def stats(self) -> dict:
+        """The last call's stats (:meth:`casadi.Function.stats`; solvers have them, generated code not)."""
+        return self._buffer[0].stats()
+
+
 class NLPRunner:
     """Calls the planner's pre-built solvers and classifies what they return."""
 
     def __init__(self, cfg: PlannerConfig, solvers: Solvers):
         self.cfg, self.solvers = cfg, solvers
+        self._calls = {}  # id(solver Function) -> its BufferedCall
+
+    def stats(self, f: ca.Function) -> dict:
+        """The stats of the last call of one of the solvers (``solvers.warm``, ...)."""
+        return self._call(f).stats()
+
+    def _call(self, f: ca.Function) -> BufferedCall:
+        call = self._calls.get(id(f))
+        if call is None or call.f is not f:
+            call = self._calls[id(f)] = BufferedCall(f)
+        return call
 
     def solve(self, lane: int, x0: np.ndarray, lam: dict | None, p: np.ndarray,
               lbx: np.ndarray, ubx: np.ndarray, judge=None, full_effort: bool = True) -> Candidate:
@@ -111,12 +167,13 @@ class NLPRunner:
         if lam is not None and cfg.solver in ("ipopt", "sqp"):
             args.update(lam)
         try:
-            sol = solver(**args)
-            stats = solver.stats()
+            call = self._call(solver)
+            sol = call(**args)
+            stats = call.stats()
         except RuntimeError:
             return Candidate(lane=lane, z=np.zeros((lay.n + 1, NZ)), x=x0, lam_g=np.zeros(len(lbg)),
                              cost=np.inf, slack=np.inf, status="solver_failed")
-        x = np.asarray(sol["x"]).ravel()
+        x = sol["x"]
         finite = bool(np.isfinite(x).all())
         ok = bool(stats.get("success", False)) and finite
         infeasibility = None
@@ -125,14 +182,13 @@ class NLPRunner:
         z, _ = lay.split(x)
         slack = float(np.max(z[1:, 6:8])) if finite else np.inf
         status = "ok" if ok and slack <= cfg.slack_tol else ("slack_violation" if ok else "solver_failed")
-        return Candidate(lane=lane, z=z, x=x, lam_g=np.asarray(sol["lam_g"]).ravel(), cost=float(sol["f"]),
-                         slack=slack, status=status, lam_x=np.asarray(sol["lam_x"]).ravel(), infeasibility=infeasibility,
-                         usable=ok)
+        return Candidate(lane=lane, z=z, x=x, lam_g=sol["lam_g"], cost=float(sol["f"][0]),
+                         slack=slack, status=status, lam_x=sol["lam_x"], infeasibility=infeasibility, usable=ok)
 
     def infeasibility(self, x: np.ndarray, p: np.ndarray) -> float:
         """Largest violation of the NLP's rows at x (dynamics gaps, initial state, path rows with their slacks)."""
         s = self.solvers
-        g = np.asarray(s.constraints(x, p)).ravel()
+        g = self._call(s.constraints)(x, p)[s.constraints.name_out(0)]
         gap = np.abs(g[s.eq]).max(initial=0.0)
         ineq = ~s.eq
         outside = np.maximum(np.maximum(s.lbg[ineq] - g[ineq], g[ineq] - s.ubg[ineq]), 0.0).max(initial=0.0)

@@ -55,13 +55,13 @@ def test_the_qps_multipliers_are_exact_so_the_sqp_converges():
     planner = MPCPlanner(PlannerConfig(lane_change=False, samples=2, max_obstacles=2))  # H = 20, as in the loop
     lanes = straight_road(1)
     plan = planner.plan(EgoState(0.0, 0.0, 0.0, 15.0), reference(lanes, 0), Obstacles.empty(k=2))
-    stats = planner.solvers.cold.stats()
+    stats = planner.nlp.stats(planner.solvers.cold)
     assert plan.status == "ok"
     assert stats["return_status"] == "Solve_Succeeded" and stats["iter_count"] <= 2
     narrow = Reference(lanes, np.array([1.0]), 0, 25.0, 30.0)  # a 1 m lane for a 2 m car: slack it must keep
     planner.reset()
     plan = planner.plan(EgoState(0.0, 0.0, 0.0, 15.0), narrow, Obstacles.empty(k=2))
-    stats = planner.solvers.cold.stats()
+    stats = planner.nlp.stats(planner.solvers.cold)
     assert stats["return_status"] == "Solve_Succeeded" and stats["iter_count"] <= 3
     assert plan.status == "slack_violation"  # converged, with the slack the corridor forces
 

@@ -22,7 +22,7 @@ def test_warm_plans_are_real_time_iterates_that_close_the_dynamics():
                                 obstacles, steps=12)
     assert all(p.status == "ok" and not p.fallback for p in plans)
     # the last call was warm-started: one real-time iteration, maybe a short retry, never a full solve
-    assert planner.solvers.warm.stats()["iter_count"] <= cfg.sqp_iter
+    assert planner.nlp.stats(planner.solvers.warm)["iter_count"] <= cfg.sqp_iter
     for plan, s in zip(plans[1:], states[1:-1]):
         rolled = simulate(s, plan.controls, cfg.dt, cfg.wheelbase, substeps=1)
         assert np.abs(rolled[:, :2] - plan.states[:, :2]).max() < 0.1  # the plan is what its controls drive
@@ -180,3 +180,41 @@ def test_a_new_road_between_calls_is_not_planned_on_stale_lanes():
     shifted = lanes + np.array([0.0, 2.0])  # same lane count, every centreline 2 m to the left
     plan = planner.plan(EgoState(*state), reference(shifted, 1, 20.0), no_obstacles())
     assert plan.states[-1, 1] > 5.0  # heads for y = 6, the shifted lane, not y = 4
+
+
+def test_a_solver_called_through_its_buffer_returns_what_a_keyword_call_returns():
+    """``BufferedCall`` (NumPy in place of DM conversions) gives the keyword call's results to the bit, with the
+    Function's defaults for the arguments left out, and a copied planner gets a buffer of its own."""
+    import copy
+
+    import casadi as ca
+
+    from planner.solve import BufferedCall
+
+    planner = MPCPlanner(PlannerConfig(max_obstacles=2, samples=3, lane_change=False))
+    lanes = straight_road()
+    captured = []
+    solve_once = planner.nlp.solve_once
+
+    def spy(solver, lane, x0, lam, p, lbx, ubx):
+        captured.append((solver, dict(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=planner.lbg, ubg=planner.ubg, **(lam or {}))))
+        return solve_once(solver, lane, x0, lam, p, lbx, ubx)
+
+    planner.nlp.solve_once = spy
+    closed_loop(planner, np.array([0.0, 4.0, 0.0, 22.0]), lambda s: reference(lanes, 1, 25.0),
+                car_ahead(45.0, 18.0, 4.0), steps=3)
+    assert {id(f) for f, _ in captured} >= {id(planner.solvers.cold), id(planner.solvers.warm)}
+    calls = {}
+    results = [(f(**args), calls.setdefault(id(f), BufferedCall(f))(**args)) for f, args in captured]
+    for want, got in results:  # each call's results are its own (copies), not the buffer's latest
+        for name in ("x", "lam_g", "lam_x", "f"):
+            np.testing.assert_array_equal(got[name], np.asarray(want[name]).ravel())
+    f, args = captured[-1]  # a warm call, its multipliers left out
+    short = {k: v for k, v in args.items() if k not in ("lam_x0", "lam_g0")}  # a cold call: zero multipliers
+    np.testing.assert_array_equal(BufferedCall(f)(**short)["x"], np.asarray(f(**short)["x"]).ravel())
+    g = ca.Function("g", [ca.SX.sym("a", 2)], [ca.SX.sym("a", 2) * 0 + 1])
+    with pytest.raises(ValueError, match="argument i0 has 3 numbers, expected 2"):
+        BufferedCall(g)(np.zeros(3))
+    twin = copy.deepcopy(planner)
+    plan = twin.plan(EgoState(0.0, 4.0, 0.0, 22.0), reference(lanes, 1, 25.0), car_ahead(45.0, 18.0, 4.0)(0.0))
+    assert plan.status == "ok"
