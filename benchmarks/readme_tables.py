@@ -16,7 +16,7 @@ collisions in parentheses), ``paired`` (controlled vs random at-fault collisions
 seeds, exact McNemar), ``calibration`` (the hard scenarios against their bands, CALIBRATION_BANDS),
 ``coverage`` (an evaluate report's coverage at equal K), ``evaluate`` (accuracy rows of several
 reports), ``semantic_dims`` (each semantic dim of several reports), ``style`` (an evaluate
-report's inferred-style validation), ``prediction_speed`` (``benchmarks.speed prediction``),
+report's inferred-style validation), ``style_traffic`` (``benchmarks.style_traffic``), ``prediction_speed`` (``benchmarks.speed prediction``),
 ``study`` / ``study_modes`` / ``study_cost`` (a ``prefcvae study``: controlled vs random per K with the paired
 difference, McNemar p and MDE; the other modes at the headline K; what a pair index costs), ``rerun`` (``compare_runs --rerun``) and ``loop_speed``
 (``benchmarks.speed loop``). A block names one file, or several separated by commas
@@ -274,19 +274,34 @@ def style(report: dict) -> str:
     """An evaluate report's ``style`` block: does the inferred level recover the true style?"""
     st = report["style"]
     n = {b: sum(1 for p in st["points"] if p[2] == b) for b in ("highway", "sumo")}
+    ref = st.get("reference_spearman") or {"all": None, "by_backend": {}}
 
     def rho(x):
         return "–" if x is None else f"{x:.2f}"
 
     acc = st["accuracy"]
-    out = ["| backend | vehicles | Spearman ρ, inferred level vs true style | Spearman ρ, mean observed speed vs "
-           "true style |", "|---|---:|---:|---:|"]
+    out = ["| backend | vehicles | Spearman ρ, inferred level (own past) vs true style | the same, reference past | "
+           "Spearman ρ, mean observed speed vs true style |", "|---|---:|---:|---:|---:|"]
     for b, name in (("highway", "highway-env"), ("sumo", "SUMO")):
-        out.append(f"| {name} | {n[b]} | {rho(st['by_backend'][b])} | {rho(st['speed_spearman'][b])} |")
-    out.append(f"| **all** | {st['n_vehicles']} | {rho(st['style_spearman'])} | |")
+        out.append(f"| {name} | {n[b]} | {rho(st['by_backend'][b])} | {rho(ref['by_backend'].get(b))} | "
+                   f"{rho(st['speed_spearman'][b])} |")
+    out.append(f"| **all** | {st['n_vehicles']} | {rho(st['style_spearman'])} | {rho(ref['all'])} | |")
     out += ["", f"Futures at the inferred level against the prior mode ({st['n_windows']} windows of vehicles with a "
             "belief, K = 1): minADE_1 / minFDE_1 " + ", ".join(
                 f"`{m}` {acc[m]['minADE_1']:.3f} / {acc[m]['minFDE_1']:.3f} m" for m in acc) + "."]
+    return "\n".join(out) + "\n"
+
+
+def style_traffic(report: dict) -> str:
+    """``benchmarks.style_traffic``: the three rank correlations with the true style per backend and density."""
+    def cell(c):
+        return f"{c['rho']:.2f} [{c['lo']:.2f}, {c['hi']:.2f}]"
+
+    out = ["| scenario | density | vehicles | mean speed (the bound) | level, own past (`inferred` mode) | "
+           "level, reference past |", "|---|---:|---:|---|---|---|"]
+    for r in report["rows"]:
+        out.append(f"| {report['scenarios'][r['backend']]} | {r['density']:g} | {r['n_vehicles']} | {cell(r['speed'])} | "
+                   f"{cell(r['own'])} | {cell(r['reference'])} |")
     return "\n".join(out) + "\n"
 
 
@@ -390,7 +405,7 @@ def loop_speed(rows: list) -> str:
     return "\n".join(out) + "\n"
 
 
-TABLES = {"rerun": rerun, "study": study, "study_modes": study_modes, "study_cost": study_cost, "loop_speed": loop_speed, "evaluate": evaluate, "prediction_speed": prediction_speed, "semantic_dims": semantic_dims, "style": style, "planner_ab": planner_ab, "coverage": coverage, "matrix": matrix, "paired": paired, "calibration": calibration, "mpc_options": mpc_options, "soak": soak, "kills": kills,
+TABLES = {"rerun": rerun, "study": study, "study_modes": study_modes, "study_cost": study_cost, "loop_speed": loop_speed, "evaluate": evaluate, "prediction_speed": prediction_speed, "semantic_dims": semantic_dims, "style": style, "style_traffic": style_traffic, "planner_ab": planner_ab, "coverage": coverage, "matrix": matrix, "paired": paired, "calibration": calibration, "mpc_options": mpc_options, "soak": soak, "kills": kills,
           "sublane": sublane, "mpc_recorded": mpc_recorded, "mpc_scenes": mpc_scenes}
 
 

@@ -161,29 +161,36 @@ def plot_coverage(report: dict, out: Path) -> Path:
 
 
 def plot_style_calibration(style: dict, out: Path) -> Path:
-    """Inferred level against each vehicle's true aggressiveness, per backend (report["style"])."""
+    """Inferred level against each vehicle's true aggressiveness, per backend (report["style"]): the default
+    (own-past) reading and, where the report has it, the reference reading."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     pts = style["points"]
+    readings = [(1, "own past (inferred mode)", "tab:blue", style["by_backend"])]
+    if pts and len(pts[0]) > 4:
+        readings.append((4, "reference past", "tab:red", style["reference_spearman"]["by_backend"]))
     fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+    edges = np.linspace(0.0, 1.0, 7)
+    mid = (edges[:-1] + edges[1:]) / 2
     for ax, backend in zip(axes, ("highway", "sumo")):
-        mine = np.array([p[:2] for p in pts if p[2] == backend], float).reshape(-1, 2)
-        ax.scatter(mine[:, 0], mine[:, 1], s=10, alpha=0.5, color="tab:blue", label="vehicles")
-        edges = np.linspace(0.0, 1.0, 7)
-        mid = (edges[:-1] + edges[1:]) / 2
-        bins = np.clip(np.digitize(mine[:, 0], edges) - 1, 0, len(mid) - 1)
-        means = [mine[bins == b, 1].mean() if (bins == b).any() else np.nan for b in range(len(mid))]
-        ax.plot(mid, means, "o-", color="tab:red", lw=2, label="mean per sixth of the style range")
-        rho = style["by_backend"].get(backend)
-        ax.set(title=f"{'highway-env' if backend == 'highway' else 'SUMO'}: n = {len(mine)}, Spearman "
-                     f"{'n/a' if rho is None else f'{rho:.2f}'}",
+        title = []
+        for col, name, color, rhos in readings:
+            mine = np.array([(p[0], p[col]) for p in pts if p[2] == backend], float).reshape(-1, 2)
+            ax.scatter(mine[:, 0], mine[:, 1], s=8, alpha=0.35, color=color)
+            bins = np.clip(np.digitize(mine[:, 0], edges) - 1, 0, len(mid) - 1)
+            means = [mine[bins == b, 1].mean() if (bins == b).any() else np.nan for b in range(len(mid))]
+            rho = rhos.get(backend)
+            ax.plot(mid, means, "o-", color=color, lw=2,
+                    label=f"{name}: mean per sixth, ρ {'n/a' if rho is None else f'{rho:.2f}'}")
+            title = f"n = {len(mine)}"
+        ax.set(title=f"{'highway-env' if backend == 'highway' else 'SUMO'}: {title}",
                xlabel="true aggressiveness (0 conservative, 1 aggressive)", xlim=(0, 1), ylim=(0, 1))
+        ax.legend(fontsize=8, loc="lower right", framealpha=0.9)
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("inferred semantic level (belief mean)")
-    axes[0].legend(fontsize=8, loc="lower right", framealpha=0.9)
     fig.tight_layout()
     return _save(fig, out / "style_calibration.png")
 

@@ -12,6 +12,18 @@ follows what the vehicle does, its spread holds both the posterior's own uncerta
 much the recent posteriors disagree. A vehicle seen for less than the window has no belief
 (:meth:`beliefs` gives a NaN row), and ``Predictor.predict(mode="inferred")`` uses its prior.
 
+The posterior ranks a vehicle's future against what the model expects *from its own past*, so
+this level is relative: a driver cruising at its own desired speed, whatever that is, gets a
+middling level, and only the transients (how hard it closes a gap, how fast it pulls away) show
+its style. ``reading="reference"`` asks the same posterior with every vehicle's past replaced by
+one common past: arriving at its current pose, straight along its current heading, at the road's
+speed (``reference_speed``, m/s: what a normal driver wants there, the recorder's ``road_speed``)
+or, without one, at the traffic's (the median of every speed the estimator has seen). The level
+then places the vehicle's observed speed on the latent's velocity scale against the same
+reference for everyone, an absolute reading of its style. The ``inferred`` mode uses the default
+``reading="own"``: its futures are decoded from each vehicle's own past, where the relative
+level is the one that applies (:func:`validate` measures both).
+
 The estimator reads positions only (no map: the patches of the past frame would lie outside
 the lanes the loop observes now). Used by the closed-loop agent, the prediction wrapper and
 :func:`validate` (``prefcvae evaluate`` on recorded simulator data with ``styles/`` sidecars:
@@ -39,6 +51,7 @@ from predictor.inputs import DEFAULT_SIZE
 WINDOW = PAST_FRAMES + FUTURE_FRAMES  # 16 frames: 4 past + 12 observed future (8 s at 2 Hz)
 SMOOTHING = 0.8  # weight of the old belief per 0.5 s frame (a memory of ~5 frames)
 MIN_VAR = 1e-6
+READINGS = ("own", "reference")
 
 
 @dataclass
@@ -73,19 +86,32 @@ class StyleEstimator:
     takes the next). A vehicle missing from a frame starts its track again (its belief stays).
     """
 
-    def __init__(self, predictor, smoothing: float = SMOOTHING, frame_dt: float = FRAME_DT):
+    def __init__(self, predictor, smoothing: float = SMOOTHING, frame_dt: float = FRAME_DT, reading: str = "own",
+                 reference_speed: float | None = None):
         if predictor.model is None:
             raise ValueError("StyleEstimator needs a predictor with a model (a checkpoint)")
         if not 0.0 <= smoothing < 1.0:
             raise ValueError(f"smoothing must be in [0, 1), got {smoothing}")
+        if reading not in READINGS:
+            raise ValueError(f"reading must be one of {', '.join(READINGS)}, got {reading!r}")
         self.predictor, self.smoothing, self.frame_dt = predictor, float(smoothing), float(frame_dt)
+        if reference_speed is not None and not (np.isfinite(reference_speed) and reference_speed > 0):
+            raise ValueError(f"reference_speed must be a speed > 0 (m/s) or None, got {reference_speed}")
+        self.reading, self.reference_speed = reading, reference_speed
+        self._wants_speeds = reading == "reference" and reference_speed is None
         self.dim = predictor.semantic_dim
         self.reset()
 
     def reset(self) -> None:
         self.tracks: dict[int, _Track] = {}
         self.belief: dict[int, Belief] = {}
+        self.speeds: list[float] = []  # every frame-to-frame speed seen (kept for the reference reading's traffic speed)
         self.frame, self.last_t = -1, None
+
+    def traffic_speed(self) -> float:
+        """The median of every frame-to-frame speed seen so far (m/s; NaN before any; kept only for
+        ``reading="reference"`` without a ``reference_speed``)."""
+        return float(np.median(self.speeds)) if self.speeds else float("nan")
 
     def observe(self, t: float, ids, positions, headings, sizes=None) -> int:
         """Take a frame if the clock says so; returns the number of beliefs updated (0 between frames)."""
@@ -103,6 +129,8 @@ class StyleEstimator:
             tr = self.tracks.get(vid)
             if tr is None or tr.frame != self.frame - 1:
                 tr = self.tracks[vid] = _Track(self.frame)
+            elif tr.xy and self._wants_speeds:
+                self.speeds.append(float(np.hypot(*(positions[i] - tr.xy[-1]))) / self.frame_dt)
             tr.frame = self.frame
             tr.xy.append(positions[i].copy())
             tr.yaw.append(float(headings[i]))
@@ -119,8 +147,11 @@ class StyleEstimator:
         xy = np.stack([np.stack(self.tracks[v].xy) for v in full])  # [A, 16, 2]
         yaw = np.stack([np.array(self.tracks[v].yaw) for v in full])  # [A, 16]
         sizes = np.stack([self.tracks[v].size if self.tracks[v].size is not None else DEFAULT_SIZE for v in full])
-        alpha, beta = self.predictor.posterior(xy[:, :PAST_FRAMES], xy[:, PAST_FRAMES:],
-                                               headings=yaw[:, :PAST_FRAMES], sizes=sizes)
+        past, head = xy[:, :PAST_FRAMES], yaw[:, :PAST_FRAMES]
+        if self.reading == "reference":
+            speed = self.traffic_speed() if self.reference_speed is None else self.reference_speed
+            past, head = reference_past(past[:, -1], head[:, -1], speed, self.frame_dt)
+        alpha, beta = self.predictor.posterior(past, xy[:, PAST_FRAMES:], headings=head, sizes=sizes)
         a, b = alpha[:, self.dim], beta[:, self.dim]
         mean, var = a / (a + b), a * b / ((a + b) ** 2 * (a + b + 1))
         rho = self.smoothing
@@ -153,6 +184,13 @@ class StyleEstimator:
         return out
 
 
+def reference_past(now: np.ndarray, heading: np.ndarray, speed: float, frame_dt: float = FRAME_DT):
+    """Pasts [A, 4, 2] and headings [A, 4] of vehicles arriving at ``now`` along ``heading`` at ``speed``."""
+    back = (np.arange(PAST_FRAMES) - (PAST_FRAMES - 1)) * frame_dt * speed  # m along the heading, 0 = now
+    unit = np.stack([np.cos(heading), np.sin(heading)], -1)  # [A, 2]
+    return now[:, None, :] + back[None, :, None] * unit[:, None, :], np.repeat(heading[:, None], PAST_FRAMES, 1)
+
+
 # ------------------------------------------------------------------ open-loop validation
 
 
@@ -169,6 +207,10 @@ def _scene_styles(data_root, split: str) -> list[tuple[object, dict]]:
             agents = {int(a): float(v["aggressiveness"]) for a, v in sidecar["agents"].items()}
         except (ValueError, KeyError, TypeError) as exc:
             raise InputError(f"{side}: not a style sidecar ({exc})") from None
+        road = sidecar.get("road_speed")
+        if road is not None and (isinstance(road, bool) or not isinstance(road, int | float)
+                                 or not np.isfinite(road) or road <= 0):
+            raise InputError(f"{side}: road_speed must be a speed > 0 (m/s), got {road!r}")
         sidecar["agents"] = agents
         out.append((SceneTracks.from_table(label.stem, read_label_file(label)), sidecar))
     return out
@@ -185,49 +227,59 @@ def validate(predictor, data_root, split: str = "val", progress: bool = True) ->
 
     Per vehicle with a style, its inferred level is the mean of its belief over the frames it had
     one. Returns ``style_spearman`` (Spearman rho of level vs aggressiveness, all vehicles) and
-    ``by_backend`` (highway-env / SUMO scenes); ``speed_spearman``, the same rho for each vehicle's
-    mean observed speed (how much of the style shows in velocity at all); ``n_vehicles``, the
-    ``points`` (aggressiveness, level, backend, mean speed) for the calibration plot, and
-    ``accuracy``: minADE_1 / minFDE_1 of the futures
-    at the inferred level (the belief's median, as known at that frame) against the prior mode,
-    over the windows of the vehicles that had a belief then (``n_windows``).
+    ``by_backend`` (highway-env / SUMO scenes) for the default reading (``own``: the level the
+    ``inferred`` mode uses); ``reference_spearman``, the same for ``reading="reference"`` at each
+    scene's ``road_speed`` (all vehicles, and ``by_backend``); ``speed_spearman``, the same rho for each vehicle's mean
+    observed speed (how much of the style shows in velocity at all); ``n_vehicles``, the
+    ``points`` (aggressiveness, level, backend, mean speed, reference level) for the calibration
+    plot, and ``accuracy``: minADE_1 / minFDE_1 of the futures at the inferred level (the
+    belief's median, as known at that frame) against the prior mode, over the windows of the
+    vehicles that had a belief then (``n_windows``).
     """
     scenes = _scene_styles(data_root, split)
     points, err = [], {Mode.INFERRED.value: [], Mode.MODE.value: []}
     for tracks, sidecar in tqdm(scenes, desc="style inference", unit="scene", disable=not progress):
         backend = "sumo" if str(sidecar.get("scenario", "")).startswith("sumo") else "highway"
-        est = StyleEstimator(predictor)
-        seen: dict[int, list[float]] = {}
+        road = sidecar.get("road_speed")  # older recordings have none: the traffic's speed
+        est = {"own": StyleEstimator(predictor),
+               "reference": StyleEstimator(predictor, reading="reference", reference_speed=road)}
+        seen: dict[str, dict[int, list[float]]] = {r: {} for r in READINGS}
         for t in range(len(tracks.frames)):
             here = np.flatnonzero(tracks.present[t])
-            est.observe(t * est.frame_dt, tracks.agents[here], tracks.xy[t, here], tracks.yaw[t, here],
-                        tracks.size[t, here])
-            for a, lvl in zip(tracks.agents[here].tolist(), est.levels(tracks.agents[here]).tolist()):
-                if np.isfinite(lvl):
-                    seen.setdefault(a, []).append(lvl)
+            ids = tracks.agents[here]
+            for r, e in est.items():
+                e.observe(t * e.frame_dt, ids, tracks.xy[t, here], tracks.yaw[t, here], tracks.size[t, here])
+                for a, lvl in zip(ids.tolist(), e.levels(ids).tolist()):
+                    if np.isfinite(lvl):
+                        seen[r].setdefault(a, []).append(lvl)
             if t >= PAST_FRAMES - 1:
-                _score_frame(predictor, est, tracks, t, err)
-        for a, levels in seen.items():
+                _score_frame(predictor, est["own"], tracks, t, err)
+        for a, levels in seen["own"].items():
             if a in sidecar["agents"]:
                 col = int(np.searchsorted(tracks.agents, a))
                 both = tracks.present[1:, col] & tracks.present[:-1, col]
                 step = np.linalg.norm(np.diff(tracks.xy[:, col], axis=0), axis=-1)[both]
-                points.append((sidecar["agents"][a], float(np.mean(levels)), backend, float(step.mean() / FRAME_DT)))
+                points.append((sidecar["agents"][a], float(np.mean(levels)), backend, float(step.mean() / FRAME_DT),
+                               float(np.mean(seen["reference"].get(a, [np.nan])))))
 
     def rho(pts, col=1):
+        pts = [p for p in pts if np.isfinite(p[col])]
         if len(pts) < 3:
             return None
         r = spearmanr([p[0] for p in pts], [p[col] for p in pts]).statistic
         return None if not np.isfinite(r) else float(r)
+
+    def per_backend(col):
+        return {b: rho([p for p in points if p[2] == b], col) for b in ("highway", "sumo")}
 
     acc = {}
     for name, rows in err.items():
         e = np.array(rows).reshape(-1, 2)
         acc[name] = {"minADE_1": float(e[:, 0].mean()) if len(e) else None,
                      "minFDE_1": float(e[:, 1].mean()) if len(e) else None}
-    return {"style_spearman": rho(points),
-            "by_backend": {b: rho([p for p in points if p[2] == b]) for b in ("highway", "sumo")},
-            "speed_spearman": {b: rho([p for p in points if p[2] == b], 3) for b in ("highway", "sumo")},
+    return {"style_spearman": rho(points), "by_backend": per_backend(1),
+            "reference_spearman": {"all": rho(points, 4), "by_backend": per_backend(4)},
+            "speed_spearman": per_backend(3),
             "n_vehicles": len(points), "n_scenes": len(scenes), "n_windows": len(err[Mode.MODE.value]),
             "accuracy": acc, "points": [list(p) for p in points]}
 

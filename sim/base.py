@@ -92,6 +92,12 @@ class DrivingEnv(gym.Env):
 
     name = "driving"
 
+    @property
+    def road_speed(self) -> float:
+        """m/s a driver of speed factor 1 (a ``normal`` style) wants here: the median lane speed limit
+        (SUMO's drivers want factor x limit); highway-env scenarios override it with their traffic speed."""
+        return float(np.median([lane.speed_limit for lane in self.lanes])) if self.lanes else float("nan")
+
     @classmethod
     def defaults(cls) -> dict[str, Any]:
         """Every option of this scenario with its default value."""

@@ -80,6 +80,11 @@ class HighwayEnvScenario(DrivingEnv):
     traffic_speed = 25.0  # m/s, the "normal" driver's desired speed before the style factor
     speed_limit: float | None = None  # m/s reported for every lane (None: highway-env's lane limits)
 
+    @property
+    def road_speed(self) -> float:
+        """The normal driver's desired speed (``traffic_speed``: highway-env's lane limits do not set it)."""
+        return float(self.traffic_speed)
+
     def _hw(self):
         if getattr(self, "hw", None) is None:
             cls = type(f"Neutral{self.hw_class.__name__}", (_NeutralReward, self.hw_class), {})

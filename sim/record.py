@@ -9,7 +9,8 @@ Layout written under ``--out`` (as ``../shared/data/README.md`` describes the nu
   row = (x - x_min) * 3, col = (y - y_min) * 3; RGB-read channels (lane divider, road divider,
   drivable) like the shared maps: drivable = lane surfaces, lane divider = lane edges, road
   divider empty (the scenarios have no opposing-direction medians);
-- ``styles/<scene>.json``: each agent's aggressiveness and label (the sidecar), with its split.
+- ``styles/<scene>.json``: each agent's aggressiveness and label (the sidecar), with its split and
+  ``road_speed`` (m/s a normal driver wants there: :attr:`sim.base.DrivingEnv.road_speed`).
 
 Agent 0 is the ego (driven by :mod:`sim.lane_follower`, target flag 0); agent ``k + 1`` is
 simulator vehicle ``k`` (target flag 1). Only vehicles within ``--radius`` m of the ego are
@@ -126,6 +127,7 @@ def record_episode(scenario: str, seed: int, out: Path, scene: str, split: str, 
         pts = np.array(points)
         lo, hi = np.floor(pts.min(0) - 30.0), np.ceil(pts.max(0) + 30.0)
         image = rasterise(base.lanes, lo, hi)
+        road_speed = round(base.road_speed, 3)
     finally:
         env.close()
     label = out / "label" / split / f"{scene}.txt"
@@ -135,7 +137,8 @@ def record_episode(scenario: str, seed: int, out: Path, scene: str, split: str, 
     styles = {str(a): {"aggressiveness": info["styles"][a - 1], "label": style_label(info["styles"][a - 1]),
                        "sim_id": a - 1} for a in sorted(rows.agents()) if a > 0}
     sidecar = {"scene": scene, "scenario": scenario, "seed": seed, "split": split, "frame_dt": FRAME_DT,
-               "frames": frame, "ego_agent": 0, "ego_collision": bool(info["collision"]), "agents": styles}
+               "frames": frame, "ego_agent": 0, "ego_collision": bool(info["collision"]), "road_speed": road_speed,
+               "agents": styles}
     atomic.write_json(out / "styles" / f"{scene}.json", sidecar, indent=1)
     write_label_file(label, rows.table())  # last: its presence marks the episode done
     return sidecar

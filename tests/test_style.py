@@ -54,6 +54,37 @@ def test_the_estimator_recovers_the_level_tracks_were_decoded_at(predictor):
     assert (b > 0).all() and np.allclose(b[:, 0] / b.sum(1), level, atol=1e-6)
 
 
+def _cruise(speeds: np.ndarray) -> np.ndarray:
+    """Tracks [A, 16, 2] of vehicles 60 m apart holding the given speeds along +x for a whole window."""
+    t = 0.5 * np.arange(WINDOW)
+    track = np.zeros((len(speeds), WINDOW, 2))
+    track[:, :, 0] = 60.0 * np.arange(len(speeds))[:, None] + speeds[:, None] * t
+    track[:, :, 1] = 4.0 * (np.arange(len(speeds)) % 3)[:, None]
+    return track
+
+
+@pytest.mark.parametrize("reference_speed", [None, 20.0])
+def test_the_reference_reading_ranks_cruising_drivers_by_speed(predictor, reference_speed):
+    """Drivers holding their speeds do about what their own pasts predict, so the default (own-past) levels
+    barely separate them; read against one common past (the traffic's median speed, or a given road speed)
+    they are ranked by how fast they go, over the whole latent."""
+    speeds = np.linspace(10.0, 18.0, 9)  # within the latent's reach of the reference (it saturates ~3 m/s above)
+    track = _cruise(speeds)
+    ids = np.arange(len(speeds))
+    own = StyleEstimator(predictor)
+    ref = StyleEstimator(predictor, reading="reference", reference_speed=reference_speed)
+    for f in range(WINDOW):
+        for est in (own, ref):
+            est.observe(0.5 * f, ids, track[:, f], np.zeros(len(ids)))
+    assert reference_speed is not None or ref.traffic_speed() == pytest.approx(np.median(speeds))
+    assert spearmanr(speeds, ref.levels(ids)).statistic >= 0.9
+    assert np.ptp(ref.levels(ids)) > 0.6 and np.ptp(ref.levels(ids)) > 2 * np.ptp(own.levels(ids))
+    with pytest.raises(ValueError, match="reading must be one of own, reference"):
+        StyleEstimator(predictor, reading="absolute")
+    with pytest.raises(ValueError, match="reference_speed must be a speed > 0"):
+        StyleEstimator(predictor, reading="reference", reference_speed=0.0)
+
+
 def test_posterior_checks_its_inputs(predictor):
     past, _ = _straight_pasts(2, np.random.default_rng(3))
     with pytest.raises(InputError, match=r"future must be \[2, 12, 2\]"):
@@ -159,7 +190,7 @@ def test_inferred_mode_end_to_end(scenario):
     assert seen["beliefs"] >= 1  # vehicles seen for a whole window got a belief, and the predictions used it
 
 
-def test_evaluate_on_recorded_traffic_reports_the_style_spearman(tmp_path):
+def test_evaluate_on_recorded_traffic_reports_the_style_spearman(tmp_path, capsys):
     import json
 
     from benchmarks.cli import main as cli
@@ -180,3 +211,27 @@ def test_evaluate_on_recorded_traffic_reports_the_style_spearman(tmp_path):
     for mode in (Mode.INFERRED.value, Mode.MODE.value):
         assert 0.0 < style["accuracy"][mode]["minADE_1"] <= style["accuracy"][mode]["minFDE_1"]
     assert (tmp_path / "plots" / "style_calibration.png").stat().st_size > 10_000
+    # the sidecars carry the road's speed, which the reference reading is read against
+    sides = {p: json.loads(p.read_text()) for p in (data / "styles").glob("*.json")}
+    assert {s["scenario"]: s["road_speed"] for s in sides.values()} == {"highway": 25.0, "sumo-highway": 33.33}
+    assert -1.0 <= style["reference_spearman"]["all"] <= 1.0 and all(0.0 <= p[4] <= 1.0 for p in style["points"])
+    side = next(p for p, s in sides.items() if s["scenario"] == "sumo-highway")
+    side.write_text(json.dumps({**sides[side], "road_speed": -3.0}))
+    assert cli(["evaluate", "--checkpoint", str(ckpt), "--data", str(data), "--split", "val", "--out", str(out),
+                "--quiet"]) == 2
+    assert f"{side}: road_speed must be a speed > 0 (m/s), got -3.0" in capsys.readouterr().err
+
+
+def test_the_traffic_benchmark_checks_its_input_and_bootstraps_its_intervals(capsys):
+    from benchmarks.style_traffic import bootstrap_rho, main
+
+    x = np.arange(20.0)
+    assert bootstrap_rho(x, 2 * x + 1) == pytest.approx((1.0, 1.0, 1.0))
+    rho, lo, hi = bootstrap_rho(x, np.random.default_rng(0).permutation(x))
+    assert lo < rho < hi and hi - lo > 0.3
+    assert all(np.isnan(bootstrap_rho([1.0, 2.0], [1.0, np.nan])))
+    assert main(["--densities", "1,0"]) == 2
+    assert main(["--backends", "carla"]) == 2
+    assert main(["--densities", "dense"]) == 2
+    err = capsys.readouterr().err
+    assert "--densities: every density must be > 0, got 1,0" in err and "--backends: unknown carla" in err
