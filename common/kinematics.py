@@ -51,19 +51,24 @@ def rk4(state, accel, steer, dt: float, wheelbase: float, lib=np):
 def rk4_floats(x, y, yaw, v, accel, steer, dt, wheelbase):
     """:func:`rk4` for one state in plain floats (NumPy on scalars costs ~20x more)."""
     beta = math.atan(0.5 * math.tan(steer))
-    rate = math.sin(beta) / (0.5 * wheelbase)
+    return _rk4_step(x, y, yaw, v, accel, beta, math.sin(beta) / (0.5 * wheelbase), dt)
 
-    def f(yaw_, v_):
-        return v_ * math.cos(yaw_ + beta), v_ * math.sin(yaw_ + beta), v_ * rate
 
+def _rk4_step(x, y, yaw, v, accel, beta, rate, dt):
+    """One RK4 step with the slip angle ``beta`` and yaw rate per speed ``rate`` of the held steering
+    (what :func:`derivative` computes from it), written out: the same arithmetic in the same order."""
     h = 0.5 * dt
-    d1 = f(yaw, v)
-    d2 = f(yaw + h * d1[2], v + h * accel)
-    d3 = f(yaw + h * d2[2], v + h * accel)
-    d4 = f(yaw + dt * d3[2], v + dt * accel)
+    c1, v1 = yaw + beta, v
+    dx1, dy1, dw1 = v1 * math.cos(c1), v1 * math.sin(c1), v1 * rate
+    c2, v2 = yaw + h * dw1 + beta, v + h * accel
+    dx2, dy2, dw2 = v2 * math.cos(c2), v2 * math.sin(c2), v2 * rate
+    c3, v3 = yaw + h * dw2 + beta, v + h * accel
+    dx3, dy3, dw3 = v3 * math.cos(c3), v3 * math.sin(c3), v3 * rate
+    c4, v4 = yaw + dt * dw3 + beta, v + dt * accel
+    dx4, dy4, dw4 = v4 * math.cos(c4), v4 * math.sin(c4), v4 * rate
     w = dt / 6.0
-    return (x + w * (d1[0] + 2 * d2[0] + 2 * d3[0] + d4[0]), y + w * (d1[1] + 2 * d2[1] + 2 * d3[1] + d4[1]),
-            yaw + w * (d1[2] + 2 * d2[2] + 2 * d3[2] + d4[2]), v + dt * accel)
+    return (x + w * (dx1 + 2 * dx2 + 2 * dx3 + dx4), y + w * (dy1 + 2 * dy2 + 2 * dy3 + dy4),
+            yaw + w * (dw1 + 2 * dw2 + 2 * dw3 + dw4), v + dt * accel)
 
 
 def lateral_accel(v, steer, wheelbase: float, lib=np):
@@ -84,11 +89,13 @@ def simulate(state: np.ndarray, controls: np.ndarray, dt: float, wheelbase: floa
 
 def hold_controls(state: tuple, accel: float, steer: float, dt: float, wheelbase: float, substeps: int = 4) -> tuple:
     """One step of :func:`simulate` in plain floats: the state (x, y, yaw, v) after dt with the controls held."""
-    s = state
+    x, y, yaw, v = state
+    beta = math.atan(0.5 * math.tan(steer))
+    rate, h = math.sin(beta) / (0.5 * wheelbase), dt / substeps
     for _ in range(substeps):
-        s = rk4_floats(*s, accel, steer, dt / substeps, wheelbase)
-        s = (*s[:3], max(s[3], 0.0))
-    return s
+        x, y, yaw, v = _rk4_step(x, y, yaw, v, accel, beta, rate, h)
+        v = max(v, 0.0)
+    return x, y, yaw, v
 
 
 def euler_step(state: np.ndarray, accel: float, steer: float, wheelbase: float, dt: float) -> np.ndarray:

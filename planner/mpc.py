@@ -98,8 +98,10 @@ class MPCPlanner:
         """The ego state [4], the lane polylines and the (sanitized) obstacles; InputError on bad ones."""
         state = ego.as_array()
         lines = self._lane_lines(reference)
-        obstacles = sanitize_obstacles(obstacles) if sanitize else obstacles
-        validate_obstacles(obstacles)
+        if sanitize:  # the bad ones dropped: what is left is valid
+            obstacles = sanitize_obstacles(obstacles)
+        else:
+            validate_obstacles(obstacles)
         return state, lines, obstacles
 
     def _lane_lines(self, reference: Reference) -> list[Polyline | None]:

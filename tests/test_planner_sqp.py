@@ -218,3 +218,21 @@ def test_a_solver_called_through_its_buffer_returns_what_a_keyword_call_returns(
     twin = copy.deepcopy(planner)
     plan = twin.plan(EgoState(0.0, 4.0, 0.0, 22.0), reference(lanes, 1, 25.0), car_ahead(45.0, 18.0, 4.0)(0.0))
     assert plan.status == "ok"
+
+
+def test_the_plain_float_roll_out_is_the_models_rk4():
+    """``rk4_floats`` / ``hold_controls`` (written out for speed) step the same bicycle as the NumPy
+    ``rk4`` that the NLP's dynamics use, sub-steps and the no-reversing clip included."""
+    from common.kinematics import hold_controls, rk4, rk4_floats
+
+    rng = np.random.default_rng(5)
+    for _ in range(300):
+        state = np.array([*rng.uniform(-50, 50, 2), rng.uniform(-np.pi, np.pi), rng.uniform(0, 30)])
+        accel, steer = rng.uniform(-6, 3), rng.uniform(-0.4, 0.4)
+        want = rk4(state, accel, steer, 0.2, 5.0)
+        np.testing.assert_allclose(rk4_floats(*state, accel, steer, 0.2, 5.0), want, rtol=0, atol=1e-9)
+        s = state
+        for _ in range(4):
+            s = rk4(s, accel, steer, 0.05, 5.0)
+            s[3] = max(s[3], 0.0)
+        np.testing.assert_allclose(hold_controls(tuple(state), accel, steer, 0.2, 5.0), s, rtol=0, atol=1e-9)
