@@ -9,9 +9,9 @@ episode seed as well (the runs share their keys).
 
 ``--paired FILE`` also writes the paired comparison of two agents or planners on the same
 episodes (JSON, atomically; and the same as a PNG beside it): per scenario (and K, when the runs
-hold several) and in all, at-fault
+hold several), per group (the default and the hard scenarios) and in all, at-fault
 collisions of each run with Wilson 95 % intervals, the discordant pairs with an exact McNemar p,
-and the fallback rates.
+the fallback rates, and the median and p95 of every plan's solve time, pooled.
 
 Timings (wall time, solve and predict ms) and provenance fields are ignored; everything an
 episode's outcome is made of is compared exactly. Then, for every paired comparison both runs
@@ -26,6 +26,9 @@ import argparse
 import sys
 from pathlib import Path
 
+import numpy as np
+
+import sim
 from benchmarks.episode_store import read_jsonl
 from benchmarks.stats import mcnemar_exact, wilson_interval
 from common import atomic
@@ -67,11 +70,17 @@ def paired(a: list[dict], b: list[dict]) -> dict:
         for tag, rs, f in (("first", ra, fa), ("second", rb, fb)):
             lo, hi = wilson_interval(sum(f), len(ks))
             plans = sum(rs[k]["plans"] for k in ks)
+            ms = [t for k in ks for t in rs[k].get("solve_ms") or []]  # every plan's solve time, pooled
             out.update({f"{tag}_at_fault": sum(f), f"{tag}_ci": [round(lo, 4), round(hi, 4)],
-                        f"{tag}_fallback_rate": round(sum(rs[k]["fallbacks"] for k in ks) / plans, 4) if plans else None})
+                        f"{tag}_fallback_rate": round(sum(rs[k]["fallbacks"] for k in ks) / plans, 4) if plans else None,
+                        f"{tag}_solve_ms_median": round(float(np.median(ms)), 2) if ms else None,
+                        f"{tag}_solve_ms_p95": round(float(np.percentile(ms, 95)), 2) if ms else None})
         return out
 
-    return {"rows": [row(s, ks) for s, ks in sorted(groups.items())], "total": row("all", keys)}
+    by_kind = {kind: [k for k in keys if (ra[k]["scenario"] in sim.HARD_SCENARIOS) == (kind == "hard")]
+               for kind in ("default", "hard")}
+    return {"rows": [row(s, ks) for s, ks in sorted(groups.items())],
+            "groups": [row(f"{kind} scenarios", ks) for kind, ks in by_kind.items() if ks], "total": row("all", keys)}
 
 
 def conclusions(a: list[dict], b: list[dict]) -> list[dict]:

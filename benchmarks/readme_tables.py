@@ -220,16 +220,24 @@ def mpc_scenes(rows: list) -> str:
 
 
 def planner_ab(result: dict) -> str:
-    """``compare_runs --paired``: at-fault collisions and fallbacks of two runs on the same episodes."""
+    """``compare_runs --paired``: at-fault collisions, fallbacks and (where the file has them) the pooled solve
+    times of two runs on the same episodes, per scenario, per group and in all."""
+    timed = result["total"].get("first_solve_ms_p95") is not None
     out = ["| scenario | pairs | at fault, first [95 % CI] | at fault, second [95 % CI] | only first / only second "
-           "(McNemar p) | fallbacks, first | fallbacks, second |", "|---|---:|---|---|---|---:|---:|"]
-    for r in result["rows"] + [result["total"]]:
+           "(McNemar p) | fallbacks, first | fallbacks, second |" + (" solve ms median / p95, first | second |"
+                                                                    if timed else ""),
+           "|---|---:|---|---|---|---:|---:|" + ("---:|---:|" if timed else "")]
+    for r in result["rows"] + result.get("groups", []) + [result["total"]]:
         name = "**all**" if r is result["total"] else r["scenario"]
         cells = [f"{r[f'{t}_at_fault']}/{r['pairs']} [{r[f'{t}_ci'][0]:.2f}, {r[f'{t}_ci'][1]:.2f}]"
                  for t in ("first", "second")]
-        out.append(f"| {name} | {r['pairs']} | {cells[0]} | {cells[1]} | {r['only_first']} / {r['only_second']} "
-                   f"({r['mcnemar_p']:.2f}) | {100 * r['first_fallback_rate']:.1f} % | "
-                   f"{100 * r['second_fallback_rate']:.1f} % |")
+        line = (f"| {name} | {r['pairs']} | {cells[0]} | {cells[1]} | {r['only_first']} / {r['only_second']} "
+                f"({r['mcnemar_p']:.2f}) | {100 * r['first_fallback_rate']:.1f} % | "
+                f"{100 * r['second_fallback_rate']:.1f} % |")
+        if timed:
+            line += "".join(" – |" if r[f"{t}_solve_ms_p95"] is None else
+                            f" {r[f'{t}_solve_ms_median']:.1f} / {r[f'{t}_solve_ms_p95']:.1f} |" for t in ("first", "second"))
+        out.append(line)
     return "\n".join(out) + "\n"
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import warnings
 
+import numpy as np
 import pytest
 
 from benchmarks.episode_store import open_store, read_jsonl
@@ -60,9 +61,9 @@ def test_paired_comparison_counts_discordant_at_fault_pairs_and_fallbacks(tmp_pa
     from benchmarks.plots import plot_paired_runs
     from benchmarks.readme_tables import planner_ab
 
-    def row(sc, e, at_fault, fallbacks, k=5):
+    def row(sc, e, at_fault, fallbacks, k=5, ms=None):
         return {"key": f"{sc}|random|k{k}|e{e}", "status": "ok", "scenario": sc, "k": k, "at_fault": at_fault,
-                "fallbacks": fallbacks, "plans": 10}
+                "fallbacks": fallbacks, "plans": 10, "solve_ms": ms}
 
     a = [row("cut-in", 0, True, 2), row("cut-in", 1, True, 2), row("highway", 0, False, 0)]
     b = [row("cut-in", 0, False, 1), row("cut-in", 1, True, 0), row("highway", 0, False, 0),
@@ -73,6 +74,17 @@ def test_paired_comparison_counts_discordant_at_fault_pairs_and_fallbacks(tmp_pa
     assert (total["pairs"], total["only_first"], total["only_second"], total["mcnemar_p"]) == (3, 1, 0, 1.0)
     assert (cut["first_fallback_rate"], cut["second_fallback_rate"]) == (0.2, 0.05)
     assert "| **all** | 3 | 2/3 [" in planner_ab(res)
+    assert res["total"]["first_solve_ms_p95"] is None  # runs without the plans' solve times
+    # the solve times of every plan, pooled per scenario, per group (default / hard scenarios) and in all
+    a = [row("cut-in", 0, False, 0, ms=[1.0] * 19 + [30.0]), row("highway", 0, False, 0, ms=[2.0, 4.0])]
+    b = [row("cut-in", 0, False, 0, ms=[1.0] * 20), row("highway", 0, False, 0, ms=[3.0, 3.0])]
+    timed = paired(a, b)
+    assert [g["scenario"] for g in timed["groups"]] == ["default scenarios", "hard scenarios"]
+    hard, default = timed["groups"][1], timed["groups"][0]
+    assert (hard["first_solve_ms_median"], hard["first_solve_ms_p95"], hard["second_solve_ms_p95"]) == (1.0, 2.45, 1.0)
+    assert (default["first_solve_ms_median"], default["second_solve_ms_median"]) == (3.0, 3.0)
+    assert timed["total"]["first_solve_ms_p95"] == round(float(np.percentile([1.0] * 19 + [30.0, 2.0, 4.0], 95)), 2)
+    assert "| hard scenarios | 1 |" in planner_ab(timed) and "1.0 / 2.5 |" in planner_ab(timed)
     two_k = paired(a + [row("cut-in", 0, False, 0, k=9)], b + [row("cut-in", 0, True, 0, k=9)])
     assert [r["scenario"] for r in two_k["rows"]] == ["cut-in, K = 5", "cut-in, K = 9", "highway, K = 5"]
     png = plot_paired_runs(res, tmp_path / "paired.png")
