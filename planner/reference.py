@@ -32,7 +32,7 @@ class Polyline:
             seg = np.diff(self.points, axis=0)
             seg_len = np.sqrt(np.add.reduce(seg * seg, axis=1))
         else:
-            self.points = pts
+            self.points = pts.copy()  # not the caller's array
         self.seg_len = np.maximum(seg_len, 1e-9)
         self.tangent = seg / self.seg_len[:, None]
         self.s = np.concatenate([[0.0], np.cumsum(self.seg_len)])  # [P]
