@@ -223,8 +223,7 @@ class MPCPlanner:
         if not self.cfg.ignore_standing_hits or state[3] > STANDING_SPEED or scene.centers.shape[0] == 0:
             return scene
         pose = np.tile(np.array([state[0], state[1], state[2], 0.0]), (scene.centers.shape[2], 1))
-        hit = ellipse_measure(pose, scene.centers, scene.headings, scene.axes, self.disc_offsets,
-                              scene.trig) < 0.0  # [m, K, N]
+        hit = ellipse_measure(pose, scene.centers, scene.trig, scene.axes, self.disc_offsets) < 0.0  # [m, K, N]
         if not hit.any():
             return scene
         centers = scene.centers.copy()
@@ -365,8 +364,8 @@ class MPCPlanner:
         lbx, ubx = variable_bounds(cfg, lay, *self._speed_bounds(ego[3], init[4], float(ref.speed_limit)))
         cand = None
         for _ in range(2):  # the second pass re-fills the slots around the first solution
-            slots = fill_slots(lay.split(x0)[0][1:], scene.centers, scene.headings, scene.axes,
-                               self.disc_offsets, lay.c, scene.far, scene.trig)
+            slots = fill_slots(lay.split(x0)[0][1:], scene.centers, scene.trig, scene.axes,
+                               self.disc_offsets, lay.c, scene.far)
             judge = partial(self._rolled_out, init=init, slots=slots, ref_k=ref_k)
             p = lay.pack(init, v_des, ref_k, slots)
             x0 = feasible_slacks(x0, lay, slots, ref_k, self.disc_offsets, 0.5 * cfg.ego_width)
@@ -380,8 +379,8 @@ class MPCPlanner:
                 cand = rescued if rescued.status == "ok" or not cand.usable else cand
             if cand.status != "ok":
                 return cand
-            worst = -float(np.min(clearance(cand.z[1:], scene.centers, scene.headings, scene.axes,
-                                            self.disc_offsets, scene.trig), initial=np.inf))
+            worst = -float(np.min(clearance(cand.z[1:], scene.centers, scene.trig, scene.axes,
+                                            self.disc_offsets), initial=np.inf))
             cand.slack = max(cand.slack, worst)
             if worst <= cfg.slack_tol:
                 return cand
@@ -484,7 +483,7 @@ class MPCPlanner:
         first overlap), that overlap's depth in the ellipse measure); (-N, 0) when clear of every sample.
         A later first contact leaves the next plans more time; contact is never a pass-through, so the
         depth counts only where it begins."""
-        h = clearance(states[1:], scene.centers, scene.headings, scene.axes, self.disc_offsets, scene.trig)
+        h = clearance(states[1:], scene.centers, scene.trig, scene.axes, self.disc_offsets)
         hit = np.flatnonzero(h < 0.0)
         return (-len(h), 0.0) if hit.size == 0 else (-int(hit[0]), float(-h[hit[0]]))
 
@@ -518,7 +517,8 @@ def _cut_through(state: np.ndarray, scene: Scene, offsets: np.ndarray, dt: float
         return False
     step = state[:2] + dt * state[3] * np.array([np.cos(state[2]), np.sin(state[2])])
     pose = np.array([[step[0], step[1], state[2], state[3]]])
-    return bool(clearance(pose, scene.centers[:, :, :1], scene.headings[:, :, :1], scene.axes, offsets)[0] < 0.0)
+    first = (scene.trig[0][:, :, :1], scene.trig[1][:, :, :1])  # the samples one step on
+    return bool(clearance(pose, scene.centers[:, :, :1], first, scene.axes, offsets)[0] < 0.0)
 
 
 def _clip(v: float, lo: float, hi: float) -> float:

@@ -120,53 +120,50 @@ def ego_discs(length: float, width: float, n: int) -> tuple[np.ndarray, float]:
 
 
 def heading_trig(headings: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """cos and sin of the samples' headings [M, K, N], as :func:`ellipse_measure` takes them (``trig``)."""
+    """cos and sin of the samples' headings [M, K, N]: the ``trig`` the geometry below takes (a scene keeps
+    it, :attr:`planner.solve.Scene.trig`, since it is measured many times)."""
     return np.cos(headings), np.sin(headings)
 
 
-def ellipse_measure(states: np.ndarray, centers: np.ndarray, headings: np.ndarray, axes: np.ndarray,
-                    offsets: np.ndarray, trig: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+def ellipse_measure(states: np.ndarray, centers: np.ndarray, trig: tuple[np.ndarray, np.ndarray], axes: np.ndarray,
+                    offsets: np.ndarray) -> np.ndarray:
     """[M, K, N] ellipse measure (min over the ego discs; >= 0 means clear) of ego states [N, >=3].
 
-    centers [M, K, N, 2], headings [M, K, N], axes [M, 2], the same quantity the MPC constrains.
-    ``trig``: :func:`heading_trig` of the headings, when the caller keeps it (a scene measured many times).
+    centers [M, K, N, 2], trig the cos and sin [M, K, N] of their headings (:func:`heading_trig`),
+    axes [M, 2], the same quantity the MPC constrains.
     """
     cy, sy = np.cos(states[:, 2]), np.sin(states[:, 2])  # [N]
     px = states[:, 0, None] + offsets[None] * cy[:, None]  # [N, n]
     py = states[:, 1, None] + offsets[None] * sy[:, None]
     dx = px[None, None] - centers[..., 0, None]  # [M, K, N, n]
     dy = py[None, None] - centers[..., 1, None]
-    c, s = heading_trig(headings) if trig is None else trig
-    c, s = c[..., None], s[..., None]
+    c, s = trig[0][..., None], trig[1][..., None]
     u = (c * dx + s * dy) / axes[:, 0, None, None, None]
     w = (-s * dx + c * dy) / axes[:, 1, None, None, None]
     return (u**2 + w**2 - 1.0).min(axis=3)
 
 
-def clearance(states: np.ndarray, centers: np.ndarray, headings: np.ndarray, axes: np.ndarray,
-              offsets: np.ndarray, trig: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+def clearance(states: np.ndarray, centers: np.ndarray, trig: tuple[np.ndarray, np.ndarray], axes: np.ndarray,
+              offsets: np.ndarray) -> np.ndarray:
     """[N] min ellipse measure over obstacles and samples (inf without obstacles)."""
     if centers.shape[0] == 0:
         return np.full(len(states), np.inf)
-    return ellipse_measure(states, centers, headings, axes, offsets, trig).min(axis=(0, 1))
+    return ellipse_measure(states, centers, trig, axes, offsets).min(axis=(0, 1))
 
 
-def fill_slots(states: np.ndarray, centers: np.ndarray, headings: np.ndarray, axes: np.ndarray,
-               offsets: np.ndarray, slots: int, far: np.ndarray,
-               trig: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+def fill_slots(states: np.ndarray, centers: np.ndarray, trig: tuple[np.ndarray, np.ndarray], axes: np.ndarray,
+               offsets: np.ndarray, slots: int, far: np.ndarray) -> np.ndarray:
     """[N, C, 7] per step: the C samples nearest (ellipse measure) the expected states [N, >=3].
 
-    Columns x, y, cos, sin, a, b, active; unused slots sit at `far` [2], switched off. ``trig`` as
-    for :func:`ellipse_measure`.
+    Columns x, y, cos, sin, a, b, active; unused slots sit at `far` [2], switched off.
     """
-    trig = heading_trig(headings) if trig is None else trig
     n = len(states)
     out = np.zeros((n, slots, 7))
     out[..., 0], out[..., 1], out[..., 2], out[..., 4], out[..., 5] = far[0], far[1], 1.0, 5.0, 5.0
     m, k = centers.shape[:2]
     if m == 0:
         return out
-    h = ellipse_measure(states, centers, headings, axes, offsets, trig).reshape(m * k, n)  # [M*K, N]
+    h = ellipse_measure(states, centers, trig, axes, offsets).reshape(m * k, n)  # [M*K, N]
     take = min(slots, m * k)
     pick = np.argsort(h, axis=0, kind="stable")[:take]  # [take, N] pair indices, nearest first
     cx = centers[..., 0].reshape(m * k, n)

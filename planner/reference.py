@@ -24,13 +24,11 @@ class Polyline:
 
     def __init__(self, points: np.ndarray):
         pts = np.asarray(points, dtype=float)  # [P, 2]
-        seg = np.diff(pts, axis=0)  # [P-1, 2]
-        seg_len = np.sqrt(np.add.reduce(seg * seg, axis=1))  # np.linalg.norm's own sum, without its checks
+        seg, seg_len = _segments(pts)
         keep = seg_len > 1e-6
         if not keep.all():  # repeated points dropped
             self.points = pts[np.concatenate([[True], keep])]
-            seg = np.diff(self.points, axis=0)
-            seg_len = np.sqrt(np.add.reduce(seg * seg, axis=1))
+            seg, seg_len = _segments(self.points)
         else:
             self.points = pts.copy()  # not the caller's array
         self.seg_len = np.maximum(seg_len, 1e-9)
@@ -79,6 +77,13 @@ class Polyline:
         i = min(max(bisect.bisect_right(self._s_list, s) - 1, 0), len(self._tan) - 1)
         (px, py), (tx, ty), ds = self._pts[i], self._tan[i], s - self._s_list[i]
         return px + ds * tx, py + ds * ty, self._yaw[i]
+
+
+def _segments(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The segments [P-1, 2] between consecutive points and their lengths (np.linalg.norm's own sum, without
+    its checks)."""
+    seg = np.diff(points, axis=0)
+    return seg, np.sqrt(np.add.reduce(seg * seg, axis=1))
 
 
 def lane_polylines(lanes: np.ndarray) -> list[Polyline | None]:

@@ -176,7 +176,7 @@ def plot_style_calibration(style: dict, out: Path) -> Path:
     edges = np.linspace(0.0, 1.0, 7)
     mid = (edges[:-1] + edges[1:]) / 2
     for ax, backend in zip(axes, ("highway", "sumo")):
-        title = []
+        n = sum(p[2] == backend for p in pts)
         for col, name, color, rhos in readings:
             mine = np.array([(p[0], p[col]) for p in pts if p[2] == backend], float).reshape(-1, 2)
             ax.scatter(mine[:, 0], mine[:, 1], s=8, alpha=0.35, color=color)
@@ -185,8 +185,7 @@ def plot_style_calibration(style: dict, out: Path) -> Path:
             rho = rhos.get(backend)
             ax.plot(mid, means, "o-", color=color, lw=2,
                     label=f"{name}: mean per sixth, ρ {'n/a' if rho is None else f'{rho:.2f}'}")
-            title = f"n = {len(mine)}"
-        ax.set(title=f"{'highway-env' if backend == 'highway' else 'SUMO'}: {title}",
+        ax.set(title=f"{'highway-env' if backend == 'highway' else 'SUMO'}: n = {n}",
                xlabel="true aggressiveness (0 conservative, 1 aggressive)", xlim=(0, 1), ylim=(0, 1))
         ax.legend(fontsize=8, loc="lower right", framealpha=0.9)
         ax.grid(alpha=0.3)
