@@ -375,7 +375,7 @@ class MPCPlanner:
                 self._warm.pop(lane, None)  # start over from the roll-out guess, as after a reset
                 guess, _ = self._initial_guess(lane, init, lines[lane], v_des, scene)
                 guess = feasible_slacks(guess, lay, slots, ref_k, self.disc_offsets, 0.5 * cfg.ego_width)
-                rescued = self.nlp.solve(lane, guess, None, p, lbx, ubx, judge=judge)
+                rescued = self.nlp.solve(lane, guess, None, p, lbx, ubx, judge=judge, max_iter=cfg.sqp_rescue_iter)
                 cand = rescued if rescued.status == "ok" or not cand.usable else cand
             if cand.status != "ok":
                 return cand

@@ -127,12 +127,12 @@ def _softmin(h: list, beta: float):
     return lo - ca.log(sum(ca.exp(-beta * (hi - lo)) for hi in h)) / beta
 
 
-def _path_constraints(cfg: PlannerConfig, lay: Layout) -> ca.Function:
-    """Stage k >= 1: every disc outside the ellipse of every slot's sample (+ slack), the corridor (+ slack)."""
-    z, ref, obs = ca.SX.sym("z", NZ), ca.SX.sym("ref", 6), ca.SX.sym("obs", lay.c * SLOT)
+def _disc_measures(cfg: PlannerConfig, lay: Layout, z, obs) -> list[list]:
+    """Per slot, per ego disc: the disc centre's ellipse measure u^2 + v^2 - 1 of the slot's sample (>= 0:
+    outside), with the slot's active flag: [(h per disc, act)]."""
     offsets, _ = ego_discs(cfg.ego_length, cfg.ego_width, cfg.ego_discs)
     cy, sy = ca.cos(z[2]), ca.sin(z[2])
-    g = []
+    out = []
     for i in range(lay.c):
         ox, oy, oc, os_, ea, eb, act = (obs[SLOT * i + j] for j in range(SLOT))
         h = []
@@ -142,13 +142,47 @@ def _path_constraints(cfg: PlannerConfig, lay: Layout) -> ca.Function:
             u = (oc * dx + os_ * dy) / ea
             v = (-os_ * dx + oc * dy) / eb
             h.append(u**2 + v**2 - 1.0)
+        out.append((h, act))
+    return out
+
+
+def _corridor_rows(cfg: PlannerConfig, z, ref) -> list:
+    """The two corridor rows (>= 0: the ego's body inside [lo, hi] of the reference's lateral offsets)."""
+    e = _lateral_error(z, ref)
+    half = 0.5 * cfg.ego_width
+    return [e - ref[4] - half, ref[5] - half - e]
+
+
+def _path_constraints(cfg: PlannerConfig, lay: Layout) -> ca.Function:
+    """Stage k >= 1: every disc outside the ellipse of every slot's sample (+ slack), the corridor (+ slack)."""
+    z, ref, obs = ca.SX.sym("z", NZ), ca.SX.sym("ref", 6), ca.SX.sym("obs", lay.c * SLOT)
+    g = []
+    for h, act in _disc_measures(cfg, lay, z, obs):
         hm = [_softmin(h, cfg.softmin_beta)] if cfg.softmin_beta > 0 else h
         # unused slots read as clear: act = 0 -> 1 + sigma >= 0
         g += [act * hi + (1.0 - act) + z[6] for hi in hm]
-    e = _lateral_error(z, ref)
-    half = 0.5 * cfg.ego_width
-    g += [e - ref[4] - half + z[7], ref[5] - half - e + z[7]]
+    g += [row + z[7] for row in _corridor_rows(cfg, z, ref)]
     return ca.Function("G", [z, ref, obs], [ca.vertcat(*g)])
+
+
+def rolled_out_violation(cfg: PlannerConfig, lay: Layout) -> ca.Function:
+    """clear(x, p): by how much the iterate x's controls, rolled out from the initial state in p through the
+    model (speed clipped at 0, as :func:`common.kinematics.simulate`), violate the path rows of p without
+    slacks, at most: every disc against every active slot's sample (the exact minimum, not the soft one),
+    and the corridor (<= 0: clear). What :meth:`planner.mpc.MPCPlanner._rolled_out` finds, as one compiled
+    call (``accept_early``'s test)."""
+    x, p = ca.SX.sym("x", lay.nx), ca.SX.sym("p", lay.np_)
+    o = NINIT + 1
+    ref = ca.reshape(p[o:o + lay.n * 6], 6, lay.n)
+    obs = ca.reshape(p[o + lay.n * 6:], lay.c * SLOT, lay.n)
+    state, rows = p[:4], []
+    for k in range(lay.n):
+        a, steer = x[lay.z_index(k + 1) + 4], x[lay.z_index(k + 1) + 5]  # the controls applied over step k
+        nxt = kinematics.rk4(state, a, steer, cfg.dt, cfg.wheelbase, lib=ca)
+        state = ca.vertcat(nxt[:3], ca.fmax(nxt[3], 0.0))
+        rows += [act * hi + (1.0 - act) for h, act in _disc_measures(cfg, lay, state, obs[:, k]) for hi in h]
+        rows += _corridor_rows(cfg, state, ref[:, k])
+    return ca.Function("mpc_clear", [x, p], [-ca.mmin(ca.vertcat(*rows))]).expand()
 
 
 def slot_count(cfg: PlannerConfig) -> int:
@@ -289,6 +323,57 @@ def _qp_options(cfg: PlannerConfig, lay: Layout) -> dict:
     return {"error_on_fail": False}
 
 
+class EarlyStop(ca.Callback):
+    """sqp: the iteration callback of the retry and the solve from scratch, which stops a solve early.
+
+    :class:`planner.solve.NLPRunner` sets it around each call: ``accept(x) -> bool`` stops at the
+    first iterate (after at least one iteration) it takes, and ``limit`` after that many iterations
+    (below the Function's own limit). ``accept``: an iterate whose controls, rolled out through the
+    model, clear every row is a plan, as a real-time iterate is, and it is refined on the next call
+    from its warm start (``accept_early``); ``limit``: the rescue's ``sqp_rescue_iter``. Both None:
+    it never stops a solve. A copy of a planner shares it (as its copied CasADi Functions share
+    their internals).
+    """
+
+    def __init__(self, lay: Layout, ng: int):
+        ca.Callback.__init__(self)
+        self.sizes = {"x": lay.nx, "lam_x": lay.nx, "g": ng, "lam_g": ng, "lam_p": lay.np_, "f": 1}
+        self.accept, self.limit = None, None
+        self.iterates = 0  # seen in the current solve (the planner resets it before each call)
+        self.construct("early_stop", {})
+
+    def __deepcopy__(self, memo) -> EarlyStop:
+        return self
+
+    def get_n_in(self) -> int:
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_name_in(self, i: int) -> str:
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i: int) -> str:
+        return "stop"
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(self.sizes[ca.nlpsol_out(i)])
+
+    def set(self, accept=None, limit: int | None = None) -> None:
+        """The tests of the next solve (None, None: none)."""
+        self.accept, self.limit, self.iterates = accept, limit, 0
+
+    def eval(self, arg) -> list:
+        done = self.iterates  # iterations done: the first iterate is the initial guess
+        self.iterates += 1
+        if done == 0:
+            return [0]
+        if self.limit is not None and done >= self.limit:
+            return [1]
+        return [1 if self.accept is not None and self.accept(np.asarray(arg[0]).ravel()) else 0]
+
+
 @dataclass
 class Solvers:
     """The NLP's solver functions, built once per planner."""
@@ -297,10 +382,12 @@ class Solvers:
     retry: ca.Function  # sqp: continues a real-time iterate that is not yet feasible (cfg.sqp_retry_iter)
     cold: ca.Function  # solves from scratch (sqp: up to cfg.sqp_max_iter iterations)
     constraints: ca.Function  # g(x, p): an iterate's constraint values, to measure its infeasibility
+    clear: ca.Function  # clear(x, p): the largest violation of an iterate's rolled-out controls (rolled_out_violation)
     layout: Layout
     lbg: np.ndarray
     ubg: np.ndarray
     eq: np.ndarray  # bool per row of g: an equality (dynamics gap, initial state)
+    early_stop: EarlyStop | None = None  # sqp: the iteration callback of retry and cold
 
 
 def make_solver(cfg: PlannerConfig) -> Solvers:
@@ -310,18 +397,20 @@ def make_solver(cfg: PlannerConfig) -> Solvers:
     plugin, opts = solver_options(cfg, eq, lay)
     if cfg.solver == "sqp" and cfg.hessian == "gauss-newton":
         opts["hess_lag"] = gauss_newton_hessian(nlp, residuals)
-    cold = ca.nlpsol("mpc", plugin, nlp, opts)
     g = ca.Function("mpc_g", [nlp["x"], nlp["p"]], [nlp["g"]]).expand()
-    cache = {}
+    clear = rolled_out_violation(cfg, lay)
     if cfg.jit:
-        funcs = compiled({**cold.cache(), "mpc_g": g})
+        funcs = compiled({**ca.nlpsol("mpc", plugin, nlp, opts).cache(), "mpc_g": g, "mpc_clear": clear})
         if funcs is not None:
-            g = funcs.pop("mpc_g")
-            cache = {"cache": funcs}
-            cold = ca.nlpsol("mpc", plugin, nlp, {**opts, **cache})
-    warm = retry = cold
-    if cfg.solver == "sqp":
-        def limited(name: str, max_iter: int) -> ca.Function:
-            return ca.nlpsol(name, plugin, nlp, {**opts, **solver_options(cfg, eq, lay, max_iter=max_iter)[1], **cache})
-        warm, retry = limited("mpc_rti", cfg.sqp_iter), limited("mpc_retry", cfg.sqp_retry_iter)
-    return Solvers(warm, retry, cold, g, lay, lbg, ubg, np.asarray(eq, bool))
+            g, clear = funcs.pop("mpc_g"), funcs.pop("mpc_clear")
+            opts["cache"] = funcs
+    if cfg.solver != "sqp":
+        solver = ca.nlpsol("mpc", plugin, nlp, opts)
+        return Solvers(solver, solver, solver, g, clear, lay, lbg, ubg, np.asarray(eq, bool))
+    stop = EarlyStop(lay, len(lbg))
+    early = {"iteration_callback": stop}
+
+    def limited(name: str, max_iter: int, extra: dict) -> ca.Function:
+        return ca.nlpsol(name, plugin, nlp, {**opts, **solver_options(cfg, eq, lay, max_iter=max_iter)[1], **extra})
+    return Solvers(limited("mpc_rti", cfg.sqp_iter, {}), limited("mpc_retry", cfg.sqp_retry_iter, early),
+                   limited("mpc", cfg.sqp_max_iter, early), g, clear, lay, lbg, ubg, np.asarray(eq, bool), stop)

@@ -75,6 +75,10 @@ class Candidate:
         return out
 
 
+# sqpmethod's statuses of an iterate stopped before convergence: at its iteration limit, or by EarlyStop
+UNFINISHED = ("Maximum_Iterations_Exceeded", "User_Requested_Stop")
+
+
 class BufferedCall:
     """A CasADi Function called through its buffer (:meth:`casadi.Function.buffer`): NumPy arrays in and out.
 
@@ -137,7 +141,8 @@ class NLPRunner:
         return call
 
     def solve(self, lane: int, x0: np.ndarray, lam: dict | None, p: np.ndarray,
-              lbx: np.ndarray, ubx: np.ndarray, judge=None, full_effort: bool = True) -> Candidate:
+              lbx: np.ndarray, ubx: np.ndarray, judge=None, full_effort: bool = True,
+              max_iter: int | None = None) -> Candidate:
         """Solve the NLP from x0; a CasADi error is a failed solve, never an exception.
 
         sqp, from a warm start (``lam`` given): ``cfg.sqp_iter`` real-time iterations; an
@@ -146,13 +151,17 @@ class NLPRunner:
         lane that is no emergency, ``lean_recheck``): no retry, and from scratch ``cfg.sqp_retry_iter`` iterations.
         ``judge(candidate) -> candidate`` rules on every result before it is kept or retried
         (the planner judges an unconverged iterate by its controls rolled out,
-        :meth:`planner.mpc.MPCPlanner._rolled_out`).
+        :meth:`planner.mpc.MPCPlanner._rolled_out`). With ``accept_early`` the retry and the solve from
+        scratch stop at the first iterate whose controls, rolled out, clear every row (:meth:`clear`,
+        :class:`planner.nlp.EarlyStop`); ``max_iter``: the solve from scratch stops after that many iterations.
         """
         s = self.solvers
         judge = judge or (lambda c: c)
         if lam is None or self.cfg.solver != "sqp":
             cold = s.cold if full_effort else s.retry  # the same function unless sqp
-            return judge(self.solve_once(cold, lane, x0, lam, p, lbx, ubx))
+            if max_iter is not None and max_iter >= self.cfg.sqp_max_iter:
+                max_iter = None  # the solver's own limit (its return status stays the limit's)
+            return judge(self.solve_once(cold, lane, x0, lam, p, lbx, ubx, max_iter))
         raw = self.solve_once(s.warm, lane, x0, lam, p, lbx, ubx)
         cand = judge(raw)
         if full_effort and cand.status != "ok" and raw.resumable:  # continued from the iterate itself
@@ -160,30 +169,44 @@ class NLPRunner:
         return cand
 
     def solve_once(self, solver, lane: int, x0: np.ndarray, lam: dict | None, p: np.ndarray,
-                   lbx: np.ndarray, ubx: np.ndarray) -> Candidate:
-        """One call of `solver`, its result classified."""
+                   lbx: np.ndarray, ubx: np.ndarray, max_iter: int | None = None) -> Candidate:
+        """One call of `solver`, its result classified (``max_iter``, the early stop: see :meth:`solve`)."""
         cfg, lay, lbg = self.cfg, self.solvers.layout, self.solvers.lbg
         args = dict(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=self.solvers.ubg)
         if lam is not None and cfg.solver in ("ipopt", "sqp"):
             args.update(lam)
+        stop = self.solvers.early_stop
         try:
             call = self._call(solver)
+            if stop is not None:
+                stop.set(functools.partial(self.clear, p=p) if cfg.accept_early else None, max_iter)
             sol = call(**args)
             stats = call.stats()
         except RuntimeError:
             return Candidate(lane=lane, z=np.zeros((lay.n + 1, NZ)), x=x0, lam_g=np.zeros(len(lbg)),
                              cost=np.inf, slack=np.inf, status="solver_failed")
+        finally:
+            if stop is not None:
+                stop.set()
         x = sol["x"]
         finite = bool(np.isfinite(x).all())
         ok = bool(stats.get("success", False)) and finite
         infeasibility = None
-        if cfg.solver == "sqp" and not ok and finite and stats.get("return_status") == "Maximum_Iterations_Exceeded":
+        if cfg.solver == "sqp" and not ok and finite and stats.get("return_status") in UNFINISHED:
             infeasibility = functools.cache(functools.partial(self.infeasibility, x, p))
         z, _ = lay.split(x)
         slack = float(np.max(z[1:, 6:8])) if finite else np.inf
         status = "ok" if ok and slack <= cfg.slack_tol else ("slack_violation" if ok else "solver_failed")
         return Candidate(lane=lane, z=z, x=x, lam_g=sol["lam_g"], cost=float(sol["f"][0]),
                          slack=slack, status=status, lam_x=sol["lam_x"], infeasibility=infeasibility, usable=ok)
+
+    def clear(self, x: np.ndarray, p: np.ndarray) -> bool:
+        """Whether the iterate x's controls, rolled out, clear every row of p (:func:`planner.nlp.rolled_out_violation`
+        at most ``slack_tol``): :meth:`planner.mpc.MPCPlanner._rolled_out` would make it an ``ok`` plan."""
+        if not np.isfinite(x).all():
+            return False
+        f = self.solvers.clear
+        return float(self._call(f)(x, p)[f.name_out(0)][0]) <= self.cfg.slack_tol
 
     def infeasibility(self, x: np.ndarray, p: np.ndarray) -> float:
         """Largest violation of the NLP's rows at x (dynamics gaps, initial state, path rows with their slacks)."""
@@ -199,18 +222,25 @@ def feasible_slacks(x0: np.ndarray, lay: Layout, slots: np.ndarray, ref_k: np.nd
                     half_width: float) -> np.ndarray:
     """Set the guess's slacks to its own violations, so that the solver starts feasible."""
     z, w = lay.split(x0)
-    st = z[1:]
-    cy, sy = np.cos(st[:, 2]), np.sin(st[:, 2])
-    px = st[:, 0, None] + offsets[None] * cy[:, None]  # [N, n]
-    py = st[:, 1, None] + offsets[None] * sy[:, None]
+    col, road = violations(z[1:], slots, ref_k, offsets, half_width)
+    z[1:, 6] = np.maximum(z[1:, 6], np.maximum(col, 0.0) + 1e-3)
+    z[1:, 7] = np.maximum(z[1:, 7], np.maximum(road, 0.0) + 1e-3)
+    w[:, 2], w[:, 3] = z[1:, 6], z[1:, 7]
+    return lay.join(z, w)
+
+
+def violations(states: np.ndarray, slots: np.ndarray, ref_k: np.ndarray, offsets: np.ndarray, half_width: float
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """[N] by how much the states [N, >= 3] of steps 1..N violate the NLP's rows without their slacks (<= 0:
+    met): the collision rows of the active slots [N, C, SLOT] (the worst disc's ellipse measure, negated)
+    and the corridor of ``ref_k`` [N, 6]."""
+    cy, sy = np.cos(states[:, 2]), np.sin(states[:, 2])
+    px = states[:, 0, None] + offsets[None] * cy[:, None]  # [N, n]
+    py = states[:, 1, None] + offsets[None] * sy[:, None]
     dx = px[:, None] - slots[..., 0, None]  # [N, C, n]
     dy = py[:, None] - slots[..., 1, None]
     u = (slots[..., 2, None] * dx + slots[..., 3, None] * dy) / slots[..., 4, None]
     v = (-slots[..., 3, None] * dx + slots[..., 2, None] * dy) / slots[..., 5, None]
     h = np.where(slots[..., 6, None] > 0, u**2 + v**2 - 1.0, 1.0).min(axis=(1, 2))  # [N]
-    e = -ref_k[:, 3] * (st[:, 0] - ref_k[:, 0]) + ref_k[:, 2] * (st[:, 1] - ref_k[:, 1])
-    road = np.maximum(ref_k[:, 4] + half_width - e, e - ref_k[:, 5] + half_width)
-    z[1:, 6] = np.maximum(z[1:, 6], np.maximum(-h, 0.0) + 1e-3)
-    z[1:, 7] = np.maximum(z[1:, 7], np.maximum(road, 0.0) + 1e-3)
-    w[:, 2], w[:, 3] = z[1:, 6], z[1:, 7]
-    return lay.join(z, w)
+    e = -ref_k[:, 3] * (states[:, 0] - ref_k[:, 0]) + ref_k[:, 2] * (states[:, 1] - ref_k[:, 1])
+    return -h, np.maximum(ref_k[:, 4] + half_width - e, e - ref_k[:, 5] + half_width)

@@ -17,8 +17,9 @@ from common.errors import InputError
 # bumped whenever a change of the planner changes its plans: closed-loop episode fingerprints include
 # it, so a resumed run never mixes episodes planned by two planners (1: before revisions were counted;
 # 2: the Gauss-Newton SQP with exact QP multipliers; 3: ignore_standing_hits on by default; 4: lean_recheck
-# on by default)
-REVISION = 4
+# on by default;
+# 5: accept_early and sqp_rescue_iter = 4 by default)
+REVISION = 5
 SOLVERS = ("fatrop", "ipopt", "sqp")
 HESSIANS = ("gauss-newton", "exact")
 
@@ -160,6 +161,14 @@ class PlannerConfig:
     # an unfinished iterate is continued on the next recheck (off, as before revision 4: every lane gets the
     # full effort)
     lean_recheck: bool = True
+    # sqp: a retry or a solve from scratch stops at the first iterate whose controls, rolled out, clear every
+    # sample (:class:`planner.nlp.EarlyStop`), as a real-time iterate is judged, instead of iterating on to
+    # convergence or the limit; it is refined on the next call (off, as before revision 5)
+    accept_early: bool = True
+    # sqp: iterations of the rescue from scratch after a warm start that finds no clear plan (cold_rescue); with
+    # accept_early a rescue that succeeds mostly stops after one or two, and one that has not by four rarely does
+    # (before revision 5: sqp_max_iter, which still bounds the first plan of an episode)
+    sqp_rescue_iter: int = 4
     # the NLP's functions compiled to machine code once per machine and problem structure, cached on disk
     # (planner.compiled): ~20 % less solve time, identical plans; the first planner of a structure waits
     # about a minute for the compiler. PREFCVAE_JIT=0 in the environment turns it off (the tests do)
@@ -168,7 +177,8 @@ class PlannerConfig:
 
 
 _COUNTS = {"horizon": 1, "max_obstacles": 1, "samples": 1, "ego_discs": 1, "constraint_slots": 1,
-           "lane_recheck_every": 1, "max_iter": 1, "sqp_iter": 1, "sqp_retry_iter": 0, "sqp_max_iter": 1}
+           "lane_recheck_every": 1, "max_iter": 1, "sqp_iter": 1, "sqp_retry_iter": 0, "sqp_max_iter": 1,
+           "sqp_rescue_iter": 1}
 _POSITIVE = ("dt", "ego_length", "ego_width", "wheelbase", "steer_bound", "jerk_bound", "steer_rate_bound",
              "brake_decel", "slack_tol", "tol")
 _NON_NEGATIVE = ("margin", "headway_s", "headway_gap", "softmin_beta", "w_lateral", "w_heading", "w_speed", "w_accel", "w_steer", "w_jerk",

@@ -52,7 +52,8 @@ def test_the_qps_multipliers_are_exact_so_the_sqp_converges():
     convergence test (a convex problem on a straight road: one iteration). With HPIPM's default
     tolerances it ran to its iteration limit, and in its "speed_abs" mode it returned multipliers off by
     tens: either way the SQP never met its dual tolerance and every solve ran to the iteration limit."""
-    planner = MPCPlanner(PlannerConfig(lane_change=False, samples=2, max_obstacles=2))  # H = 20, as in the loop
+    # H = 20, as in the loop; solved to convergence (accept_early would stop at the first clear iterate)
+    planner = MPCPlanner(PlannerConfig(lane_change=False, samples=2, max_obstacles=2, accept_early=False))
     lanes = straight_road(1)
     plan = planner.plan(EgoState(0.0, 0.0, 0.0, 15.0), reference(lanes, 0), Obstacles.empty(k=2))
     stats = planner.nlp.stats(planner.solvers.cold)
@@ -86,8 +87,8 @@ def test_hpipm_solves_the_loops_qps_with_exact_multipliers():
     planner = MPCPlanner(PlannerConfig(max_obstacles=2, samples=3, lane_change=False))
     args = {}
     orig = planner.nlp.solve_once
-    planner.nlp.solve_once = lambda solver, lane, x0, lam, p, lbx, ubx: (
-        args.update(x=x0, p=p, lbx=lbx, ubx=ubx), orig(solver, lane, x0, lam, p, lbx, ubx))[1]
+    planner.nlp.solve_once = lambda solver, lane, x0, lam, p, lbx, ubx, *stops: (
+        args.update(x=x0, p=p, lbx=lbx, ubx=ubx), orig(solver, lane, x0, lam, p, lbx, ubx, *stops))[1]
     lanes = straight_road()
     closed_loop(planner, np.array([0.0, 4.0, 0.0, 22.0]), lambda s: reference(lanes, 1, 25.0),
                 car_ahead(30.0, 15.0, 4.0), steps=6)

@@ -196,9 +196,9 @@ def test_a_solver_called_through_its_buffer_returns_what_a_keyword_call_returns(
     captured = []
     solve_once = planner.nlp.solve_once
 
-    def spy(solver, lane, x0, lam, p, lbx, ubx):
+    def spy(solver, lane, x0, lam, p, lbx, ubx, *stops):
         captured.append((solver, dict(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=planner.lbg, ubg=planner.ubg, **(lam or {}))))
-        return solve_once(solver, lane, x0, lam, p, lbx, ubx)
+        return solve_once(solver, lane, x0, lam, p, lbx, ubx)  # no early stop: the captured calls replay exactly
 
     planner.nlp.solve_once = spy
     closed_loop(planner, np.array([0.0, 4.0, 0.0, 22.0]), lambda s: reference(lanes, 1, 25.0),
