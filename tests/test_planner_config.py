@@ -30,6 +30,7 @@ def test_the_default_config_is_valid():
     ({"accel_bounds": (1.0, 3.0)}, "PlannerConfig.accel_bounds"),
     ({"time_budget_ms": -5}, "PlannerConfig.time_budget_ms"),
     ({"solver": "magic"}, "PlannerConfig.solver"),
+    ({"sqp_rescue_iter": 0}, "PlannerConfig.sqp_rescue_iter: must be an integer >= 1"),
 ])
 def test_bad_fields_are_refused(fields, message):
     with pytest.raises(InputError, match=message.replace("(", r"\(").replace(")", r"\)")):
