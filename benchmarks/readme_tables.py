@@ -241,6 +241,23 @@ def planner_ab(result: dict) -> str:
     return "\n".join(out) + "\n"
 
 
+def loop_effort(runs: list) -> str:
+    """``benchmarks.loop_effort`` summaries (one file per planner variant): SQP iterations per plan() call in the
+    closed loop, the share of calls with at least 6, 9 and 15, and what the slow ones ended as."""
+    out = ["| planner options | calls | iterations median / p90 / p95 / p99 | calls ≥ 6 / ≥ 9 / ≥ 15 iterations | "
+           "of the ≥ 9: plan / soft / fallback | fallbacks |", "|---|---:|---|---|---|---:|"]
+    for run in runs if isinstance(runs, list) else [runs]:
+        a = run["all"]
+        it = a["iterations"]
+        nine = a["at_least_9"]
+        options = ", ".join(f"`{k} = {v}`" for k, v in run["planner_options"].items()) or "defaults"
+        out.append(f"| {options} | {a['calls']} | {it['median']:.0f} / {it['p90']:.0f} / {it['p95']:.0f} / "
+                   f"{it['p99']:.0f} | " + " / ".join(f"{100 * a[f'at_least_{t}']['share']:.1f} %" for t in (6, 9, 15))
+                   + f" | {nine.get('plan', 0)} / {nine.get('soft', 0)} / {nine.get('fallback', 0)} | "
+                   f"{100 * a['outcomes'].get('fallback', 0) / a['calls']:.1f} % |")
+    return "\n".join(out) + "\n"
+
+
 def _ckpt(report: dict) -> str:
     """A shipped checkpoint by its name, any other by its path."""
     path = Path(report["checkpoint"])
@@ -414,7 +431,7 @@ def loop_speed(rows: list) -> str:
 
 
 TABLES = {"rerun": rerun, "study": study, "study_modes": study_modes, "study_cost": study_cost, "loop_speed": loop_speed, "evaluate": evaluate, "prediction_speed": prediction_speed, "semantic_dims": semantic_dims, "style": style, "style_traffic": style_traffic, "planner_ab": planner_ab, "coverage": coverage, "matrix": matrix, "paired": paired, "calibration": calibration, "mpc_options": mpc_options, "soak": soak, "kills": kills,
-          "sublane": sublane, "mpc_recorded": mpc_recorded, "mpc_scenes": mpc_scenes}
+          "sublane": sublane, "mpc_recorded": mpc_recorded, "mpc_scenes": mpc_scenes, "loop_effort": loop_effort}
 
 
 def render(text: str, root: Path = REPO) -> str:

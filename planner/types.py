@@ -18,7 +18,7 @@ from common.errors import InputError
 # it, so a resumed run never mixes episodes planned by two planners (1: before revisions were counted;
 # 2: the Gauss-Newton SQP with exact QP multipliers; 3: ignore_standing_hits on by default; 4: lean_recheck
 # on by default;
-# 5: accept_early and sqp_rescue_iter = 4 by default)
+# 5: accept_early on by default)
 REVISION = 5
 SOLVERS = ("fatrop", "ipopt", "sqp")
 HESSIANS = ("gauss-newton", "exact")
@@ -165,10 +165,11 @@ class PlannerConfig:
     # sample (:class:`planner.nlp.EarlyStop`), as a real-time iterate is judged, instead of iterating on to
     # convergence or the limit; it is refined on the next call (off, as before revision 5)
     accept_early: bool = True
-    # sqp: iterations of the rescue from scratch after a warm start that finds no clear plan (cold_rescue); with
-    # accept_early a rescue that succeeds mostly stops after one or two, and one that has not by four rarely does
-    # (before revision 5: sqp_max_iter, which still bounds the first plan of an episode)
-    sqp_rescue_iter: int = 4
+    # sqp: iterations of the rescue from scratch after a warm start that finds no clear plan (cold_rescue), at most
+    # sqp_max_iter. With accept_early a rescue that succeeds mostly stops after one or two; 4 shortens the ones that
+    # fail, but in closed loop it fell back more (2.5 % of plans against 2.0 % in 330 paired episodes), at no
+    # shorter tail, so the default is the full sqp_max_iter
+    sqp_rescue_iter: int = 8
     # the NLP's functions compiled to machine code once per machine and problem structure, cached on disk
     # (planner.compiled): ~20 % less solve time, identical plans; the first planner of a structure waits
     # about a minute for the compiler. PREFCVAE_JIT=0 in the environment turns it off (the tests do)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from benchmarks.readme_tables import BLOCK, REPO, calibration, matrix, mpc_options, render
+from benchmarks.readme_tables import BLOCK, REPO, calibration, loop_effort, matrix, mpc_options, render
 
 
 def test_every_generated_block_matches_its_results_file():
@@ -54,3 +54,16 @@ def test_mpc_options_takes_the_median_of_the_runs():
     assert len(lines) == 4  # header, rule, two planners (the uncompiled variant is left out)
     assert lines[2].startswith("| planner | 5 | 10 | 5.0 (4.0, 6.0, 5.0) | 50.0 (40.0, 60.0, 50.0) | 10.0 % |")
     assert lines[3].startswith("| planner, both | 5 | 10 | 2.5 (2.0, 3.0, 2.5) |")
+
+
+def test_loop_effort_rows_per_variant():
+    from benchmarks.loop_effort import summarize
+
+    calls = [{"iterations": i, "ms": float(i), "outcome": o} for i, o in
+             [(1, "plan")] * 90 + [(7, "plan")] * 5 + [(11, "soft")] * 3 + [(20, "fallback")] * 2]
+    runs = [{"planner_options": {}, "all": summarize(calls)},
+            {"planner_options": {"sqp_rescue_iter": 8}, "all": summarize(calls[:95])}]
+    lines = loop_effort(runs).splitlines()
+    # numpy's percentiles of 90 x 1, 5 x 7, 3 x 11, 2 x 20: p90 1.6, p95 7.2, p99 20 (of the first 95: 1, 2.8, 7)
+    assert lines[2] == "| defaults | 100 | 1 / 2 / 7 / 20 | 10.0 % / 5.0 % / 2.0 % | 0 / 3 / 2 | 2.0 % |"
+    assert lines[3].startswith("| `sqp_rescue_iter = 8` | 95 | 1 / 1 / 3 / 7 | 5.3 % / 0.0 % / 0.0 % | 0 / 0 / 0 |")
