@@ -190,6 +190,9 @@ def mpc_options(runs: list) -> str:
     def all_scenarios(run: list) -> dict:
         return {(r["variant"], r["K"]): r for r in run if r.get("table") == "recorded" and r["group"] == "all"}
 
+    if runs and isinstance(runs[0], dict):  # one run's file
+        runs = [runs]
+
     per_run = [all_scenarios(run) for run in runs]
     keys = [key for key in per_run[0] if key[0] not in ("planner, uncompiled", "planner, exact Hessian")]
     for variant, k in keys:

@@ -54,6 +54,8 @@ def test_mpc_options_takes_the_median_of_the_runs():
     assert len(lines) == 4  # header, rule, two planners (the uncompiled variant is left out)
     assert lines[2].startswith("| planner | 5 | 10 | 5.0 (4.0, 6.0, 5.0) | 50.0 (40.0, 60.0, 50.0) | 10.0 % |")
     assert lines[3].startswith("| planner, both | 5 | 10 | 2.5 (2.0, 3.0, 2.5) |")
+    one = mpc_options(runs[0]).splitlines()  # one run's file: its own figures
+    assert one[2].startswith("| planner | 5 | 10 | 4.0 (4.0) | 40.0 (40.0) |")
 
 
 def test_loop_effort_rows_per_variant():
