@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from collections import Counter
 from pathlib import Path
 
@@ -52,11 +51,9 @@ class CountingPlanner:
 
     def plan(self, ego, reference, obstacles, sanitize: bool = False):
         self.planner.nlp.effort_log = solves = []
-        t0 = time.perf_counter()
         plan = self.planner.plan(ego, reference, obstacles, sanitize)
-        ms = 1e3 * (time.perf_counter() - t0)
         outcome = "fallback" if plan.fallback else ("soft" if plan.status == "soft" else "plan")
-        self.calls.append({"ms": ms, "iterations": sum(i for _, i in solves),
+        self.calls.append({"ms": plan.solve_ms, "iterations": sum(i for _, i in solves),
                            "solves": [f"{name}:{i}" for name, i in solves], "outcome": outcome})
         return plan
 
@@ -66,16 +63,13 @@ def drive(scenario: str, mode: str, k: int, episode: int, seed: int, duration: f
     """One bench episode with its planner's calls counted."""
     from benchmarks.closed_loop import resolve_checkpoint
     from benchmarks.episode import EpisodeSpec, episode_seed
-    from benchmarks.episode import drive as drive_episode
-    from benchmarks.mpc_agent import PredictionMPCAgent
+    from benchmarks.mpc_problems import drive_wrapped
 
     spec = EpisodeSpec(scenario=scenario, mode=mode, k=k, episode=episode, seed=episode_seed(seed, scenario, episode),
                        checkpoint=resolve_checkpoint(scenario, None), sim_options={"duration": duration},
                        planner_options=options)
-    agent = PredictionMPCAgent.from_spec(spec, caches)
-    agent.planner = CountingPlanner(agent.planner)
-    drive_episode(scenario, spec.seed, spec.sim_options, agent, None, [])
-    return [{"scenario": scenario, "mode": mode, "episode": episode, **c} for c in agent.planner.calls]
+    return [{"scenario": scenario, "mode": mode, "episode": episode, **c}
+            for c in drive_wrapped(spec, caches, CountingPlanner).calls]
 
 
 def summarize(calls: list[dict]) -> dict:

@@ -80,18 +80,26 @@ class RecordingPlanner:
         return plan
 
 
+def drive_wrapped(spec, caches, wrap):
+    """Drive one bench episode of ``spec`` (the shipped agent) with its planner replaced by ``wrap(planner)``,
+    a stand-in that forwards every call; returns the stand-in."""
+    from benchmarks.episode import drive
+    from benchmarks.mpc_agent import PredictionMPCAgent
+
+    agent = PredictionMPCAgent.from_spec(spec, caches)
+    agent.planner = wrap(agent.planner)
+    drive(spec.scenario, spec.seed, spec.sim_options, agent, None, [])
+    return agent.planner
+
+
 def record_episode(scenario: str, mode: str, k: int, seed: int, duration: float, checkpoint: str | None,
                    caches) -> Episode:
     """Drive one bench episode (the shipped agent and defaults) and keep its planning problems."""
-    from benchmarks.episode import EpisodeSpec, drive
-    from benchmarks.mpc_agent import PredictionMPCAgent
+    from benchmarks.episode import EpisodeSpec
 
     spec = EpisodeSpec(scenario=scenario, mode=mode, k=k, episode=0, seed=seed, checkpoint=checkpoint,
                        sim_options={"duration": duration})
-    agent = PredictionMPCAgent.from_spec(spec, caches)
-    agent.planner = RecordingPlanner(agent.planner)
-    drive(scenario, seed, spec.sim_options, agent, None, [])
-    return Episode(scenario, mode, k, seed, agent.planner.problems)
+    return Episode(scenario, mode, k, seed, drive_wrapped(spec, caches, RecordingPlanner).problems)
 
 
 def record(scenarios=SCENARIOS, modes=MODES, ks=KS, seed: int = 0, duration: float = DURATION_S,
