@@ -7,7 +7,8 @@ Each call runs these stages (the methods of the same names):
 2. ``_forget_other_road``: a road with another lane count drops the warm starts and the
    committed lane.
 3. ``prepare_obstacles``: the predicted obstacles resampled onto the MPC grid, the M nearest
-   that can come near kept (a :class:`planner.solve.Scene`).
+   that can come near kept (a :class:`planner.solve.Scene`); ``_without_standing_hits`` and, for
+   the solves only, ``_rear_held_back``: what the at-fault rule makes the other driver's to avoid.
 4. ``_drop_undrivable_target`` / ``_age_warm_starts``: a committed lane that is not drivable
    now is forgotten, warm starts a whole horizon old expire.
 5. ``_solve_lanes``: the one pre-built NLP solved for the committed target lane and the lanes
@@ -241,12 +242,13 @@ class MPCPlanner:
         ``comfort_decel`` along its lane is moved back, at that step, to where that braking just clears it
         (:func:`planner.obstacles.held_back`): the MPC may then brake that hard, not harder, in front of a
         follower. A car that runs into an ego braking that gently is to blame (the at-fault rule), and a
-        plan that stops for what is ahead could not clear it. From behind: the sample's centre lies in the
+        plan that stops for what is ahead could not clear it. Only while the ego is no faster than
+        ``rear_comfort_speed`` (creeping up to a junction). From behind: the sample's centre lies in the
         90° cone behind the braking ego at the first step it reaches it (its later steps, driven on through
         the ego, are held back too). Only the MPC's solves use this scene; the fallbacks weigh every
         sample where it is."""
         cfg = self.cfg
-        if not cfg.rear_comfort or scene.centers.shape[0] == 0:
+        if not cfg.rear_comfort or state[3] > cfg.rear_comfort_speed or scene.centers.shape[0] == 0:
             return scene
         c, s = math.cos(state[2]), math.sin(state[2])
         first = scene.centers[:, :, 0] - state[:2]  # [m, K, 2] the samples one step on, from the ego now

@@ -150,6 +150,10 @@ class PlannerConfig:
     # the ego between crossing traffic ahead and a follower's samples behind has no clear plan); the
     # fallbacks still weigh every sample where it is
     rear_comfort: bool = True
+    # ... while the ego is no faster than this (m/s): creeping up to a junction. At any speed, in 330 paired
+    # episodes, the MPC then braked only as hard as comfort in front of followers where a braking leader needed
+    # more: at-fault collisions rose from 10 to 17
+    rear_comfort_speed: float = 3.0
     comfort_decel: float = 3.0  # m/s^2
     max_iter: int = 60
     tol: float = 1e-3
@@ -190,7 +194,8 @@ _COUNTS = {"horizon": 1, "max_obstacles": 1, "samples": 1, "ego_discs": 1, "cons
 _POSITIVE = ("dt", "ego_length", "ego_width", "wheelbase", "steer_bound", "jerk_bound", "steer_rate_bound",
              "brake_decel", "comfort_decel", "slack_tol", "tol")
 _NON_NEGATIVE = ("margin", "headway_s", "headway_gap", "softmin_beta", "w_lateral", "w_heading", "w_speed", "w_accel", "w_steer", "w_jerk",
-                 "w_steer_rate", "w_lat_jerk", "w_slack", "w_slack_sq", "lane_hysteresis", "lane_switch_cost")
+                 "w_steer_rate", "w_lat_jerk", "w_slack", "w_slack_sq", "lane_hysteresis", "lane_switch_cost",
+                 "rear_comfort_speed")
 
 
 def _number(name: str, value) -> float:

@@ -22,7 +22,9 @@ def cars(*specs: tuple[float, float, float]) -> Obstacles:
 
 
 def one_lane(**options) -> MPCPlanner:
-    return MPCPlanner(PlannerConfig(samples=1, max_obstacles=2, lane_change=False, **options))
+    """One lane, and the rule at any speed (by default only while the ego creeps, <= 3 m/s)."""
+    return MPCPlanner(PlannerConfig(samples=1, max_obstacles=2, lane_change=False,
+                                    **{"rear_comfort_speed": 40.0, **options}))
 
 
 def test_the_comfort_deceleration_is_the_at_fault_rules():
@@ -117,3 +119,16 @@ def test_the_fallbacks_still_weigh_the_follower_where_it_is():
     assert ellipse_measure(comfort[1:], scene.centers, scene.trig, scene.axes, p.disc_offsets).min() < 0.0
     off = one_lane(rear_comfort=False)
     assert off._rear_held_back(state, scene, lines[0]) is scene
+
+
+def test_by_default_only_a_creeping_ego_holds_followers_back():
+    """At the default rear_comfort_speed (3 m/s) a follower predicted into an ego at 6 m/s stays where it is (at
+    speed a braking leader may need more than comfortable braking); at 2 m/s it is held back."""
+    p = MPCPlanner(PlannerConfig(samples=1, max_obstacles=2, lane_change=False))
+    assert p.cfg.rear_comfort_speed == 3.0
+    lines = p._lane_lines(reference(straight_road(1), 0, 6.0, 30.0))
+    for speed, gap, held in ((6.0, 14.0, False), (2.0, 9.0, True)):
+        state = np.array([0.0, 0.0, 0.0, speed])
+        scene = p.prepare_obstacles(cars((-gap, 0.0, speed + 3.0)), state, lines, np.zeros((20, 2)))
+        out = p._rear_held_back(state, scene, lines[0])
+        assert (out is not scene) is held
