@@ -7,8 +7,7 @@ Each call runs these stages (the methods of the same names):
 2. ``_forget_other_road``: a road with another lane count drops the warm starts and the
    committed lane.
 3. ``prepare_obstacles``: the predicted obstacles resampled onto the MPC grid, the M nearest
-   that can come near kept (a :class:`planner.solve.Scene`); ``_without_standing_hits`` and, for
-   the solves only, ``_rear_held_back``: what the at-fault rule makes the other driver's to avoid.
+   that can come near kept (a :class:`planner.solve.Scene`).
 4. ``_drop_undrivable_target`` / ``_age_warm_starts``: a committed lane that is not drivable
    now is forgotten, warm starts a whole horizon old expire.
 5. ``_solve_lanes``: the one pre-built NLP solved for the committed target lane and the lanes
@@ -41,7 +40,6 @@ from .obstacles import (
     ellipse_measure,
     fill_slots,
     fit_samples,
-    held_back,
     motion_headings,
     resample,
     resample_headings,
@@ -67,10 +65,6 @@ class MPCPlanner:
         self.layout, self.lbg, self.ubg = self.solvers.layout, self.solvers.lbg, self.solvers.ubg
         self.nlp = NLPRunner(self.cfg, self.solvers)
         self.disc_offsets, self.disc_radius = ego_discs(self.cfg.ego_length, self.cfg.ego_width, self.cfg.ego_discs)
-        # the NLP's soft minimum over the discs is below the exact one by up to this (a held-back sample
-        # clears the comfortable braking by it, in the NLP's rows too)
-        beta = self.cfg.softmin_beta
-        self._floor = math.log(self.cfg.ego_discs) / beta if beta > 0 and self.cfg.ego_discs > 1 else 0.0
         self.reset()
 
     def reset(self) -> None:
@@ -95,8 +89,7 @@ class MPCPlanner:
         scene = self._without_standing_hits(state, scene)
         self._drop_undrivable_target(drivable)
         self._age_warm_starts()
-        cands = self._solve_lanes(t0, state, reference, lines, drivable,
-                                  self._rear_held_back(state, scene, lines[int(reference.ego_lane)]))
+        cands = self._solve_lanes(t0, state, reference, lines, drivable, scene)
         self._store_warm_starts(cands)
         return self._select_or_fall_back(t0, cands, state, int(reference.ego_lane), lines, scene)
 
@@ -235,43 +228,6 @@ class MPCPlanner:
             return scene
         centers = scene.centers.copy()
         centers[hit] = scene.far
-        return Scene(centers, scene.headings, scene.axes, scene.far)
-
-    def _rear_held_back(self, state: np.ndarray, scene: Scene, line: Polyline | None) -> Scene:
-        """(``rear_comfort``) A sample from behind that would hit the ego braking no harder than
-        ``comfort_decel`` along its lane is moved back, at that step, to where that braking just clears it
-        (:func:`planner.obstacles.held_back`): the MPC may then brake that hard, not harder, in front of a
-        follower. A car that runs into an ego braking that gently is to blame (the at-fault rule), and a
-        plan that stops for what is ahead could not clear it. Only while the ego is no faster than
-        ``rear_comfort_speed`` (creeping up to a junction). From behind: the sample's centre lies in the
-        90° cone behind the braking ego at the first step it reaches it (its later steps, driven on through
-        the ego, are held back too). Only the MPC's solves use this scene; the fallbacks weigh every
-        sample where it is."""
-        cfg = self.cfg
-        if not cfg.rear_comfort or state[3] > cfg.rear_comfort_speed or scene.centers.shape[0] == 0:
-            return scene
-        c, s = math.cos(state[2]), math.sin(state[2])
-        first = scene.centers[:, :, 0] - state[:2]  # [m, K, 2] the samples one step on, from the ego now
-        if not ((first[..., 0] * c + first[..., 1] * s) < 0.0).any():
-            return scene  # nothing behind
-        _, poses = fallback.brake_plan(state, line, cfg.horizon, cfg.dt, cfg.wheelbase, cfg.comfort_decel,
-                                       cfg.steer_bound)
-        poses = poses[1:]  # [N, 4] steps 1..N
-        d = scene.centers - poses[:, :2]  # [m, K, N, 2]
-        cy, sy = np.cos(poses[:, 2]), np.sin(poses[:, 2])
-        u = d[..., 0] * cy + d[..., 1] * sy  # along the braking ego's heading
-        w = -d[..., 0] * sy + d[..., 1] * cy
-        behind = (u < 0.0) & (np.abs(w) <= -u)
-        if not behind.any():
-            return scene
-        near = ellipse_measure(poses, scene.centers, scene.trig, scene.axes, self.disc_offsets) < self._floor
-        first = np.argmax(near, axis=2)  # [m, K] the step each sample first reaches the braking ego
-        starts_behind = near.any(axis=2) & np.take_along_axis(behind, first[..., None], axis=2)[..., 0]
-        # the collision that begins from behind is the same collision when the sample has driven on through
-        hold = near & starts_behind[..., None] & (np.arange(cfg.horizon) >= first[..., None])
-        if not hold.any():
-            return scene
-        centers = held_back(poses, scene.centers, scene.trig, scene.axes, self.disc_offsets, hold, self._floor)
         return Scene(centers, scene.headings, scene.axes, scene.far)
 
     # ---------------------------------------------------------------- solving

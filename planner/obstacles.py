@@ -143,32 +143,6 @@ def ellipse_measure(states: np.ndarray, centers: np.ndarray, trig: tuple[np.ndar
     return (u**2 + w**2 - 1.0).min(axis=3)
 
 
-def held_back(poses: np.ndarray, centers: np.ndarray, trig: tuple[np.ndarray, np.ndarray], axes: np.ndarray,
-              offsets: np.ndarray, mask: np.ndarray, floor: float = 0.0) -> np.ndarray:
-    """centers [M, K, N, 2] with the masked ones moved back along the heading of the ego poses [N, >=3] (of
-    their step) just far enough that their ellipse measure at the pose is ``floor`` (>= 0): the pose, and any
-    pose ahead of it, clears them. Per sample and disc the shift solves the measure's quadratic in the shift
-    (the larger root); a disc the line of shifts never brings inside is ignored."""
-    out = centers.copy()
-    im, ik, i_n = np.nonzero(mask)
-    if im.size == 0:
-        return out
-    ex, ey = np.cos(poses[i_n, 2]), np.sin(poses[i_n, 2])  # [H]
-    c, s = trig[0][im, ik, i_n], trig[1][im, ik, i_n]
-    a, b = axes[im, 0], axes[im, 1]
-    rx = poses[i_n, 0, None] + offsets[None] * ex[:, None] - centers[im, ik, i_n, 0, None]  # [H, discs]
-    ry = poses[i_n, 1, None] + offsets[None] * ey[:, None] - centers[im, ik, i_n, 1, None]
-    lu, lv = (c[:, None] * rx + s[:, None] * ry) / a[:, None], (-s[:, None] * rx + c[:, None] * ry) / b[:, None]
-    eu, ev = ((c * ex + s * ey) / a)[:, None], ((-s * ex + c * ey) / b)[:, None]
-    qa, qb, qc = eu**2 + ev**2, 2.0 * (lu * eu + lv * ev), lu**2 + lv**2 - 1.0 - floor
-    disc = qb**2 - 4.0 * qa * qc
-    root = np.where(disc >= 0.0, (-qb + np.sqrt(np.maximum(disc, 0.0))) / (2.0 * qa), -np.inf)
-    shift = np.maximum(root.max(axis=1), 0.0) + 1e-6  # [H] m
-    out[im, ik, i_n, 0] -= shift * ex
-    out[im, ik, i_n, 1] -= shift * ey
-    return out
-
-
 def clearance(states: np.ndarray, centers: np.ndarray, trig: tuple[np.ndarray, np.ndarray], axes: np.ndarray,
               offsets: np.ndarray) -> np.ndarray:
     """[N] min ellipse measure over obstacles and samples (inf without obstacles)."""

@@ -18,8 +18,8 @@ from common.errors import InputError
 # it, so a resumed run never mixes episodes planned by two planners (1: before revisions were counted;
 # 2: the Gauss-Newton SQP with exact QP multipliers; 3: ignore_standing_hits on by default; 4: lean_recheck
 # on by default;
-# 5: accept_early on by default; 6: rear_comfort on by default)
-REVISION = 6
+# 5: accept_early on by default)
+REVISION = 5
 SOLVERS = ("fatrop", "ipopt", "sqp")
 HESSIANS = ("gauss-newton", "exact")
 
@@ -144,17 +144,6 @@ class PlannerConfig:
     # (its fault, not the ego's; off, as before revision 3: those plans are infeasible and fall back to
     # braking in place; a moving ego keeps every constraint either way)
     ignore_standing_hits: bool = True
-    # a sample from behind that would hit the ego braking along its lane no harder than comfort_decel (the
-    # follower's fault by the at-fault rule, sim.collisions.COMFORT_DECEL) is held back, for the MPC, to where
-    # that braking clears it: the ego may brake that hard in front of it, not harder (off, as before revision 6:
-    # the ego between crossing traffic ahead and a follower's samples behind has no clear plan); the
-    # fallbacks still weigh every sample where it is
-    rear_comfort: bool = True
-    # ... while the ego is no faster than this (m/s): creeping up to a junction. At any speed, in 330 paired
-    # episodes, the MPC then braked only as hard as comfort in front of followers where a braking leader needed
-    # more: at-fault collisions rose from 10 to 17
-    rear_comfort_speed: float = 3.0
-    comfort_decel: float = 3.0  # m/s^2
     max_iter: int = 60
     tol: float = 1e-3
     # sqp: SQP iterations per warm-started solve (real-time iterations), for a warm iterate whose
@@ -192,10 +181,9 @@ _COUNTS = {"horizon": 1, "max_obstacles": 1, "samples": 1, "ego_discs": 1, "cons
            "lane_recheck_every": 1, "max_iter": 1, "sqp_iter": 1, "sqp_retry_iter": 0, "sqp_max_iter": 1,
            "sqp_rescue_iter": 1}
 _POSITIVE = ("dt", "ego_length", "ego_width", "wheelbase", "steer_bound", "jerk_bound", "steer_rate_bound",
-             "brake_decel", "comfort_decel", "slack_tol", "tol")
+             "brake_decel", "slack_tol", "tol")
 _NON_NEGATIVE = ("margin", "headway_s", "headway_gap", "softmin_beta", "w_lateral", "w_heading", "w_speed", "w_accel", "w_steer", "w_jerk",
-                 "w_steer_rate", "w_lat_jerk", "w_slack", "w_slack_sq", "lane_hysteresis", "lane_switch_cost",
-                 "rear_comfort_speed")
+                 "w_steer_rate", "w_lat_jerk", "w_slack", "w_slack_sq", "lane_hysteresis", "lane_switch_cost")
 
 
 def _number(name: str, value) -> float:

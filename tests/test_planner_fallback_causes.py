@@ -106,11 +106,11 @@ def test_an_mpc_plan_that_meets_the_samples_later_than_every_brake_is_kept_as_a_
 @pytest.mark.parametrize("ignore", [False, True])
 def test_a_car_queued_right_behind_does_not_freeze_the_ego(ignore):
     """Standing, a car standing 6.5 m behind (1.5 m bumper gap): its conservative ellipse already covers the
-    ego's rear, so no plan clears it. Kept (``ignore_standing_hits`` and ``rear_comfort`` off, the defaults
-    before planner revision 3), driving off is no deeper in it than braking in place, and the MPC's plan wins a tie: the
+    ego's rear, so no plan clears it. Kept (``ignore_standing_hits`` off, the default before planner
+    revision 3), driving off is no deeper in it than braking in place, and the MPC's plan wins a tie: the
     ego drives off (a 'soft' plan) instead of being held there for good. Ignored (the default), the steps
     at which it covers the standing ego are dropped and driving off is an ordinary plan."""
-    planner = one_lane_planner(ignore_standing_hits=ignore, rear_comfort=ignore)
+    planner = one_lane_planner(ignore_standing_hits=ignore)
     plan = planner.plan(EgoState(0.0, 0.0, 0.0, 0.0), reference(straight_road(1), 0, 15.0, 30.0),
                         cars((-6.5, 0.0, 0.0)))
     assert not plan.fallback and plan.status == ("ok" if ignore else "soft")
@@ -136,10 +136,10 @@ def test_the_desired_speed_keeps_a_time_gap_behind_a_leader(headway):
 @pytest.mark.parametrize("ignore", [False, True])
 def test_a_car_predicted_into_a_standing_ego_is_not_the_ego_to_avoid(ignore):
     """The ego stands; a car behind it is predicted to drive on into it (a rear-ending sample). No plan can
-    clear that sample: with ``ignore_standing_hits`` (and ``rear_comfort``) off the planner returns its least harmful plan (soft)
+    clear that sample: with ``ignore_standing_hits`` off the planner returns its least harmful plan (soft)
     or falls back; with it (the default) the steps at which the sample covers the standing ego are dropped and the
     plan is an ordinary one, standing (a moving ego keeps every constraint)."""
-    p = one_lane_planner(ignore_standing_hits=ignore, rear_comfort=ignore)
+    p = one_lane_planner(ignore_standing_hits=ignore)
     ref = reference(straight_road(1), 0, desired=0.0)
     ego, rear_ender = EgoState(0.0, 0.0, 0.0, 0.0), cars((-9.0, 0.0, 8.0))  # at its rear in 0.5 s
     plan = p.plan(ego, ref, rear_ender)
