@@ -326,21 +326,20 @@ def _qp_options(cfg: PlannerConfig, lay: Layout) -> dict:
 class EarlyStop(ca.Callback):
     """sqp: the iteration callback of the retry and the solve from scratch, which stops a solve early.
 
-    :class:`planner.solve.NLPRunner` sets it around each call: ``violation(x) -> float`` (the largest
-    violation of the iterate's controls rolled out through the model) stops at the first iterate, after
-    at least one iteration, at most ``tol``: such a plan is as clear as an accepted real-time iterate,
-    and it is refined on the next call from its warm start (``accept_early``). ``limit`` stops after
-    that many iterations (below the Function's own limit; the rescue's ``sqp_rescue_iter``), and
-    ``stall`` = (after, ratio) from iteration ``after`` on at an iterate whose violation is above
-    ratio × the one two iterations before (``sqp_stall_after``; after = 0: never). None, None: it
-    never stops a solve. A copy of a planner shares it (as its copied CasADi Functions share their
-    internals).
+    :class:`planner.solve.NLPRunner` sets it around each call: ``accept(x) -> bool`` stops at the
+    first iterate (after at least one iteration) it takes, and ``limit`` after that many iterations
+    (below the Function's own limit). ``accept``: an iterate whose controls, rolled out through the
+    model, clear every row is a plan, as a real-time iterate is, and it is refined on the next call
+    from its warm start (``accept_early``); ``limit``: the rescue's ``sqp_rescue_iter``. Both None:
+    it never stops a solve. A copy of a planner shares it (as its copied CasADi Functions share
+    their internals).
     """
 
     def __init__(self, lay: Layout, ng: int):
         ca.Callback.__init__(self)
         self.sizes = {"x": lay.nx, "lam_x": lay.nx, "g": ng, "lam_g": ng, "lam_p": lay.np_, "f": 1}
-        self.set()
+        self.accept, self.limit = None, None
+        self.iterates = 0  # seen in the current solve (the planner resets it before each call)
         self.construct("early_stop", {})
 
     def __deepcopy__(self, memo) -> EarlyStop:
@@ -361,27 +360,18 @@ class EarlyStop(ca.Callback):
     def get_sparsity_in(self, i: int) -> ca.Sparsity:
         return ca.Sparsity.dense(self.sizes[ca.nlpsol_out(i)])
 
-    def set(self, violation=None, limit: int | None = None, tol: float = 0.0, stall: tuple[int, float] = (0, 1.0)
-            ) -> None:
-        """The tests of the next solve (no arguments: none)."""
-        self.violation, self.limit, self.tol, self.stall = violation, limit, tol, stall
-        self.iterates = 0  # seen in the current solve: the first iterate is the initial guess
-        self.history: list[float] = []  # the violations of the iterates checked so far
+    def set(self, accept=None, limit: int | None = None) -> None:
+        """The tests of the next solve (None, None: none)."""
+        self.accept, self.limit, self.iterates = accept, limit, 0
 
     def eval(self, arg) -> list:
-        done = self.iterates  # iterations done
+        done = self.iterates  # iterations done: the first iterate is the initial guess
         self.iterates += 1
         if done == 0:
             return [0]
         if self.limit is not None and done >= self.limit:
             return [1]
-        if self.violation is None:
-            return [0]
-        v = self.violation(np.asarray(arg[0]).ravel())
-        self.history.append(v)
-        after, ratio = self.stall
-        stalled = 0 < after <= done and len(self.history) >= 3 and v > ratio * self.history[-3]
-        return [1 if v <= self.tol or stalled else 0]
+        return [1 if self.accept is not None and self.accept(np.asarray(arg[0]).ravel()) else 0]
 
 
 @dataclass

@@ -179,8 +179,7 @@ class NLPRunner:
         try:
             call = self._call(solver)
             if stop is not None:
-                stop.set(functools.partial(self.violation, p=p) if cfg.accept_early else None, max_iter,
-                         cfg.slack_tol, (cfg.sqp_stall_after, cfg.sqp_stall_ratio))
+                stop.set(functools.partial(self.clear, p=p) if cfg.accept_early else None, max_iter)
             sol = call(**args)
             stats = call.stats()
         except RuntimeError:
@@ -201,18 +200,13 @@ class NLPRunner:
         return Candidate(lane=lane, z=z, x=x, lam_g=sol["lam_g"], cost=float(sol["f"][0]),
                          slack=slack, status=status, lam_x=sol["lam_x"], infeasibility=infeasibility, usable=ok)
 
-    def violation(self, x: np.ndarray, p: np.ndarray) -> float:
-        """The largest violation of the rows of p by the iterate x's controls rolled out
-        (:func:`planner.nlp.rolled_out_violation`; inf for a non-finite x)."""
-        if not np.isfinite(x).all():
-            return np.inf
-        f = self.solvers.clear
-        return float(self._call(f)(x, p)[f.name_out(0)][0])
-
     def clear(self, x: np.ndarray, p: np.ndarray) -> bool:
-        """Whether the iterate x's controls, rolled out, clear every row of p (:meth:`violation` at most
-        ``slack_tol``): :meth:`planner.mpc.MPCPlanner._rolled_out` would make it an ``ok`` plan."""
-        return self.violation(x, p) <= self.cfg.slack_tol
+        """Whether the iterate x's controls, rolled out, clear every row of p (:func:`planner.nlp.rolled_out_violation`
+        at most ``slack_tol``): :meth:`planner.mpc.MPCPlanner._rolled_out` would make it an ``ok`` plan."""
+        if not np.isfinite(x).all():
+            return False
+        f = self.solvers.clear
+        return float(self._call(f)(x, p)[f.name_out(0)][0]) <= self.cfg.slack_tol
 
     def infeasibility(self, x: np.ndarray, p: np.ndarray) -> float:
         """Largest violation of the NLP's rows at x (dynamics gaps, initial state, path rows with their slacks)."""

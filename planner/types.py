@@ -170,12 +170,6 @@ class PlannerConfig:
     # fail, but in closed loop it fell back more (2.5 % of plans against 2.0 % in 330 paired episodes), at no
     # shorter tail, so the default is the full sqp_max_iter
     sqp_rescue_iter: int = 8
-    # sqp, with accept_early: a retry or a solve from scratch also stops, from this iteration on, at an iterate whose
-    # rolled-out violation is above sqp_stall_ratio x the one two iterations before (a stalled rescue; 0 = off, the
-    # default: offline, on the loop's solves from scratch, 4 / 0.9 saved 38 % of the failed ones' iterations and cut
-    # 7 of 189 that would have succeeded)
-    sqp_stall_after: int = 0
-    sqp_stall_ratio: float = 0.9
     # the NLP's functions compiled to machine code once per machine and problem structure, cached on disk
     # (planner.compiled): ~20 % less solve time, identical plans; the first planner of a structure waits
     # about a minute for the compiler. PREFCVAE_JIT=0 in the environment turns it off (the tests do)
@@ -185,9 +179,9 @@ class PlannerConfig:
 
 _COUNTS = {"horizon": 1, "max_obstacles": 1, "samples": 1, "ego_discs": 1, "constraint_slots": 1,
            "lane_recheck_every": 1, "max_iter": 1, "sqp_iter": 1, "sqp_retry_iter": 0, "sqp_max_iter": 1,
-           "sqp_rescue_iter": 1, "sqp_stall_after": 0}
+           "sqp_rescue_iter": 1}
 _POSITIVE = ("dt", "ego_length", "ego_width", "wheelbase", "steer_bound", "jerk_bound", "steer_rate_bound",
-             "brake_decel", "slack_tol", "tol", "sqp_stall_ratio")
+             "brake_decel", "slack_tol", "tol")
 _NON_NEGATIVE = ("margin", "headway_s", "headway_gap", "softmin_beta", "w_lateral", "w_heading", "w_speed", "w_accel", "w_steer", "w_jerk",
                  "w_steer_rate", "w_lat_jerk", "w_slack", "w_slack_sq", "lane_hysteresis", "lane_switch_cost")
 
