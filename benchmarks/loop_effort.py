@@ -91,6 +91,7 @@ def summarize(calls: list[dict]) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     from benchmarks.closed_loop import _check_planner_options, _options
+    from benchmarks.episode import EpisodeSpec
     from benchmarks.mpc_agent import AgentCaches
 
     parser = argparse.ArgumentParser(prog="python -m benchmarks.loop_effort", description=__doc__.splitlines()[0])
@@ -114,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.episodes < 1:
             raise InputError(f"--episodes: must be >= 1, got {args.episodes}")
         options = _options(args.planner_option, "--planner-option")
-        _check_planner_options(options, 8)
+        _check_planner_options(options, EpisodeSpec.predict_agents)  # the episodes' default
     except (InputError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
