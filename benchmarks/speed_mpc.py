@@ -295,6 +295,8 @@ def run_recorded(args: argparse.Namespace) -> list[dict]:
                               naive)
     rows += summarize_records("planner, no early stops (revision 4)", replay_records(episodes, accept_early=False),
                               naive)
+    rows += summarize_records("planner, quadratic slack weight 300", replay_records(episodes, w_slack_sq=300.0),
+                              naive)
     for rev in filter(None, (args.baseline_rev or "").split(",")):
         rows += summarize_records(f"planner of {rev}", revision_records(rev, args.problems), naive)
     print(markdown(rows, RECORDED_KEYS))
