@@ -95,9 +95,10 @@ def _state_residuals(cfg: PlannerConfig) -> ca.Function:
     z, ref, vdes = ca.SX.sym("z", NZ), ca.SX.sym("ref", 6), ca.SX.sym("vdes")
     e = _lateral_error(z, ref)
     wh, ws = np.sqrt(cfg.w_heading), np.sqrt(cfg.w_slack_sq)
+    wr = ws if cfg.w_road_slack_sq is None else np.sqrt(cfg.w_road_slack_sq)
     r = ca.vertcat(np.sqrt(cfg.w_lateral) * e, wh * (ca.cos(z[2]) - ref[2]), wh * (ca.sin(z[2]) - ref[3]),
                    np.sqrt(cfg.w_speed) * (z[3] - vdes), np.sqrt(cfg.w_accel) * z[4], np.sqrt(cfg.w_steer) * z[5],
-                   ws * z[6], ws * z[7])
+                   ws * z[6], wr * z[7])
     return ca.Function("Rz", [z, ref, vdes], [r])
 
 

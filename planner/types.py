@@ -130,6 +130,9 @@ class PlannerConfig:
     w_lat_jerk: float = 0.02
     w_slack: float = 1e3  # linear (exact) penalty
     w_slack_sq: float = 1e4
+    # the corridor slack's quadratic weight (None: w_slack_sq). A corridor violation can be metres (a neighbour
+    # lane's guess), a collision one at most about 1: under test at 300 (README, the corridor slack weight)
+    w_road_slack_sq: float | None = None
     slack_tol: float = 0.02  # a solution with larger slack is a violation -> fallback
     # wall-clock budget of one plan() call; over it -> fallback "time_budget". Off by default: on a
     # shared machine wall time is not reproducible, so closed-loop results would depend on the load
@@ -214,6 +217,8 @@ def check_config(cfg: PlannerConfig) -> None:
     if (not isinstance(bounds, (tuple, list)) or len(bounds) != 2
             or not _number("accel_bounds", bounds[0]) < 0 < _number("accel_bounds", bounds[1])):
         raise InputError(f"PlannerConfig.accel_bounds: expected (min < 0, max > 0), got {bounds!r}")
+    if cfg.w_road_slack_sq is not None and not _number("w_road_slack_sq", cfg.w_road_slack_sq) >= 0:
+        raise InputError(f"PlannerConfig.w_road_slack_sq: must be >= 0 or None, got {cfg.w_road_slack_sq}")
     if cfg.time_budget_ms is not None and not _number("time_budget_ms", cfg.time_budget_ms) > 0:
         raise InputError(f"PlannerConfig.time_budget_ms: must be > 0 or None, got {cfg.time_budget_ms}")
     if not isinstance(cfg.solver_options, dict):

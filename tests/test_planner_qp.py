@@ -103,3 +103,19 @@ def test_hpipm_solves_the_loops_qps_with_exact_multipliers():
     assert qp.stats()["success"]
     stationarity = h @ sol["x"] + grad + a.T @ sol["lam_a"] + sol["lam_x"]
     assert np.abs(np.asarray(stationarity)).max() < 1e-4 * max(1.0, np.abs(np.asarray(grad)).max())
+
+
+def test_the_corridor_slack_has_its_own_quadratic_weight():
+    """An ego 9 m beside the only lane: its guess needs nearly 8 m of corridor slack. At the slacks' shared
+    quadratic weight (1e4) the QPs are ill-conditioned and the solve from scratch fails; with the corridor's
+    own weight lighter (``w_road_slack_sq``) it converges to the slack the corridor forces. A bad weight is
+    one clear error."""
+    lanes = straight_road(1)
+    ego = EgoState(0.0, 9.0, 0.0, 15.0)
+    status = {}
+    for w in (None, 300.0):
+        planner = MPCPlanner(PlannerConfig(max_obstacles=2, samples=2, lane_change=False, w_road_slack_sq=w))
+        status[w] = planner.plan(ego, reference(lanes, 0), Obstacles.empty(k=2)).status
+    assert status == {None: "solver_failed", 300.0: "slack_violation"}
+    with pytest.raises(InputError, match="PlannerConfig.w_road_slack_sq"):
+        MPCPlanner(PlannerConfig(w_road_slack_sq=-1.0))
