@@ -286,7 +286,7 @@ def run_recorded(args: argparse.Namespace) -> list[dict]:
     rows = summarize_records("planner", replay_records(episodes), naive)
     rows += summarize_records("planner, uncompiled", replay_records(episodes, jit=False), naive)
     rows += summarize_records("planner, exact Hessian", replay_records(episodes, hessian="exact"), naive)
-    # the defaults before planner revisions 3, 4 and 5, and options not on by default
+    # the defaults before planner revisions 3, 4, 5 and 6, and options not on by default
     rows += summarize_records("planner, standing hits kept (revision 2)",
                               replay_records(episodes, ignore_standing_hits=False), naive)
     rows += summarize_records("planner, one retry iteration", replay_records(episodes, sqp_retry_iter=1), naive)
@@ -295,6 +295,8 @@ def run_recorded(args: argparse.Namespace) -> list[dict]:
                               naive)
     rows += summarize_records("planner, no early stops (revision 4)", replay_records(episodes, accept_early=False),
                               naive)
+    rows += summarize_records("planner, corridor slack weight 1e4 (revision 5)",
+                              replay_records(episodes, w_road_slack_sq=None), naive)
     rows += summarize_records("planner, quadratic slack weight 300", replay_records(episodes, w_slack_sq=300.0),
                               naive)
     for rev in filter(None, (args.baseline_rev or "").split(",")):

@@ -18,8 +18,8 @@ from common.errors import InputError
 # it, so a resumed run never mixes episodes planned by two planners (1: before revisions were counted;
 # 2: the Gauss-Newton SQP with exact QP multipliers; 3: ignore_standing_hits on by default; 4: lean_recheck
 # on by default;
-# 5: accept_early on by default)
-REVISION = 5
+# 5: accept_early on by default; 6: w_road_slack_sq = 300, the corridor slack's own lighter weight)
+REVISION = 6
 SOLVERS = ("fatrop", "ipopt", "sqp")
 HESSIANS = ("gauss-newton", "exact")
 
@@ -131,8 +131,9 @@ class PlannerConfig:
     w_slack: float = 1e3  # linear (exact) penalty
     w_slack_sq: float = 1e4
     # the corridor slack's quadratic weight (None: w_slack_sq). A corridor violation can be metres (a neighbour
-    # lane's guess), a collision one at most about 1: under test at 300 (README, the corridor slack weight)
-    w_road_slack_sq: float | None = None
+    # lane's guess), a collision one at most about 1: at 1e4 such QPs are ill-conditioned and HPIPM stops
+    # unconverged (revision 6; README, the corridor slack weight)
+    w_road_slack_sq: float | None = 300.0
     slack_tol: float = 0.02  # a solution with larger slack is a violation -> fallback
     # wall-clock budget of one plan() call; over it -> fallback "time_budget". Off by default: on a
     # shared machine wall time is not reproducible, so closed-loop results would depend on the load
