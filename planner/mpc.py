@@ -355,7 +355,8 @@ class MPCPlanner:
                     lines: list[Polyline | None], drivable: np.ndarray, scene: Scene, urgent: bool) -> Candidate:
         """Solve the NLP tracking `lane` (the ego at arc length ``s_ego`` on it) at desired speed ``v_des``;
         never raises (a CasADi error is a failed solve). ``urgent`` (no lane has a plan yet): a warm-started
-        solve that finds no clear plan is solved once more from the roll-out guess (``cold_rescue``), and the
+        solve that finds no clear plan is solved once more from the roll-out guess (``cold_rescue``; with
+        ``skip_repeat_rescue`` not when the lane's rescue found no clear plan on the last call), and the
         solver's full effort (its retry; a full solve from scratch) is always spent, else only without
         ``lean_recheck``."""
         cfg, lay = self.cfg, self.layout
