@@ -76,7 +76,6 @@ class MPCPlanner:
         self._last: Plan | None = None
         self._lanes_key: tuple | None = None  # the lanes the cached polylines were built from
         self._lines: list[Polyline | None] = []
-        self._rescue_failed: dict[int, int] = {}  # lane -> the call its rescue from scratch found no clear plan
 
     # ---------------------------------------------------------------- API
 
@@ -120,7 +119,6 @@ class MPCPlanner:
         """A road with another lane count: lane indices no longer mean the same lanes (warm starts, target)."""
         if n_lanes != self._n_lanes:
             self._warm.clear()
-            self._rescue_failed.clear()
             self._target, self._n_lanes = None, n_lanes
 
     def _drop_undrivable_target(self, drivable: np.ndarray) -> None:
@@ -355,13 +353,11 @@ class MPCPlanner:
                     lines: list[Polyline | None], drivable: np.ndarray, scene: Scene, urgent: bool) -> Candidate:
         """Solve the NLP tracking `lane` (the ego at arc length ``s_ego`` on it) at desired speed ``v_des``;
         never raises (a CasADi error is a failed solve). ``urgent`` (no lane has a plan yet): a warm-started
-        solve that finds no clear plan is solved once more from the roll-out guess (``cold_rescue``; with
-        ``skip_repeat_rescue`` not when the lane's rescue found no clear plan on the last call), and the
+        solve that finds no clear plan is solved once more from the roll-out guess (``cold_rescue``), and the
         solver's full effort (its retry; a full solve from scratch) is always spent, else only without
         ``lean_recheck``."""
         cfg, lay = self.cfg, self.layout
-        rescue = urgent and cfg.cold_rescue and not (cfg.skip_repeat_rescue
-                                                      and self._rescue_failed.get(lane) == self._calls - 1)
+        rescue = urgent and cfg.cold_rescue
         ref_k = stage_reference(lines, np.asarray(ref.widths, float), drivable, lane, s_ego,
                                 self._progress(lane, ego[3], v_des))
         x0, lam = self._initial_guess(lane, init, lines[lane], v_des, scene)
@@ -380,8 +376,6 @@ class MPCPlanner:
                 guess, _ = self._initial_guess(lane, init, lines[lane], v_des, scene)
                 guess = feasible_slacks(guess, lay, slots, ref_k, self.disc_offsets, 0.5 * cfg.ego_width)
                 rescued = self.nlp.solve(lane, guess, None, p, lbx, ubx, judge=judge, max_iter=cfg.sqp_rescue_iter)
-                if rescued.status != "ok":
-                    self._rescue_failed[lane] = self._calls
                 cand = rescued if rescued.status == "ok" or not cand.usable else cand
             if cand.status != "ok":
                 return cand

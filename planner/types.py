@@ -174,10 +174,6 @@ class PlannerConfig:
     # fail, but in closed loop it fell back more (2.5 % of plans against 2.0 % in 330 paired episodes), at no
     # shorter tail, so the default is the full sqp_max_iter
     sqp_rescue_iter: int = 8
-    # a lane whose rescue from scratch found no clear plan on the last call is not rescued on this one: in a
-    # dilemma that lasts, its lanes are rescued every other call (a rescue right after a failed one found a
-    # clear plan 13 times in 244 on 20 s episodes, against 144 in 257 otherwise)
-    skip_repeat_rescue: bool = False
     # the NLP's functions compiled to machine code once per machine and problem structure, cached on disk
     # (planner.compiled): ~20 % less solve time, identical plans; the first planner of a structure waits
     # about a minute for the compiler. PREFCVAE_JIT=0 in the environment turns it off (the tests do)

@@ -106,36 +106,3 @@ def test_a_rescue_from_scratch_stops_at_sqp_rescue_iter():
         iters[limit] = rescues[0][3]["iter_count"]
         assert plan.fallback or plan.status == "soft"
     assert iters[2] == 2 < iters[8]
-
-
-def test_a_lane_whose_rescue_failed_is_rescued_every_other_call():
-    """The car standing 9 m ahead stays there for three calls (the ego held where it is). Each call's warm
-    start fails to clear it; the rescue from scratch runs on every call by default, and with
-    ``skip_repeat_rescue`` on the first and the third only, the second answering from the warm start's
-    own iterate. Every call still answers (a fallback or a soft plan), and a reset forgets the failures."""
-    lanes = straight_road()
-    ref = reference(lanes, 1, 25.0)
-
-    def blocked(t0: float) -> Obstacles:
-        c = np.zeros((1, 3, 12, 2))
-        c[..., 0], c[..., 1] = 9.0 + 5.0 + 22.0 * 0.2 * 3, 4.0
-        return Obstacles(c, np.array([[5.0, 2.0]]), None, 0.5)
-
-    rescued = {}
-    for skip in (False, True):
-        planner = MPCPlanner(PlannerConfig(**SMALL, lane_change=False, skip_repeat_rescue=skip))
-        calls = _spy(planner)
-        states, _ = closed_loop(planner, np.array([0.0, 4.0, 0.0, 22.0]), lambda s: ref, car_ahead(200.0, 22.0, 4.0),
-                                steps=3)
-        rescued[skip] = []
-        for _ in range(3):
-            del calls[:]
-            plan = planner.plan(EgoState(*states[-1]), ref, blocked(0.0))
-            assert [c[0] is planner.solvers.warm for c in calls][:1] == [True]  # a warm start on every call
-            rescued[skip].append(sum(c[0] is planner.solvers.cold and not c[1] for c in calls))
-            assert plan.fallback or plan.status == "soft"
-        if skip:
-            assert planner._rescue_failed
-            planner.reset()
-            assert not planner._rescue_failed
-    assert rescued == {False: [1, 1, 1], True: [1, 0, 1]}
