@@ -113,9 +113,10 @@ def test_the_corridor_slack_has_its_own_quadratic_weight():
     lanes = straight_road(1)
     ego = EgoState(0.0, 9.0, 0.0, 15.0)
     status = {}
-    for w in (None, 300.0):
-        planner = MPCPlanner(PlannerConfig(max_obstacles=2, samples=2, lane_change=False, w_road_slack_sq=w))
+    for w in (None, 300.0, "default"):
+        options = {} if w == "default" else {"w_road_slack_sq": w}
+        planner = MPCPlanner(PlannerConfig(max_obstacles=2, samples=2, lane_change=False, **options))
         status[w] = planner.plan(ego, reference(lanes, 0), Obstacles.empty(k=2)).status
-    assert status == {None: "solver_failed", 300.0: "slack_violation"}
+    assert status == {None: "solver_failed", 300.0: "slack_violation", "default": "slack_violation"}
     with pytest.raises(InputError, match="PlannerConfig.w_road_slack_sq"):
         MPCPlanner(PlannerConfig(w_road_slack_sq=-1.0))
