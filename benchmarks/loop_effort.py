@@ -21,6 +21,7 @@ from tqdm import tqdm
 
 import sim
 from common import atomic
+from common.cli import command_line
 from common.errors import InputError
 from common.modes import Mode
 
@@ -123,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
     cells = [(s, m, e) for s in scenarios for m in modes for e in range(args.episodes)]
     for s, m, e in tqdm(cells, desc="episodes", disable=args.no_progress):
         calls += drive(s, m, args.k, e, args.seed, args.duration, options, caches)
-    summary = {"command": " ".join(["python -m benchmarks.loop_effort", *(argv if argv is not None else sys.argv[1:])]),
+    summary = {"command": command_line("python -m benchmarks.loop_effort", argv),
                "planner_options": options, "all": summarize(calls),
                "by_scenario": {s: summarize([c for c in calls if c["scenario"] == s]) for s in scenarios}}
     atomic.write_json(args.out, summary)

@@ -22,6 +22,7 @@ from tqdm import tqdm
 
 from benchmarks import mpc_problems
 from common import atomic
+from common.cli import command_line
 from common.errors import InputError
 
 DEFAULT_OUT = Path("results") / "qp_effort.json"
@@ -95,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
         mpc_problems.replay(counters[ep.k].planner, ep)
     limit = HPIPM["iter_max"]
     everything = [r for c in counters.values() for r in c.records]
-    summary = {"command": " ".join(["python -m benchmarks.qp_effort", *(argv if argv is not None else sys.argv[1:])]),
+    summary = {"command": command_line("python -m benchmarks.qp_effort", argv),
                "planner_options": options, "iteration_limit": limit, "all": summarize(everything, limit),
                "by_k": {str(k): summarize(c.records, limit) for k, c in counters.items()}}
     atomic.write_json(args.out, summary)

@@ -29,6 +29,7 @@ import numpy as np
 from scipy.stats import spearmanr
 
 from common import atomic
+from common.cli import command_line
 from common.errors import InputError
 
 BACKENDS = {"highway": "highway", "sumo": "sumo-highway"}
@@ -151,7 +152,7 @@ def main(argv=None) -> int:
                   f"own {r['own']['rho']:.2f}, reference {r['reference']['rho']:.2f}", flush=True)
     report = {"checkpoint": str(args.checkpoint), "episodes": args.episodes, "seed": args.seed,
               "scenarios": {b: BACKENDS[b] for b in backends}, "rows": rows,
-              "command": "python -m benchmarks.style_traffic " + " ".join(argv if argv is not None else sys.argv[1:])}
+              "command": command_line("python -m benchmarks.style_traffic", argv)}
     atomic.write_json(args.json, report, indent=1)
     print(f"wrote {args.json} and {plot(rows, args.plot)}")
     return 0

@@ -33,6 +33,11 @@ def run_command(name: str, run: Callable[[argparse.Namespace], int | None], args
         return 130
 
 
+def command_line(prog: str, argv: list[str] | None = None) -> str:
+    """The command that ran, for a result file: ``prog`` and its arguments (``argv``, else the process's)."""
+    return " ".join([prog, *(sys.argv[1:] if argv is None else argv)])
+
+
 def module_main(name: str, add_arguments: Callable[[argparse.ArgumentParser], None],
                 run: Callable[[argparse.Namespace], int | None], description: str,
                 argv: list[str] | None = None) -> int:
