@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import platform
 import shutil
 import subprocess
 import sys
@@ -46,31 +47,50 @@ def compiled(functions: dict[str, ca.Function]) -> dict[str, ca.Function] | None
     gen = ca.CodeGenerator("mpc_functions.c", {"with_header": False, "casadi_real": "double"})
     for f in functions.values():
         gen.add(f)
-    source = gen.dump()
+    lib = library(gen.dump(), "mpc", FLAGS, "the MPC")
+    return None if lib is None else {name: ca.external(name, str(lib)) for name in functions}
+
+
+def library(source: str, stem: str, flags: tuple[str, ...], what: str) -> Path | None:
+    """The shared library compiled from the C ``source`` with ``flags``, from the cache when it is there
+    (named by the SHA-256 of the source, the flags, the compiler, CasADi's version and, for flags that
+    tune for the CPU, the CPU's identity). None and a warning when no C compiler is found or it fails."""
     compiler = os.environ.get("CC", "cc")
-    key = hashlib.sha256("\n".join([ca.__version__, compiler, *FLAGS, source]).encode()).hexdigest()[:20]
-    lib = cache_dir() / f"mpc_{key}.so"
-    if not lib.is_file():
-        if shutil.which(compiler) is None:
-            warnings.warn(f"planner: no C compiler {compiler!r}: the MPC runs uncompiled (PlannerConfig.jit)",
-                          RuntimeWarning, stacklevel=3)
-            return None
-        try:
-            _compile(source, compiler, lib)
-        except (OSError, subprocess.CalledProcessError) as exc:
-            warnings.warn(f"planner: compiling the MPC failed ({exc}); it runs uncompiled", RuntimeWarning,
-                          stacklevel=3)
-            return None
-    return {name: ca.external(name, str(lib)) for name in functions}
+    tuned = [cpu_identity()] if any(f.startswith("-march=native") for f in flags) else []
+    key = hashlib.sha256("\n".join([ca.__version__, compiler, *flags, *tuned, source]).encode()).hexdigest()[:20]
+    lib = cache_dir() / f"{stem}_{key}.so"
+    if lib.is_file():
+        return lib
+    if shutil.which(compiler) is None:
+        warnings.warn(f"planner: no C compiler {compiler!r}: {what} runs without its compiled code",
+                      RuntimeWarning, stacklevel=3)
+        return None
+    try:
+        _compile(source, compiler, flags, lib, what)
+    except (OSError, subprocess.CalledProcessError) as exc:
+        warnings.warn(f"planner: compiling {what} failed ({exc}); it runs without its compiled code", RuntimeWarning,
+                      stacklevel=3)
+        return None
+    return lib
 
 
-def _compile(source: str, compiler: str, lib: Path) -> None:
+def cpu_identity() -> str:
+    """The CPU's model and feature flags (what ``-march=native`` compiles for), '' where unknown."""
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return platform.processor() or platform.machine()
+    keep = [line for line in text.splitlines() if line.split(":")[0].strip() in ("model name", "flags", "Features")]
+    return "\n".join(sorted(set(keep)))
+
+
+def _compile(source: str, compiler: str, flags: tuple[str, ...], lib: Path, what: str) -> None:
     """Write ``source`` and compile it into ``lib`` (atomically renamed into place)."""
     lib.parent.mkdir(parents=True, exist_ok=True)
-    print(f"planner: compiling the MPC once for this machine -> {lib} (about a minute)", file=sys.stderr, flush=True)
+    print(f"planner: compiling {what} once for this machine -> {lib}", file=sys.stderr, flush=True)
     with tempfile.TemporaryDirectory(dir=lib.parent) as tmp:
-        src = Path(tmp) / "mpc_functions.c"
+        src = Path(tmp) / f"{lib.stem}.c"
         src.write_text(source)
         out = Path(tmp) / lib.name
-        subprocess.run([compiler, *FLAGS, str(src), "-o", str(out), "-lm"], check=True, capture_output=True)
+        subprocess.run([compiler, *flags, str(src), "-o", str(out), "-lm"], check=True, capture_output=True)
         os.replace(out, lib)

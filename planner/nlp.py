@@ -16,7 +16,7 @@ the C slots of each step with the samples nearest the expected ego path (see ``p
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
@@ -191,21 +191,29 @@ def slot_count(cfg: PlannerConfig) -> int:
     return max(1, min(cfg.max_obstacles * cfg.samples, cfg.constraint_slots))
 
 
-def build_nlp(cfg: PlannerConfig) -> tuple[dict, Layout, np.ndarray, np.ndarray, list[bool], ca.MX]:
-    """The NLP dict {x, p, f, g}, its layout, lbg, ubg, the equality flags (stage-wise ordered) and the
-    residuals r(x, p): f = |r|^2 + the slacks' linear penalties."""
-    lay = Layout(cfg.horizon, slot_count(cfg), cfg.ego_discs, cfg.softmin_beta > 0)
-    F, Rz, Rw, G = _dynamics(cfg), _state_residuals(cfg), _input_residuals(cfg), _path_constraints(cfg, lay)
-    X = ca.MX.sym("X", lay.nx)
-    P = ca.MX.sym("P", lay.np_)
-    o = 0
-    init = P[o:o + NINIT]
-    o += NINIT
-    vdes = P[o]
-    o += 1
+def stage_functions(cfg: PlannerConfig, lay: Layout) -> tuple[ca.Function, ...]:
+    """The stage's SX functions: dynamics F(z, w), state residuals Rz(z, ref, v_des), input residuals Rw(z, w)
+    and path rows G(z, ref, obs)."""
+    return _dynamics(cfg), _state_residuals(cfg), _input_residuals(cfg), _path_constraints(cfg, lay)
+
+
+def split_parameters(lay: Layout, P) -> tuple:
+    """init [6], v_des, ref [6, N] and obs [C * SLOT, N] of the parameter vector P (symbolic or numeric)."""
+    o = NINIT + 1
     ref = ca.reshape(P[o:o + lay.n * 6], 6, lay.n)
-    o += lay.n * 6
-    obs = ca.reshape(P[o:o + lay.n * lay.c * SLOT], lay.c * SLOT, lay.n)
+    obs = ca.reshape(P[o + lay.n * 6:o + lay.n * 6 + lay.n * lay.c * SLOT], lay.c * SLOT, lay.n)
+    return P[:NINIT], P[NINIT], ref, obs
+
+
+def build_nlp(cfg: PlannerConfig, sym=ca.MX) -> tuple[dict, Layout, np.ndarray, np.ndarray, list[bool], ca.MX]:
+    """The NLP dict {x, p, f, g} (``sym``: MX for CasADi's solvers, SX for planner.sqp's generated function),
+    its layout, lbg, ubg, the equality flags (stage-wise ordered) and the residuals r(x, p): f = |r|^2 + the
+    slacks' linear penalties."""
+    lay = Layout(cfg.horizon, slot_count(cfg), cfg.ego_discs, cfg.softmin_beta > 0)
+    F, Rz, Rw, G = stage_functions(cfg, lay)
+    X = sym.sym("X", lay.nx)
+    P = sym.sym("P", lay.np_)
+    init, vdes, ref, obs = split_parameters(lay, P)
     zs = [X[lay.z_index(k):lay.z_index(k) + NZ] for k in range(lay.n + 1)]
     ws = [X[lay.z_index(k) + NZ:lay.z_index(k) + NZ + NW] for k in range(lay.n)]
     linear, res, g, eq, lbg = 0, [], [], [], []
@@ -392,14 +400,25 @@ class Solvers:
 
 
 def make_solver(cfg: PlannerConfig) -> Solvers:
-    """Build the nlpsol Functions once (one for all three roles unless the solver is sqp); with ``cfg.jit``
-    their functions come compiled from the disk cache (:mod:`planner.compiled`)."""
+    """Build the solver functions once (one nlpsol for all three roles unless the solver is sqp); with
+    ``cfg.jit`` their functions come compiled from the disk cache (:mod:`planner.compiled`). ``qpsol =
+    "riccati"``: planner.sqp's loop around the compiled stage-wise QP (hpipm in sqpmethod, with a warning,
+    where that QP cannot be compiled)."""
     nlp, lay, lbg, ubg, eq, residuals = build_nlp(cfg)
-    plugin, opts = solver_options(cfg, eq, lay)
-    if cfg.solver == "sqp" and cfg.hessian == "gauss-newton":
-        opts["hess_lag"] = gauss_newton_hessian(nlp, residuals)
     g = ca.Function("mpc_g", [nlp["x"], nlp["p"]], [nlp["g"]]).expand()
     clear = rolled_out_violation(cfg, lay)
+    eq = np.asarray(eq, bool)
+    if cfg.solver == "sqp" and cfg.qpsol == "riccati":
+        from . import sqp  # (imports this module)
+
+        qp = sqp.OCPQP(lay)
+        if qp.available():
+            return _riccati_solvers(cfg, lay, lbg, ubg, eq, g, clear, qp)
+        sqp.warn_unavailable()
+        cfg = replace(cfg, qpsol="hpipm")
+    plugin, opts = solver_options(cfg, list(eq), lay)
+    if cfg.solver == "sqp" and cfg.hessian == "gauss-newton":
+        opts["hess_lag"] = gauss_newton_hessian(nlp, residuals)
     if cfg.jit:
         funcs = compiled({**ca.nlpsol("mpc", plugin, nlp, opts).cache(), "mpc_g": g, "mpc_clear": clear})
         if funcs is not None:
@@ -407,11 +426,31 @@ def make_solver(cfg: PlannerConfig) -> Solvers:
             opts["cache"] = funcs
     if cfg.solver != "sqp":
         solver = ca.nlpsol("mpc", plugin, nlp, opts)
-        return Solvers(solver, solver, solver, g, clear, lay, lbg, ubg, np.asarray(eq, bool))
+        return Solvers(solver, solver, solver, g, clear, lay, lbg, ubg, eq)
     stop = EarlyStop(lay, len(lbg))
     early = {"iteration_callback": stop}
 
     def limited(name: str, max_iter: int, extra: dict) -> ca.Function:
-        return ca.nlpsol(name, plugin, nlp, {**opts, **solver_options(cfg, eq, lay, max_iter=max_iter)[1], **extra})
+        return ca.nlpsol(name, plugin, nlp, {**opts, **solver_options(cfg, list(eq), lay, max_iter=max_iter)[1],
+                                             **extra})
     return Solvers(limited("mpc_rti", cfg.sqp_iter, {}), limited("mpc_retry", cfg.sqp_retry_iter, early),
-                   limited("mpc", cfg.sqp_max_iter, early), g, clear, lay, lbg, ubg, np.asarray(eq, bool), stop)
+                   limited("mpc", cfg.sqp_max_iter, early), g, clear, lay, lbg, ubg, eq, stop)
+
+
+def _riccati_solvers(cfg: PlannerConfig, lay: Layout, lbg, ubg, eq, g: ca.Function, clear: ca.Function, qp
+                     ) -> Solvers:
+    """The three roles as planner.sqp.SQP loops sharing one compiled QP and one pair of QP-data functions."""
+    from .solve import BufferedCall
+    from .sqp import SQP, qp_functions
+
+    data, fg = qp_functions(cfg)
+    funcs = {"mpc_qp_data": data, "mpc_fg": fg, "mpc_g": g, "mpc_clear": clear}
+    if cfg.jit:
+        funcs = compiled(funcs) or funcs
+    stop = EarlyStop(lay, len(lbg))
+    data_call, fg_call = BufferedCall(funcs["mpc_qp_data"]), BufferedCall(funcs["mpc_fg"])
+
+    def role(max_iter: int, early: bool) -> SQP:
+        return SQP(cfg, lay, qp, data_call, fg_call, max_iter, stop if early else None)
+    return Solvers(role(cfg.sqp_iter, False), role(cfg.sqp_retry_iter, True), role(cfg.sqp_max_iter, True),
+                   funcs["mpc_g"], funcs["mpc_clear"], lay, lbg, ubg, eq, stop)

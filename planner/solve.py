@@ -134,7 +134,9 @@ class NLPRunner:
         """The stats of the last call of one of the solvers (``solvers.warm``, ...)."""
         return self._call(f).stats()
 
-    def _call(self, f: ca.Function) -> BufferedCall:
+    def _call(self, f):
+        if not isinstance(f, ca.Function):  # planner.sqp.SQP: called as is
+            return f
         call = self._calls.get(id(f))
         if call is None or call.f is not f:
             call = self._calls[id(f)] = BufferedCall(f)

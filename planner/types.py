@@ -220,6 +220,8 @@ def check_config(cfg: PlannerConfig) -> None:
         raise InputError(f"PlannerConfig.accel_bounds: expected (min < 0, max > 0), got {bounds!r}")
     if cfg.w_road_slack_sq is not None and not _number("w_road_slack_sq", cfg.w_road_slack_sq) >= 0:
         raise InputError(f"PlannerConfig.w_road_slack_sq: must be >= 0 or None, got {cfg.w_road_slack_sq}")
+    if cfg.qpsol == "riccati" and cfg.hessian != "gauss-newton":
+        raise InputError(f"PlannerConfig.hessian: qpsol 'riccati' takes the Gauss-Newton Hessian only, got {cfg.hessian!r}")
     if cfg.time_budget_ms is not None and not _number("time_budget_ms", cfg.time_budget_ms) > 0:
         raise InputError(f"PlannerConfig.time_budget_ms: must be > 0 or None, got {cfg.time_budget_ms}")
     if not isinstance(cfg.solver_options, dict):

@@ -1,0 +1,266 @@
+"""The planner's own SQP (``PlannerConfig.qpsol = "riccati"``): CasADi's sqpmethod steps, the project's QP.
+
+CasADi's sqpmethod hands its QPs to HPIPM as one sparse problem; the wheel's HPIPM is built for
+a generic CPU (about 76 us per interior-point iteration at N = 20 here, plus 75 us to set up
+every QP, with a +-1e8 box on every variable). This module runs the same SQP iteration in
+Python around :mod:`planner.ocp_qp` (``ocp_qp.c``: a Riccati-based interior-point method for
+exactly this stage structure, compiled once per machine with the CPU's own vector
+instructions, that sees finite bounds only).
+
+One :class:`SQP` call does what sqpmethod does, step for step (CasADi 3.7's
+``Sqpmethod::solve``): evaluate f, g and their derivatives; call the iteration callback
+(:class:`planner.nlp.EarlyStop`); stop when converged (primal infeasibility below ``tol_pr``,
+the Lagrangian's gradient below ``tol_du``), at the iteration limit, or on a vanishing step;
+else solve the Gauss-Newton QP, raise the L1 merit's penalty to 1.01 max |multiplier|,
+backtrack (x 0.8, at most 3 tries, Armijo c1 = 1e-4, the last try taken regardless), and move
+the multipliers by the same fraction. The QP's data come from one generated function per
+stage structure (:func:`qp_data_function`): the stage blocks of the dynamics' and the path
+rows' Jacobians and of the Gauss-Newton Hessian, already dense and in the QP's order.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from . import compiled
+from .nlp import NINIT, NW, NZ, Layout, build_nlp, split_parameters, stage_functions
+from .types import PlannerConfig
+
+NV = NZ + NW
+QP_FLAGS = ("-O3", "-march=native", "-fPIC", "-shared")
+QP_SOURCE = Path(__file__).with_name("ocp_qp.c")
+# the QP's tolerances (stationarity, inequality and complementarity residuals, as HPIPM's in planner.nlp) and
+# its starting barrier parameter (1e3: the fewest iterations on the recorded problems, 10.1 on average)
+QP_OPTIONS = {"iter_max": 30, "tol_stat": 1e-3, "tol_ineq": 1e-5, "tol_comp": 1e-5, "mu0": 1e3}
+# sqpmethod's line search: backtracking factor, Armijo coefficient, tries; its smallest step
+BETA, C1, MAX_ITER_LS, MIN_STEP = 0.8, 1e-4, 3, 1e-10
+
+
+class OCPQP:
+    """The compiled QP solver of one stage structure (``planner/ocp_qp.c``), called through ctypes.
+
+    ``available()`` is False (with a warning once) where it cannot be compiled."""
+
+    _libraries: dict[tuple, ctypes.CDLL | None] = {}
+
+    def __init__(self, lay: Layout):
+        # the C code wants the rows per stage in fours: the padding rows are zero with infinite bounds (no rows)
+        self.n, self.ng = lay.n, -(-lay.n_path // 4) * 4
+        key = (self.n, self.ng)
+        if key not in OCPQP._libraries:
+            flags = (*QP_FLAGS, f"-DNX={NZ}", f"-DNU={NW}", f"-DNG={self.ng}", f"-DNN={self.n}")
+            path = compiled.library(QP_SOURCE.read_text(), "ocp_qp", flags, "the MPC's QP solver")
+            OCPQP._libraries[key] = None if path is None else ctypes.CDLL(str(path))
+        lib = OCPQP._libraries[key]
+        self.solve_c = None if lib is None else lib.ocp_qp_solve
+        if self.solve_c is not None:
+            self.solve_c.argtypes = [ctypes.c_void_p] * 17
+            self.solve_c.restype = ctypes.c_int
+        n, ng = self.n, self.ng
+        self.v = np.zeros((n + 1, NV))
+        self.pi = np.zeros((n, NZ))
+        self.lam_g = np.zeros((n + 1, ng))
+        self.lam_v = np.zeros((n + 1, NV))
+        self.info = np.zeros(5)
+        self.opts = np.array([QP_OPTIONS[k] for k in ("iter_max", "tol_stat", "tol_ineq", "tol_comp", "mu0")], float)
+
+    def available(self) -> bool:
+        return self.solve_c is not None
+
+    def solve(self, H, h, A, B, c, G, lg, ug, lb, ub, x0) -> int:
+        """Solve; the results are in ``v``, ``pi``, ``lam_g``, ``lam_v``, ``info`` (iterations, status, residuals).
+        Returns the status: 0 converged, 1 iteration limit, 2 factorization failed, 3 not finite."""
+        args = [np.ascontiguousarray(a, dtype=np.float64) for a in (H, h, A, B, c, G, lg, ug, lb, ub, x0)]
+        outs = (self.opts, self.v, self.pi, self.lam_g, self.lam_v, self.info)
+        return int(self.solve_c(*[a.ctypes.data for a in (*args, *outs)]))
+
+
+def qp_functions(cfg: PlannerConfig) -> tuple[ca.Function, ca.Function]:
+    """``mpc_qp_data(x, p, lam_g) -> (f, h, g, glag, A, B, G, H)``: the objective, its gradient (padded to
+    [N+1, NV]), the constraints, the gradient of f + lam_g'g, and the stage blocks [N, NZ, NZ], [N, NZ, NW],
+    [N+1, n_path, NZ] and [N+1, NV, NV] of the Jacobians and of the Gauss-Newton Hessian (each row-major);
+    and ``mpc_fg(x, p) -> (f, g)`` for the line search. Both SX, from planner.nlp's own pieces."""
+    nlp, lay, _, _, _, _ = build_nlp(cfg, sym=ca.SX)
+    x, p, f, g = nlp["x"], nlp["p"], nlp["f"], nlp["g"]
+    lam = ca.SX.sym("lam_g", g.shape[0])
+    zs = [x[lay.z_index(k):lay.z_index(k) + NZ] for k in range(lay.n + 1)]
+    ws = [x[lay.z_index(k) + NZ:lay.z_index(k) + NV] for k in range(lay.n)]
+    _, vdes, refs, obs = split_parameters(lay, p)
+    F, Rz, Rw, Gf = stage_functions(cfg, lay)
+    blocks_a, blocks_b, blocks_g, blocks_h = [], [], [], []
+    for k in range(lay.n + 1):
+        vk = ca.vertcat(zs[k], ws[k]) if k < lay.n else zs[k]
+        res = []
+        if k < lay.n:
+            nxt = F(zs[k], ws[k])
+            blocks_a.append(ca.jacobian(nxt, zs[k]))
+            blocks_b.append(ca.jacobian(nxt, ws[k]))
+            res.append(Rw(zs[k], ws[k]))
+        if k > 0:
+            res.append(Rz(zs[k], refs[:, k - 1], vdes))
+            blocks_g.append(ca.jacobian(Gf(zs[k], refs[:, k - 1], obs[:, k - 1]), zs[k]))
+        else:
+            blocks_g.append(ca.SX.zeros(lay.n_path, NZ))
+        jac = ca.jacobian(ca.vertcat(*res), vk)
+        hess = 2.0 * ca.mtimes(jac.T, jac)
+        if k == lay.n:
+            hess = ca.diagcat(hess, ca.SX.zeros(NW, NW))
+        blocks_h.append(hess)
+    gf = ca.gradient(f, x)
+    h = ca.vertcat(gf, ca.SX.zeros(NW))
+    glag = gf + ca.mtimes(ca.jacobian(g, x).T, lam)
+
+    def rows(blocks):  # row-major flattening of every block, concatenated, dense (structural zeros as 0)
+        return ca.densify(ca.vertcat(*[ca.vec(b.T) for b in blocks]))
+    h, glag = ca.densify(h), ca.densify(glag)
+    data = ca.Function("mpc_qp_data", [x, p, lam], [f, h, g, glag, rows(blocks_a), rows(blocks_b), rows(blocks_g),
+                                                     rows(blocks_h)],
+                       ["x", "p", "lam_g"], ["f", "h", "g", "glag", "A", "B", "G", "H"])
+    return data, ca.Function("mpc_fg", [x, p], [f, g], ["x", "p"], ["f", "g"])
+
+
+@dataclass
+class Rows:
+    """Where each kind of constraint row sits in the NLP's g (planner.nlp.build_nlp's order)."""
+
+    gap: np.ndarray  # [N, NZ] the dynamics gaps z_{k+1} - F(z_k, w_k)
+    init: np.ndarray  # [NINIT] the initial state
+    path: np.ndarray  # [N, n_path] the path rows of stages 1..N
+
+    @staticmethod
+    def of(lay: Layout) -> Rows:
+        gap, path, at = [], [], 0
+        init = None
+        for k in range(lay.n + 1):
+            if k < lay.n:
+                gap.append(np.arange(at, at + NZ))
+                at += NZ
+            if k == 0:
+                init = np.arange(at, at + NINIT)
+                at += NINIT
+            else:
+                path.append(np.arange(at, at + lay.n_path))
+                at += lay.n_path
+        return Rows(np.array(gap), init, np.array(path))
+
+
+class SQP:
+    """One of the planner's solver roles (warm, retry, cold): sqpmethod's iteration with the compiled QP.
+
+    Called as the CasADi solvers are (``x0, p, lbx, ubx, lbg, ubg, lam_g0, lam_x0`` -> ``x, f, g, lam_g,
+    lam_x``), with ``stats()`` of the last call (``iter_count``, ``success``, ``return_status`` as
+    sqpmethod's, and the QP's interior-point iterations ``qp_iter``)."""
+
+    def __init__(self, cfg: PlannerConfig, lay: Layout, qp: OCPQP, qp_data, fg, max_iter: int, early_stop=None):
+        """``qp_data``, ``fg``: :func:`qp_functions`'s two functions, called as ``f(x, p, ...) -> dict``."""
+        self.cfg, self.lay, self.qp, self.max_iter, self.early_stop = cfg, lay, qp, max_iter, early_stop
+        self.qp_data, self.fg = qp_data, fg
+        self.rows = Rows.of(lay)
+        self.tol_pr, self.tol_du = cfg.tol, 1.0  # as planner.nlp.solver_options gives sqpmethod
+        self._stats: dict = {}
+
+    def stats(self) -> dict:
+        return self._stats
+
+    def __call__(self, x0, p, lbx, ubx, lbg, ubg, lam_g0=None, lam_x0=None) -> dict:
+        rows, n, ng, ngp = self.rows, self.lay.n, self.lay.n_path, self.qp.ng
+        x = np.array(x0, dtype=float)
+        lam_g = np.zeros(len(lbg)) if lam_g0 is None else np.array(lam_g0, dtype=float)
+        lam_x = np.zeros(len(x)) if lam_x0 is None else np.array(lam_x0, dtype=float)
+        lb_pad = np.concatenate([lbx, np.full(NW, -np.inf)])
+        ub_pad = np.concatenate([ubx, np.full(NW, np.inf)])
+        sigma, dx, it, qp_iter = 0.0, np.zeros_like(x), 0, 0
+        status, success = "Maximum_Iterations_Exceeded", False
+        while True:
+            d = self.qp_data(x, p, lam_g)
+            f, g = float(d["f"][0]), d["g"]
+            pr_inf = max(_max_viol(x, lbx, ubx), _max_viol(g, lbg, ubg))
+            du_inf = float(np.max(np.abs(d["glag"] + lam_x)))
+            if self.early_stop is not None and self.early_stop.eval([x])[0]:
+                status = "User_Requested_Stop"
+                break
+            if pr_inf < self.tol_pr and du_inf < self.tol_du:
+                status, success = "Solve_Succeeded", True
+                break
+            if it >= self.max_iter:
+                break
+            if it >= 1 and float(np.max(np.abs(dx))) <= MIN_STEP:
+                status = "Search_Direction_Becomes_Too_Small"
+                break
+            # the QP in the step: dynamics z_{k+1} + dz_{k+1} = F + A dz + B dw, the path rows linearised,
+            # dz_0 fixed (the initial state's rows; the unused stage-0 slacks go to their bound 0)
+            H = d["H"].reshape(n + 1, NV, NV)
+            h = d["h"].reshape(n + 1, NV)
+            A = d["A"].reshape(n, NZ, NZ)
+            Gj = np.zeros((n + 1, ngp, NZ))
+            Gj[:, :ng] = d["G"].reshape(n + 1, ng, NZ)
+            lg = np.full((n + 1, ngp), -np.inf)
+            ug = np.full((n + 1, ngp), np.inf)
+            lg[1:, :ng] = lbg[rows.path] - g[rows.path]
+            ug[1:, :ng] = ubg[rows.path] - g[rows.path]
+            xs = np.concatenate([x, np.zeros(NW)])
+            x_start = np.concatenate([-g[rows.init], lbx[NINIT:NZ] - x[NINIT:NZ]])
+            qp_status = self.qp.solve(H, h, A, d["B"].reshape(n, NZ, NW), -g[rows.gap], Gj, lg, ug,
+                                      (lb_pad - xs).reshape(n + 1, NV), (ub_pad - xs).reshape(n + 1, NV), x_start)
+            qp_iter += int(self.qp.info[0])
+            it += 1
+            if qp_status == 3:
+                status = "QP_Not_Finite"
+                break
+            dx = self.qp.v.ravel()[:len(x)].copy()
+            dlam_x = self.qp.lam_v.ravel()[:len(x)].copy()
+            dlam_g = np.empty_like(lam_g)
+            pi = self.qp.pi
+            dlam_g[rows.gap] = pi
+            dlam_g[rows.path] = self.qp.lam_g[1:, :ng]
+            # stage 0's fixed entries: their multipliers from its stationarity, H v + h + J'lam = 0
+            r0 = H[0] @ self.qp.v[0] + h[0]
+            r0[:NZ] -= A[0].T @ pi[0]
+            dlam_g[rows.init] = -r0[:NINIT]
+            dlam_x[:NZ] = 0.0
+            dlam_x[NINIT:NZ] = -r0[NINIT:NZ]
+            # the L1 merit, its penalty and the backtracking line search
+            sigma = max(sigma, 1.01 * max(float(np.max(np.abs(dlam_x))), float(np.max(np.abs(dlam_g)))))
+            infeas = _sum_viol(x, lbx, ubx) + _sum_viol(g, lbg, ubg)
+            merit = f + sigma * infeas
+            slope = float(dx @ d["h"][:len(x)]) - sigma * infeas
+            t = 1.0
+            for ls in range(1, MAX_ITER_LS + 1):
+                cand = x + t * dx
+                out = self.fg(cand, p)
+                f_c, g_c = float(out["f"][0]), out["g"]
+                if not np.isfinite(f_c):  # as a failed evaluation: a shorter step, the last one regardless
+                    if ls == MAX_ITER_LS:
+                        break
+                    t *= BETA
+                    continue
+                if f_c + sigma * (_sum_viol(cand, lbx, ubx) + _sum_viol(g_c, lbg, ubg)) <= merit + t * C1 * slope:
+                    break
+                if ls == MAX_ITER_LS:
+                    break
+                t *= BETA
+            lam_x += t * (dlam_x - lam_x)
+            lam_g += t * (dlam_g - lam_g)
+            dx *= t
+            x += dx
+        self._stats = {"iter_count": it, "success": success, "return_status": status, "qp_iter": qp_iter}
+        return {"x": x, "f": np.array([f]), "g": g, "lam_g": lam_g, "lam_x": lam_x}
+
+
+def _max_viol(v, lo, hi) -> float:
+    return float(max(np.max(lo - v, initial=0.0), np.max(v - hi, initial=0.0)))
+
+
+def _sum_viol(v, lo, hi) -> float:
+    return float(np.maximum(v - hi, 0.0).sum() + np.maximum(lo - v, 0.0).sum())
+
+
+def warn_unavailable() -> None:
+    warnings.warn("planner: the riccati QP solver could not be compiled; qpsol falls back to hpipm (sqpmethod)",
+                  RuntimeWarning, stacklevel=3)
