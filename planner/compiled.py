@@ -47,14 +47,15 @@ def compiled(functions: dict[str, ca.Function]) -> dict[str, ca.Function] | None
     gen = ca.CodeGenerator("mpc_functions.c", {"with_header": False, "casadi_real": "double"})
     for f in functions.values():
         gen.add(f)
-    lib = library(gen.dump(), "mpc", FLAGS, "the MPC")
+    lib = library(gen.dump(), "mpc", FLAGS, "the MPC", "it runs uncompiled (PlannerConfig.jit)")
     return None if lib is None else {name: ca.external(name, str(lib)) for name in functions}
 
 
-def library(source: str, stem: str, flags: tuple[str, ...], what: str) -> Path | None:
+def library(source: str, stem: str, flags: tuple[str, ...], what: str, otherwise: str) -> Path | None:
     """The shared library compiled from the C ``source`` with ``flags``, from the cache when it is there
     (named by the SHA-256 of the source, the flags, the compiler, CasADi's version and, for flags that
-    tune for the CPU, the CPU's identity). None and a warning when no C compiler is found or it fails."""
+    tune for the CPU, the CPU's identity). None and a warning (``what`` is compiled, ``otherwise`` what
+    happens without it) when no C compiler is found or it fails."""
     compiler = os.environ.get("CC", "cc")
     tuned = [cpu_identity()] if any(f.startswith("-march=native") for f in flags) else []
     key = hashlib.sha256("\n".join([ca.__version__, compiler, *flags, *tuned, source]).encode()).hexdigest()[:20]
@@ -62,14 +63,12 @@ def library(source: str, stem: str, flags: tuple[str, ...], what: str) -> Path |
     if lib.is_file():
         return lib
     if shutil.which(compiler) is None:
-        warnings.warn(f"planner: no C compiler {compiler!r}: {what} runs without its compiled code",
-                      RuntimeWarning, stacklevel=3)
+        warnings.warn(f"planner: no C compiler {compiler!r} for {what}: {otherwise}", RuntimeWarning, stacklevel=3)
         return None
     try:
         _compile(source, compiler, flags, lib, what)
     except (OSError, subprocess.CalledProcessError) as exc:
-        warnings.warn(f"planner: compiling {what} failed ({exc}); it runs without its compiled code", RuntimeWarning,
-                      stacklevel=3)
+        warnings.warn(f"planner: compiling {what} failed ({exc}): {otherwise}", RuntimeWarning, stacklevel=3)
         return None
     return lib
 

@@ -414,7 +414,6 @@ def make_solver(cfg: PlannerConfig) -> Solvers:
         qp = sqp.OCPQP(lay)
         if qp.available():
             return _riccati_solvers(cfg, lay, lbg, ubg, eq, g, clear, qp)
-        sqp.warn_unavailable()
         cfg = replace(cfg, qpsol="hpipm")
     plugin, opts = solver_options(cfg, list(eq), lay)
     if cfg.solver == "sqp" and cfg.hessian == "gauss-newton":
@@ -448,7 +447,7 @@ def _riccati_solvers(cfg: PlannerConfig, lay: Layout, lbg, ubg, eq, g: ca.Functi
     if cfg.jit:
         funcs = compiled(funcs) or funcs
     stop = EarlyStop(lay, len(lbg))
-    data_call, fg_call = BufferedCall(funcs["mpc_qp_data"]), BufferedCall(funcs["mpc_fg"])
+    data_call, fg_call = BufferedCall(funcs["mpc_qp_data"], copy=False), BufferedCall(funcs["mpc_fg"], copy=False)
 
     def role(max_iter: int, early: bool) -> SQP:
         return SQP(cfg, lay, qp, data_call, fg_call, max_iter, stop if early else None)

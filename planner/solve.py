@@ -86,11 +86,12 @@ class BufferedCall:
     numbers: a solve passes ~3,000 (parameters, bounds, multipliers), a third of a one-iteration
     solve. The buffer reads and writes the arrays in place and gives the same results to the bit. An
     argument left out takes the Function's default (:meth:`casadi.Function.default_in`). The buffer is
-    made on the first call and not copied with the object (a copy makes its own).
+    made on the first call and not copied with the object (a copy makes its own). ``copy=False``: the
+    results are the buffer's own arrays, overwritten by the next call (planner.sqp reads them at once).
     """
 
-    def __init__(self, f: ca.Function):
-        self.f = f
+    def __init__(self, f: ca.Function, copy: bool = True):
+        self.f, self.copy = f, copy
         self.names = [f.name_in(i) for i in range(f.n_in())]
         self.defaults = [np.full(f.nnz_in(i), f.default_in(i)) for i in range(f.n_in())]
         self._buffer = None
@@ -116,7 +117,7 @@ class BufferedCall:
             held.append(arr)
             buf.set_arg(i, memoryview(arr))
         trigger()
-        return {k: v.copy() for k, v in outs.items()}
+        return {k: v.copy() for k, v in outs.items()} if self.copy else outs
 
     def stats(self) -> dict:
         """The last call's stats (:meth:`casadi.Function.stats`; solvers have them, generated code not)."""

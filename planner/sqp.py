@@ -21,7 +21,6 @@ rows' Jacobians and of the Gauss-Newton Hessian, already dense and in the QP's o
 from __future__ import annotations
 
 import ctypes
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -45,7 +44,7 @@ BETA, C1, MAX_ITER_LS, MIN_STEP = 0.8, 1e-4, 3, 1e-10
 class OCPQP:
     """The compiled QP solver of one stage structure (``planner/ocp_qp.c``), called through ctypes.
 
-    ``available()`` is False (with a warning once) where it cannot be compiled."""
+    ``available()`` is False where it cannot be compiled (planner.compiled.library warns once)."""
 
     _libraries: dict[tuple, ctypes.CDLL | None] = {}
 
@@ -55,7 +54,8 @@ class OCPQP:
         key = (self.n, self.ng)
         if key not in OCPQP._libraries:
             flags = (*QP_FLAGS, f"-DNX={NZ}", f"-DNU={NW}", f"-DNG={self.ng}", f"-DNN={self.n}")
-            path = compiled.library(QP_SOURCE.read_text(), "ocp_qp", flags, "the MPC's QP solver")
+            path = compiled.library(QP_SOURCE.read_text(), "ocp_qp", flags, "the riccati QP solver",
+                                    "qpsol falls back to hpipm (sqpmethod)")
             OCPQP._libraries[key] = None if path is None else ctypes.CDLL(str(path))
         lib = OCPQP._libraries[key]
         self.solve_c = None if lib is None else lib.ocp_qp_solve
@@ -63,22 +63,40 @@ class OCPQP:
             self.solve_c.argtypes = [ctypes.c_void_p] * 17
             self.solve_c.restype = ctypes.c_int
         n, ng = self.n, self.ng
+        # the inputs the caller fills in place (H, h, A, B come from the QP-data function's own buffers)
+        self.c = np.zeros((n, NZ))
+        self.G = np.zeros((n + 1, ng, NZ))
+        self.lg = np.full((n + 1, ng), -np.inf)
+        self.ug = np.full((n + 1, ng), np.inf)
+        self.lb = np.zeros((n + 1, NV))
+        self.ub = np.zeros((n + 1, NV))
+        self.x0 = np.zeros(NZ)
         self.v = np.zeros((n + 1, NV))
         self.pi = np.zeros((n, NZ))
         self.lam_g = np.zeros((n + 1, ng))
         self.lam_v = np.zeros((n + 1, NV))
         self.info = np.zeros(5)
         self.opts = np.array([QP_OPTIONS[k] for k in ("iter_max", "tol_stat", "tol_ineq", "tol_comp", "mu0")], float)
+        self._pointers: dict[tuple, list[int]] = {}
 
     def available(self) -> bool:
         return self.solve_c is not None
 
-    def solve(self, H, h, A, B, c, G, lg, ug, lb, ub, x0) -> int:
-        """Solve; the results are in ``v``, ``pi``, ``lam_g``, ``lam_v``, ``info`` (iterations, status, residuals).
-        Returns the status: 0 converged, 1 iteration limit, 2 factorization failed, 3 not finite."""
-        args = [np.ascontiguousarray(a, dtype=np.float64) for a in (H, h, A, B, c, G, lg, ug, lb, ub, x0)]
-        outs = (self.opts, self.v, self.pi, self.lam_g, self.lam_v, self.info)
-        return int(self.solve_c(*[a.ctypes.data for a in (*args, *outs)]))
+    def solve(self, H, h, A, B) -> int:
+        """Solve with the stage blocks H, h, A, B (C-contiguous float64, kept alive by the caller) and this
+        object's c, G, lg, ug, lb, ub, x0; the results are in ``v``, ``pi``, ``lam_g``, ``lam_v``, ``info``
+        (iterations, status, residuals). Returns the status: 0 converged, 1 iteration limit, 2 factorization
+        failed, 3 not finite."""
+        key = (H.ctypes.data, h.ctypes.data, A.ctypes.data, B.ctypes.data)
+        ptrs = self._pointers.get(key)
+        if ptrs is None:
+            for a in (H, h, A, B):
+                if not (a.flags.c_contiguous and a.dtype == np.float64):
+                    raise ValueError("riccati QP: the stage blocks must be C-contiguous float64 arrays")
+            ptrs = self._pointers[key] = [*key, *(a.ctypes.data for a in (
+                self.c, self.G, self.lg, self.ug, self.lb, self.ub, self.x0, self.opts, self.v, self.pi,
+                self.lam_g, self.lam_v, self.info))]
+        return int(self.solve_c(*ptrs))
 
 
 def qp_functions(cfg: PlannerConfig) -> tuple[ca.Function, ca.Function]:
@@ -169,16 +187,18 @@ class SQP:
         return self._stats
 
     def __call__(self, x0, p, lbx, ubx, lbg, ubg, lam_g0=None, lam_x0=None) -> dict:
-        rows, n, ng, ngp = self.rows, self.lay.n, self.lay.n_path, self.qp.ng
+        rows, n, ng, qp = self.rows, self.lay.n, self.lay.n_path, self.qp
         x = np.array(x0, dtype=float)
+        nx = len(x)
         lam_g = np.zeros(len(lbg)) if lam_g0 is None else np.array(lam_g0, dtype=float)
-        lam_x = np.zeros(len(x)) if lam_x0 is None else np.array(lam_x0, dtype=float)
-        lb_pad = np.concatenate([lbx, np.full(NW, -np.inf)])
-        ub_pad = np.concatenate([ubx, np.full(NW, np.inf)])
+        lam_x = np.zeros(nx) if lam_x0 is None else np.array(lam_x0, dtype=float)
+        lb_flat, ub_flat = qp.lb.reshape(-1), qp.ub.reshape(-1)
+        lb_flat[nx:], ub_flat[nx:] = -np.inf, np.inf  # the last stage has no inputs
+        lbg_path, ubg_path = lbg[rows.path], ubg[rows.path]
         sigma, dx, it, qp_iter = 0.0, np.zeros_like(x), 0, 0
         status, success = "Maximum_Iterations_Exceeded", False
         while True:
-            d = self.qp_data(x, p, lam_g)
+            d = self.qp_data(x, p, lam_g)  # the function's own buffers, valid until its next call
             f, g = float(d["f"][0]), d["g"]
             pr_inf = max(_max_viol(x, lbx, ubx), _max_viol(g, lbg, ubg))
             du_inf = float(np.max(np.abs(d["glag"] + lam_x)))
@@ -195,33 +215,30 @@ class SQP:
                 break
             # the QP in the step: dynamics z_{k+1} + dz_{k+1} = F + A dz + B dw, the path rows linearised,
             # dz_0 fixed (the initial state's rows; the unused stage-0 slacks go to their bound 0)
-            H = d["H"].reshape(n + 1, NV, NV)
-            h = d["h"].reshape(n + 1, NV)
-            A = d["A"].reshape(n, NZ, NZ)
-            Gj = np.zeros((n + 1, ngp, NZ))
-            Gj[:, :ng] = d["G"].reshape(n + 1, ng, NZ)
-            lg = np.full((n + 1, ngp), -np.inf)
-            ug = np.full((n + 1, ngp), np.inf)
-            lg[1:, :ng] = lbg[rows.path] - g[rows.path]
-            ug[1:, :ng] = ubg[rows.path] - g[rows.path]
-            xs = np.concatenate([x, np.zeros(NW)])
-            x_start = np.concatenate([-g[rows.init], lbx[NINIT:NZ] - x[NINIT:NZ]])
-            qp_status = self.qp.solve(H, h, A, d["B"].reshape(n, NZ, NW), -g[rows.gap], Gj, lg, ug,
-                                      (lb_pad - xs).reshape(n + 1, NV), (ub_pad - xs).reshape(n + 1, NV), x_start)
-            qp_iter += int(self.qp.info[0])
+            np.negative(g[rows.gap], out=qp.c)
+            qp.G[:, :ng] = d["G"].reshape(n + 1, ng, NZ)
+            g_path = g[rows.path]
+            np.subtract(lbg_path, g_path, out=qp.lg[1:, :ng])
+            np.subtract(ubg_path, g_path, out=qp.ug[1:, :ng])
+            np.subtract(lbx, x, out=lb_flat[:nx])
+            np.subtract(ubx, x, out=ub_flat[:nx])
+            np.negative(g[rows.init], out=qp.x0[:NINIT])
+            qp.x0[NINIT:] = lb_flat[NINIT:NZ]
+            qp_status = qp.solve(d["H"], d["h"], d["A"], d["B"])
+            qp_iter += int(qp.info[0])
             it += 1
             if qp_status == 3:
                 status = "QP_Not_Finite"
                 break
-            dx = self.qp.v.ravel()[:len(x)].copy()
-            dlam_x = self.qp.lam_v.ravel()[:len(x)].copy()
+            dx = qp.v.reshape(-1)[:nx].copy()
+            dlam_x = qp.lam_v.reshape(-1)[:nx].copy()
             dlam_g = np.empty_like(lam_g)
-            pi = self.qp.pi
-            dlam_g[rows.gap] = pi
-            dlam_g[rows.path] = self.qp.lam_g[1:, :ng]
+            dlam_g[rows.gap] = qp.pi
+            dlam_g[rows.path] = qp.lam_g[1:, :ng]
             # stage 0's fixed entries: their multipliers from its stationarity, H v + h + J'lam = 0
-            r0 = H[0] @ self.qp.v[0] + h[0]
-            r0[:NZ] -= A[0].T @ pi[0]
+            H0 = d["H"][:NV * NV].reshape(NV, NV)
+            r0 = H0 @ qp.v[0] + d["h"][:NV]
+            r0[:NZ] -= d["A"][:NZ * NZ].reshape(NZ, NZ).T @ qp.pi[0]
             dlam_g[rows.init] = -r0[:NINIT]
             dlam_x[:NZ] = 0.0
             dlam_x[NINIT:NZ] = -r0[NINIT:NZ]
@@ -229,7 +246,7 @@ class SQP:
             sigma = max(sigma, 1.01 * max(float(np.max(np.abs(dlam_x))), float(np.max(np.abs(dlam_g)))))
             infeas = _sum_viol(x, lbx, ubx) + _sum_viol(g, lbg, ubg)
             merit = f + sigma * infeas
-            slope = float(dx @ d["h"][:len(x)]) - sigma * infeas
+            slope = float(dx @ d["h"][:nx]) - sigma * infeas
             t = 1.0
             for ls in range(1, MAX_ITER_LS + 1):
                 cand = x + t * dx
@@ -250,7 +267,7 @@ class SQP:
             dx *= t
             x += dx
         self._stats = {"iter_count": it, "success": success, "return_status": status, "qp_iter": qp_iter}
-        return {"x": x, "f": np.array([f]), "g": g, "lam_g": lam_g, "lam_x": lam_x}
+        return {"x": x, "f": np.array([f]), "g": g.copy(), "lam_g": lam_g, "lam_x": lam_x}
 
 
 def _max_viol(v, lo, hi) -> float:
@@ -260,7 +277,3 @@ def _max_viol(v, lo, hi) -> float:
 def _sum_viol(v, lo, hi) -> float:
     return float(np.maximum(v - hi, 0.0).sum() + np.maximum(lo - v, 0.0).sum())
 
-
-def warn_unavailable() -> None:
-    warnings.warn("planner: the riccati QP solver could not be compiled; qpsol falls back to hpipm (sqpmethod)",
-                  RuntimeWarning, stacklevel=3)
