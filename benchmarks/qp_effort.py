@@ -88,6 +88,8 @@ def main(argv: list[str] | None = None) -> int:
             raise InputError(f"--problems: {args.problems} not found (python -m benchmarks.mpc_problems records it)")
         options = _options(args.planner_option, "--planner-option")
         episodes = mpc_problems.load(args.problems)[::args.every]
+        # HPIPM's QPs: sqpmethod's (qpsol 'riccati', the default, counts its own in SQP.stats()["qp_iter"])
+        options = {"qpsol": "hpipm", **options}
         counters = {k: QPCounter(MPCPlanner(make_config(samples=k, **options))) for k in sorted({e.k for e in episodes})}
     except (InputError, ValueError, TypeError) as exc:
         print(f"error: {exc}", file=sys.stderr)

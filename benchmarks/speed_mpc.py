@@ -9,7 +9,7 @@ Two tables, each with its baselines measured in the same run:
   scenario group (default, hard, all): median, p95, cold start (the first plan of each
   episode), the fallback rate by cause, the rate of ``soft`` plans. Variants: the planner
   as configured by default, the same uncompiled (``jit=False``), the same with CasADi's exact
-  Lagrangian Hessian instead of the Gauss-Newton one (``hessian="exact"``), and with
+  Lagrangian Hessian instead of the Gauss-Newton one (``hessian="exact"``, in sqpmethod with HPIPM), and with
   ``--baseline-rev REV[,REV2]`` the planner of each git revision (``today's planner``: a temporary
   worktree, run in a subprocess). The naive Opti formulation is timed on
   ``--naive-problems`` of the recorded K = 5 problems (its obstacles padded to M = 8).
@@ -285,8 +285,8 @@ def run_recorded(args: argparse.Namespace) -> list[dict]:
     naive = {5: naive_on_recorded(episodes, args.naive_problems)}
     rows = summarize_records("planner", replay_records(episodes), naive)
     rows += summarize_records("planner, uncompiled", replay_records(episodes, jit=False), naive)
-    rows += summarize_records("planner, exact Hessian", replay_records(episodes, hessian="exact"), naive)
-    # the defaults before planner revisions 3, 4, 5 and 6, and options not on by default
+    rows += summarize_records("planner, exact Hessian", replay_records(episodes, hessian="exact", qpsol="hpipm"), naive)
+    # the defaults before planner revisions 3, 4, 5, 6 and 7, and options not on by default
     rows += summarize_records("planner, standing hits kept (revision 2)",
                               replay_records(episodes, ignore_standing_hits=False), naive)
     rows += summarize_records("planner, one retry iteration", replay_records(episodes, sqp_retry_iter=1), naive)
@@ -298,6 +298,8 @@ def run_recorded(args: argparse.Namespace) -> list[dict]:
     rows += summarize_records("planner, corridor slack weight 1e4 (revision 5)",
                               replay_records(episodes, w_road_slack_sq=None), naive)
     rows += summarize_records("planner, quadratic slack weight 300", replay_records(episodes, w_slack_sq=300.0),
+                              naive)
+    rows += summarize_records("planner, HPIPM in sqpmethod (revision 6)", replay_records(episodes, qpsol="hpipm"),
                               naive)
     for rev in filter(None, (args.baseline_rev or "").split(",")):
         rows += summarize_records(f"planner of {rev}", revision_records(rev, args.problems), naive)

@@ -31,7 +31,7 @@ import numpy as np
 
 from common.kinematics import IDM_ACCEL, IDM_DECEL, IDM_GAP, IDM_HEADWAY, idm_accel, rk4_floats, simulate
 
-from . import fallback
+from . import fallback, sqp
 from .nlp import NZ, make_solver, variable_bounds
 from .obstacles import (
     clearance,
@@ -61,7 +61,8 @@ class MPCPlanner:
     def __init__(self, config: PlannerConfig | None = None):
         self.cfg = config or PlannerConfig()
         check_config(self.cfg)
-        self.solvers = make_solver(self.cfg)
+        riccati = self.cfg.solver == "sqp" and self.cfg.qpsol == "riccati"
+        self.solvers = (sqp.make_solvers(self.cfg) if riccati else None) or make_solver(self.cfg)
         self.layout, self.lbg, self.ubg = self.solvers.layout, self.solvers.lbg, self.solvers.ubg
         self.nlp = NLPRunner(self.cfg, self.solvers)
         self.disc_offsets, self.disc_radius = ego_discs(self.cfg.ego_length, self.cfg.ego_width, self.cfg.ego_discs)

@@ -400,24 +400,16 @@ class Solvers:
 
 
 def make_solver(cfg: PlannerConfig) -> Solvers:
-    """Build the solver functions once (one nlpsol for all three roles unless the solver is sqp); with
-    ``cfg.jit`` their functions come compiled from the disk cache (:mod:`planner.compiled`). ``qpsol =
-    "riccati"``: planner.sqp's loop around the compiled stage-wise QP (hpipm in sqpmethod, with a warning,
-    where that QP cannot be compiled)."""
-    nlp, lay, lbg, ubg, eq, residuals = build_nlp(cfg)
-    g = ca.Function("mpc_g", [nlp["x"], nlp["p"]], [nlp["g"]]).expand()
-    clear = rolled_out_violation(cfg, lay)
-    eq = np.asarray(eq, bool)
-    if cfg.solver == "sqp" and cfg.qpsol == "riccati":
-        from . import sqp  # (imports this module)
-
-        qp = sqp.OCPQP(lay)
-        if qp.available():
-            return _riccati_solvers(cfg, lay, lbg, ubg, eq, g, clear, qp)
+    """Build the nlpsol Functions once (one for all three roles unless the solver is sqp); with ``cfg.jit``
+    their functions come compiled from the disk cache (:mod:`planner.compiled`). ``qpsol = "riccati"`` is
+    built by :func:`planner.sqp.make_solvers`; here (its fallback where its QP cannot be compiled) it is HPIPM."""
+    if cfg.qpsol == "riccati":
         cfg = replace(cfg, qpsol="hpipm")
-    plugin, opts = solver_options(cfg, list(eq), lay)
+    nlp, lay, lbg, ubg, eq, residuals = build_nlp(cfg)
+    plugin, opts = solver_options(cfg, eq, lay)
     if cfg.solver == "sqp" and cfg.hessian == "gauss-newton":
         opts["hess_lag"] = gauss_newton_hessian(nlp, residuals)
+    g, clear = constraint_function(nlp), rolled_out_violation(cfg, lay)
     if cfg.jit:
         funcs = compiled({**ca.nlpsol("mpc", plugin, nlp, opts).cache(), "mpc_g": g, "mpc_clear": clear})
         if funcs is not None:
@@ -425,31 +417,16 @@ def make_solver(cfg: PlannerConfig) -> Solvers:
             opts["cache"] = funcs
     if cfg.solver != "sqp":
         solver = ca.nlpsol("mpc", plugin, nlp, opts)
-        return Solvers(solver, solver, solver, g, clear, lay, lbg, ubg, eq)
+        return Solvers(solver, solver, solver, g, clear, lay, lbg, ubg, np.asarray(eq, bool))
     stop = EarlyStop(lay, len(lbg))
     early = {"iteration_callback": stop}
 
     def limited(name: str, max_iter: int, extra: dict) -> ca.Function:
-        return ca.nlpsol(name, plugin, nlp, {**opts, **solver_options(cfg, list(eq), lay, max_iter=max_iter)[1],
-                                             **extra})
+        return ca.nlpsol(name, plugin, nlp, {**opts, **solver_options(cfg, eq, lay, max_iter=max_iter)[1], **extra})
     return Solvers(limited("mpc_rti", cfg.sqp_iter, {}), limited("mpc_retry", cfg.sqp_retry_iter, early),
-                   limited("mpc", cfg.sqp_max_iter, early), g, clear, lay, lbg, ubg, eq, stop)
+                   limited("mpc", cfg.sqp_max_iter, early), g, clear, lay, lbg, ubg, np.asarray(eq, bool), stop)
 
 
-def _riccati_solvers(cfg: PlannerConfig, lay: Layout, lbg, ubg, eq, g: ca.Function, clear: ca.Function, qp
-                     ) -> Solvers:
-    """The three roles as planner.sqp.SQP loops sharing one compiled QP and one pair of QP-data functions."""
-    from .solve import BufferedCall
-    from .sqp import SQP, qp_functions
-
-    data, fg = qp_functions(cfg)
-    funcs = {"mpc_qp_data": data, "mpc_fg": fg, "mpc_g": g, "mpc_clear": clear}
-    if cfg.jit:
-        funcs = compiled(funcs) or funcs
-    stop = EarlyStop(lay, len(lbg))
-    data_call, fg_call = BufferedCall(funcs["mpc_qp_data"], copy=False), BufferedCall(funcs["mpc_fg"], copy=False)
-
-    def role(max_iter: int, early: bool) -> SQP:
-        return SQP(cfg, lay, qp, data_call, fg_call, max_iter, stop if early else None)
-    return Solvers(role(cfg.sqp_iter, False), role(cfg.sqp_retry_iter, True), role(cfg.sqp_max_iter, True),
-                   funcs["mpc_g"], funcs["mpc_clear"], lay, lbg, ubg, eq, stop)
+def constraint_function(nlp: dict) -> ca.Function:
+    """g(x, p): an iterate's constraint values (``Solvers.constraints``)."""
+    return ca.Function("mpc_g", [nlp["x"], nlp["p"]], [nlp["g"]]).expand()

@@ -28,7 +28,20 @@ import casadi as ca
 import numpy as np
 
 from . import compiled
-from .nlp import NINIT, NW, NZ, Layout, build_nlp, split_parameters, stage_functions
+from .nlp import (
+    NINIT,
+    NW,
+    NZ,
+    EarlyStop,
+    Layout,
+    Solvers,
+    build_nlp,
+    constraint_function,
+    rolled_out_violation,
+    split_parameters,
+    stage_functions,
+)
+from .solve import BufferedCall
 from .types import PlannerConfig
 
 NV = NZ + NW
@@ -39,6 +52,28 @@ QP_SOURCE = Path(__file__).with_name("ocp_qp.c")
 QP_OPTIONS = {"iter_max": 30, "tol_stat": 1e-3, "tol_ineq": 1e-5, "tol_comp": 1e-5, "mu0": 1e3}
 # sqpmethod's line search: backtracking factor, Armijo coefficient, tries; its smallest step
 BETA, C1, MAX_ITER_LS, MIN_STEP = 0.8, 1e-4, 3, 1e-10
+
+
+def make_solvers(cfg: PlannerConfig) -> Solvers | None:
+    """The planner's three solver roles (warm, retry, cold) as :class:`SQP` loops sharing one compiled QP
+    and one pair of QP-data functions (compiled with ``cfg.jit``, as planner.nlp's); None where the QP
+    cannot be compiled (the planner then builds planner.nlp.make_solver's HPIPM instead)."""
+    nlp, lay, lbg, ubg, eq, _ = build_nlp(cfg)
+    qp = OCPQP(lay)
+    if not qp.available():
+        return None
+    data, fg = qp_functions(cfg)
+    funcs = {"mpc_qp_data": data, "mpc_fg": fg, "mpc_g": constraint_function(nlp), "mpc_clear": rolled_out_violation(cfg, lay)}
+    if cfg.jit:
+        funcs = compiled.compiled(funcs) or funcs
+    stop = EarlyStop(lay, len(lbg))
+    data_call, fg_call = BufferedCall(funcs["mpc_qp_data"], copy=False), BufferedCall(funcs["mpc_fg"], copy=False)
+
+    def role(name: str, max_iter: int, early: bool) -> SQP:
+        return SQP(name, cfg, lay, qp, data_call, fg_call, max_iter, stop if early else None)
+    return Solvers(role("mpc_rti", cfg.sqp_iter, False), role("mpc_retry", cfg.sqp_retry_iter, True),
+                   role("mpc", cfg.sqp_max_iter, True),
+                   funcs["mpc_g"], funcs["mpc_clear"], lay, lbg, ubg, np.asarray(eq, bool), stop)
 
 
 class OCPQP:
@@ -175,9 +210,10 @@ class SQP:
     lam_x``), with ``stats()`` of the last call (``iter_count``, ``success``, ``return_status`` as
     sqpmethod's, and the QP's interior-point iterations ``qp_iter``)."""
 
-    def __init__(self, cfg: PlannerConfig, lay: Layout, qp: OCPQP, qp_data, fg, max_iter: int, early_stop=None):
+    def __init__(self, name: str, cfg: PlannerConfig, lay: Layout, qp: OCPQP, qp_data, fg, max_iter: int,
+                 early_stop=None):
         """``qp_data``, ``fg``: :func:`qp_functions`'s two functions, called as ``f(x, p, ...) -> dict``."""
-        self.cfg, self.lay, self.qp, self.max_iter, self.early_stop = cfg, lay, qp, max_iter, early_stop
+        self._name, self.cfg, self.lay, self.qp, self.max_iter, self.early_stop = name, cfg, lay, qp, max_iter, early_stop
         self.qp_data, self.fg = qp_data, fg
         self.rows = Rows.of(lay)
         self.tol_pr, self.tol_du = cfg.tol, 1.0  # as planner.nlp.solver_options gives sqpmethod
@@ -185,6 +221,10 @@ class SQP:
 
     def stats(self) -> dict:
         return self._stats
+
+    def name(self) -> str:
+        """The role's name, as the CasADi solver of the same role is named (``benchmarks.loop_effort``)."""
+        return self._name
 
     def __call__(self, x0, p, lbx, ubx, lbg, ubg, lam_g0=None, lam_x0=None) -> dict:
         rows, n, ng, qp = self.rows, self.lay.n, self.lay.n_path, self.qp

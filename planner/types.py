@@ -18,8 +18,9 @@ from common.errors import InputError
 # it, so a resumed run never mixes episodes planned by two planners (1: before revisions were counted;
 # 2: the Gauss-Newton SQP with exact QP multipliers; 3: ignore_standing_hits on by default; 4: lean_recheck
 # on by default;
-# 5: accept_early on by default; 6: w_road_slack_sq = 300, the corridor slack's own lighter weight)
-REVISION = 6
+# 5: accept_early on by default; 6: w_road_slack_sq = 300, the corridor slack's own lighter weight;
+# 7: qpsol = "riccati", the project's own QP solver in an SQP loop that follows sqpmethod's steps)
+REVISION = 7
 SOLVERS = ("fatrop", "ipopt", "sqp")
 HESSIANS = ("gauss-newton", "exact")
 
@@ -92,8 +93,11 @@ class PlannerConfig:
 
     horizon: int = 20  # N steps
     dt: float = 0.2  # s per step
-    solver: str = "sqp"  # "sqp" (sqpmethod + qpsol, real-time iterations) | "ipopt" | "fatrop"
-    qpsol: str = "hpipm"  # QP solver for "sqp": hpipm (told the stage structure), qrqp, osqp, ...
+    solver: str = "sqp"  # "sqp" (an SQP over QPs, real-time iterations) | "ipopt" | "fatrop"
+    # QP solver for "sqp": "riccati" (the default since revision 7) is planner/ocp_qp.c, a stage-wise
+    # interior-point method compiled once per machine, in planner.sqp's loop (sqpmethod's steps); any other
+    # name is a CasADi conic inside CasADi's sqpmethod: hpipm (told the stage structure; revision 6), qrqp, ...
+    qpsol: str = "riccati"
     # "sqp": the QPs' Hessian. "gauss-newton" = 2 J^T J of the cost's residuals (convex QPs);
     # "exact" = CasADi's Lagrangian Hessian (indefinite where a collision row is active)
     hessian: str = "gauss-newton"
@@ -221,7 +225,8 @@ def check_config(cfg: PlannerConfig) -> None:
     if cfg.w_road_slack_sq is not None and not _number("w_road_slack_sq", cfg.w_road_slack_sq) >= 0:
         raise InputError(f"PlannerConfig.w_road_slack_sq: must be >= 0 or None, got {cfg.w_road_slack_sq}")
     if cfg.qpsol == "riccati" and cfg.hessian != "gauss-newton":
-        raise InputError(f"PlannerConfig.hessian: qpsol 'riccati' takes the Gauss-Newton Hessian only, got {cfg.hessian!r}")
+        raise InputError(f"PlannerConfig.hessian: qpsol 'riccati' takes the Gauss-Newton Hessian only, got "
+                         f"{cfg.hessian!r} (qpsol='hpipm' runs it in sqpmethod)")
     if cfg.time_budget_ms is not None and not _number("time_budget_ms", cfg.time_budget_ms) > 0:
         raise InputError(f"PlannerConfig.time_budget_ms: must be > 0 or None, got {cfg.time_budget_ms}")
     if not isinstance(cfg.solver_options, dict):

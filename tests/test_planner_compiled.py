@@ -22,7 +22,7 @@ def test_compiled_planner_plans_as_the_uncompiled_one_and_compiles_once(tmp_path
     monkeypatch.setenv("PREFCVAE_CACHE", str(tmp_path))
     monkeypatch.setenv("PREFCVAE_JIT", "0")
     reference_plans = _plans(MPCPlanner(PlannerConfig(**SMALL)))
-    assert not (tmp_path / "casadi").exists()  # PREFCVAE_JIT=0: nothing compiled
+    assert not list((tmp_path / "casadi").glob("mpc_*.so"))  # PREFCVAE_JIT=0: no NLP functions compiled
     monkeypatch.setenv("PREFCVAE_JIT", "1")
     planner = MPCPlanner(PlannerConfig(**SMALL))
     libs = list((tmp_path / "casadi").glob("mpc_*.so"))

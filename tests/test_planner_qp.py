@@ -68,7 +68,7 @@ def test_the_qps_multipliers_are_exact_so_the_sqp_converges():
 
 
 def test_exact_hessian_is_still_available_and_unknown_ones_are_rejected():
-    cfg = PlannerConfig(hessian="exact", **SMALL)
+    cfg = PlannerConfig(hessian="exact", qpsol="hpipm", **SMALL)
     nlp, lay, lbg, ubg, eq, _ = build_nlp(cfg)
     assert "hess_lag" not in solver_options(cfg, eq, lay)[1]
     plan = MPCPlanner(cfg).plan(EgoState(0.0, 4.0, 0.0, 15.0), reference(straight_road(), 1), Obstacles.empty(k=2))
@@ -84,7 +84,7 @@ def test_hpipm_solves_the_loops_qps_with_exact_multipliers():
     from planner.nlp import _qp_options
     from planner.testing import car_ahead, closed_loop
 
-    planner = MPCPlanner(PlannerConfig(max_obstacles=2, samples=3, lane_change=False))
+    planner = MPCPlanner(PlannerConfig(max_obstacles=2, samples=3, lane_change=False, qpsol="hpipm"))
     args = {}
     orig = planner.nlp.solve_once
     planner.nlp.solve_once = lambda solver, lane, x0, lam, p, lbx, ubx, *stops: (

@@ -191,7 +191,7 @@ def test_a_solver_called_through_its_buffer_returns_what_a_keyword_call_returns(
 
     from planner.solve import BufferedCall
 
-    planner = MPCPlanner(PlannerConfig(max_obstacles=2, samples=3, lane_change=False))
+    planner = MPCPlanner(PlannerConfig(max_obstacles=2, samples=3, lane_change=False, qpsol="hpipm"))
     lanes = straight_road()
     captured = []
     solve_once = planner.nlp.solve_once
