@@ -74,7 +74,8 @@ def library(source: str, stem: str, flags: tuple[str, ...], what: str, otherwise
 
 
 def cpu_identity() -> str:
-    """The CPU's model and feature flags (what ``-march=native`` compiles for), '' where unknown."""
+    """The CPU's model and feature flags (what ``-march=native`` compiles for; the platform's processor name where
+    /proc/cpuinfo is missing)."""
     try:
         text = Path("/proc/cpuinfo").read_text()
     except OSError:
