@@ -173,9 +173,7 @@ def rolled_out_violation(cfg: PlannerConfig, lay: Layout) -> ca.Function:
     and the corridor (<= 0: clear). What :meth:`planner.mpc.MPCPlanner._rolled_out` finds, as one compiled
     call (``accept_early``'s test)."""
     x, p = ca.SX.sym("x", lay.nx), ca.SX.sym("p", lay.np_)
-    o = NINIT + 1
-    ref = ca.reshape(p[o:o + lay.n * 6], 6, lay.n)
-    obs = ca.reshape(p[o + lay.n * 6:], lay.c * SLOT, lay.n)
+    _, _, ref, obs = split_parameters(lay, p)
     state, rows = p[:4], []
     for k in range(lay.n):
         a, steer = x[lay.z_index(k + 1) + 4], x[lay.z_index(k + 1) + 5]  # the controls applied over step k

@@ -122,6 +122,14 @@ static inline void row_values(int k, const double *v, double *av) {
     memcpy(av + NG, v, sizeof(double) * NV);
 }
 
+/* VAL = the value of every row of every stage at v, with its side's sign (+ lower, - upper) */
+static void signed_values(double v[NN + 1][NV]) {
+    for (int k = 0; k <= NN; ++k) {
+        row_values(k, v[k], VAL[k][0]);
+        for (int j = 0; j < NB; ++j) VAL[k][1][j] = -VAL[k][0][j];
+    }
+}
+
 /* acc += [G_k' w_g; w_v] for row weights w [NB] */
 static inline void row_accumulate(int k, const double *G, const double *w, double *acc) {
     if (k > 0) rowacc(NX, NG, w, G + k * NG * NX, NX, acc, 1);
@@ -260,12 +268,7 @@ int ocp_qp_solve(const double *H, const double *h, const double *A, const double
     double stat = INFINITY, ineq = INFINITY, comp = INFINITY;
     for (;; ++it) {
         /* residuals: rd (stationarity without the dynamics' adjoint), rp, complementarity */
-        for (int k = 0; k <= NN; ++k) {
-            double av[NB];
-            row_values(k, v[k], av);
-            memcpy(VAL[k][0], av, sizeof av);
-            for (int j = 0; j < NB; ++j) VAL[k][1][j] = -av[j];
-        }
+        signed_values(v);
         double mu = 0.0;
         ineq = 0.0;
         for (int i = 0; i < MR; ++i) {
@@ -342,12 +345,7 @@ int ocp_qp_solve(const double *H, const double *h, const double *A, const double
                 row_accumulate(k, G, w, work.gt[k]);
             }
             back_solve(dv, pin);
-            for (int k = 0; k <= NN; ++k) {
-                double av[NB];
-                row_values(k, dv[k], av);
-                memcpy(VAL[k][0], av, sizeof av);
-                for (int j = 0; j < NB; ++j) VAL[k][1][j] = -av[j];
-            }
+            signed_values(dv);
             for (int i = 0; i < MR; ++i) {
                 ds[i] = on[i] * (val[i] + rp[i]);
                 dl[i] = (-rc[i] - lam[i] * ds[i]) * is[i];

@@ -14,7 +14,7 @@ the Lagrangian's gradient below ``tol_du``), at the iteration limit, or on a van
 else solve the Gauss-Newton QP, raise the L1 merit's penalty to 1.01 max |multiplier|,
 backtrack (x 0.8, at most 3 tries, Armijo c1 = 1e-4, the last try taken regardless), and move
 the multipliers by the same fraction. The QP's data come from one generated function per
-stage structure (:func:`qp_data_function`): the stage blocks of the dynamics' and the path
+stage structure (:func:`qp_functions`): the stage blocks of the dynamics' and the path
 rows' Jacobians and of the Gauss-Newton Hessian, already dense and in the QP's order.
 """
 
@@ -58,11 +58,11 @@ def make_solvers(cfg: PlannerConfig) -> Solvers | None:
     """The planner's three solver roles (warm, retry, cold) as :class:`SQP` loops sharing one compiled QP
     and one pair of QP-data functions (compiled with ``cfg.jit``, as planner.nlp's); None where the QP
     cannot be compiled (the planner then builds planner.nlp.make_solver's HPIPM instead)."""
-    nlp, lay, lbg, ubg, eq, _ = build_nlp(cfg)
+    nlp, lay, lbg, ubg, eq, _ = build_nlp(cfg, sym=ca.SX)
     qp = OCPQP(lay)
     if not qp.available():
         return None
-    data, fg = qp_functions(cfg)
+    data, fg = qp_functions(cfg, nlp, lay)
     funcs = {"mpc_qp_data": data, "mpc_fg": fg, "mpc_g": constraint_function(nlp), "mpc_clear": rolled_out_violation(cfg, lay)}
     if cfg.jit:
         funcs = compiled.compiled(funcs) or funcs
@@ -134,12 +134,11 @@ class OCPQP:
         return int(self.solve_c(*ptrs))
 
 
-def qp_functions(cfg: PlannerConfig) -> tuple[ca.Function, ca.Function]:
+def qp_functions(cfg: PlannerConfig, nlp: dict, lay: Layout) -> tuple[ca.Function, ca.Function]:
     """``mpc_qp_data(x, p, lam_g) -> (f, h, g, glag, A, B, G, H)``: the objective, its gradient (padded to
     [N+1, NV]), the constraints, the gradient of f + lam_g'g, and the stage blocks [N, NZ, NZ], [N, NZ, NW],
     [N+1, n_path, NZ] and [N+1, NV, NV] of the Jacobians and of the Gauss-Newton Hessian (each row-major);
-    and ``mpc_fg(x, p) -> (f, g)`` for the line search. Both SX, from planner.nlp's own pieces."""
-    nlp, lay, _, _, _, _ = build_nlp(cfg, sym=ca.SX)
+    and ``mpc_fg(x, p) -> (f, g)`` for the line search. Both SX, of ``nlp`` (``build_nlp(cfg, sym=ca.SX)``)."""
     x, p, f, g = nlp["x"], nlp["p"], nlp["f"], nlp["g"]
     lam = ca.SX.sym("lam_g", g.shape[0])
     zs = [x[lay.z_index(k):lay.z_index(k) + NZ] for k in range(lay.n + 1)]
