@@ -319,20 +319,18 @@ class MPCPlanner:
     def _gap_ahead(self, state, scene: Scene, k: int) -> float | None:
         """Bumper gap (>= 0.5 m) to the nearest sample at step k ahead in the ego's path; None when none blocks.
 
-        Plain floats (the cold roll-out asks once per step): a sample blocks when it lies ahead of the
-        ego and within its obstacle's semi-axis b + 0.5 m of the ego's heading line."""
+        A sample blocks when it lies ahead of the ego and within its obstacle's semi-axis b + 0.5 m of the
+        ego's heading line (the cold roll-out asks once per step)."""
         if scene.centers.shape[0] == 0:
             return None
-        points, axes = scene.samples_by_step
-        x, y = float(state[0]), float(state[1])
+        xs, ys, axes = scene.samples_by_step
         cy, sy = math.cos(state[2]), math.sin(state[2])
-        half_length, best = 0.5 * self.cfg.ego_length, math.inf
-        for (px, py), (a, b) in zip(points[k], axes):
-            rx, ry = px - x, py - y
-            ahead = rx * cy + ry * sy
-            if ahead > 0 and abs(-rx * sy + ry * cy) < b + 0.5:
-                best = min(best, ahead - a - half_length)
-        return None if best == math.inf else max(best, 0.5)
+        rx, ry = xs[k] - float(state[0]), ys[k] - float(state[1])
+        ahead = rx * cy + ry * sy
+        blocks = (ahead > 0) & (np.abs(-rx * sy + ry * cy) < axes[:, 1] + 0.5)
+        if not blocks.any():
+            return None
+        return max(float((ahead[blocks] - axes[blocks, 0] - 0.5 * self.cfg.ego_length).min()), 0.5)
 
     def _age(self, lane: int) -> int:
         """Calls since `lane` was last solved (its warm start is shifted by that many steps)."""

@@ -16,6 +16,7 @@ the C slots of each step with the samples nearest the expected ego path (see ``p
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, replace
 
 import casadi as ca
@@ -65,13 +66,18 @@ class Layout:
 
     def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """States [N+1, NZ] and inputs [N, NW] from the variable vector."""
-        zw = np.asarray(x).ravel()[: self.n * (NZ + NW)].reshape(self.n, NZ + NW)
-        z = np.vstack([zw[:, :NZ], np.asarray(x).ravel()[-NZ:]])
+        flat = np.asarray(x).ravel()
+        zw = flat[: self.n * (NZ + NW)].reshape(self.n, NZ + NW)
+        z = np.empty((self.n + 1, NZ))
+        z[:-1], z[-1] = zw[:, :NZ], flat[-NZ:]
         return z, zw[:, NZ:]
 
     def join(self, z: np.ndarray, w: np.ndarray) -> np.ndarray:
         """Variable vector from states [N+1, NZ] and inputs [N, NW]."""
-        return np.concatenate([np.hstack([z[:-1], w]).ravel(), z[-1]])
+        x = np.empty(self.nx)
+        zw = x[: self.n * (NZ + NW)].reshape(self.n, NZ + NW)
+        zw[:, :NZ], zw[:, NZ:], x[-NZ:] = z[:-1], w, z[-1]
+        return x
 
 
 def _dynamics(cfg: PlannerConfig) -> ca.Function:
@@ -257,17 +263,29 @@ def gauss_newton_hessian(nlp: dict, residuals: ca.MX) -> ca.Function:
 
 def variable_bounds(cfg: PlannerConfig, lay: Layout, v_lo: np.ndarray, v_hi: np.ndarray):
     """lbx, ubx: input rate bounds, control and speed bounds at steps 1..N (v_lo/v_hi [N])."""
-    zlo = np.tile([-np.inf, -np.inf, -np.inf, -np.inf, cfg.accel_bounds[0], -cfg.steer_bound, 0.0, 0.0],
-                  (lay.n + 1, 1))
-    zhi = np.tile([np.inf, np.inf, np.inf, np.inf, cfg.accel_bounds[1], cfg.steer_bound, np.inf, np.inf],
-                  (lay.n + 1, 1))
+    lbx, ubx, speeds = _bound_templates(tuple(cfg.accel_bounds), cfg.steer_bound, cfg.jerk_bound, cfg.steer_rate_bound,
+                                        lay.n)
+    lbx, ubx = lbx.copy(), ubx.copy()
+    lbx[speeds], ubx[speeds] = v_lo, v_hi
+    return lbx, ubx
+
+
+@functools.lru_cache(maxsize=16)
+def _bound_templates(accel_bounds: tuple[float, float], steer: float, jerk: float, steer_rate: float, n: int
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`variable_bounds` without the speed bounds, and where those go (steps 1..N) in the variable vector."""
+    lay = Layout(n, 1, 1, True)  # the variables' layout does not depend on the slots
+    zlo = np.tile([-np.inf, -np.inf, -np.inf, -np.inf, accel_bounds[0], -steer, 0.0, 0.0], (n + 1, 1))
+    zhi = np.tile([np.inf, np.inf, np.inf, np.inf, accel_bounds[1], steer, np.inf, np.inf], (n + 1, 1))
     zlo[0, :6], zhi[0, :6] = -np.inf, np.inf  # stage 0 is fixed by the initial-state constraint
-    zlo[1:, 3], zhi[1:, 3] = v_lo, v_hi
     # the slack inputs are unbounded: sigma_{k+1} = nu_k >= 0 is bounded on the state, and a second, equal
     # bound on nu_k made the active bounds degenerate (the QP's split of their multipliers is arbitrary)
-    wlo = np.tile([-cfg.jerk_bound, -cfg.steer_rate_bound, -np.inf, -np.inf], (lay.n, 1))
-    whi = np.tile([cfg.jerk_bound, cfg.steer_rate_bound, np.inf, np.inf], (lay.n, 1))
-    return lay.join(zlo, wlo), lay.join(zhi, whi)
+    wlo = np.tile([-jerk, -steer_rate, -np.inf, -np.inf], (n, 1))
+    whi = np.tile([jerk, steer_rate, np.inf, np.inf], (n, 1))
+    speeds = np.array([lay.z_index(k) + 3 for k in range(1, n + 1)])
+    lbx, ubx = lay.join(zlo, wlo), lay.join(zhi, whi)
+    lbx.flags.writeable = ubx.flags.writeable = False
+    return lbx, ubx, speeds
 
 
 def solver_options(cfg: PlannerConfig, eq: list[bool], lay: Layout, max_iter: int | None = None) -> tuple[str, dict]:

@@ -148,7 +148,7 @@ def clearance(states: np.ndarray, centers: np.ndarray, trig: tuple[np.ndarray, n
     """[N] min ellipse measure over obstacles and samples (inf without obstacles)."""
     if centers.shape[0] == 0:
         return np.full(len(states), np.inf)
-    return ellipse_measure(states, centers, trig, axes, offsets).min(axis=(0, 1))
+    return ellipse_measure(states, centers, trig, axes, offsets).reshape(-1, len(states)).min(axis=0)
 
 
 def fill_slots(states: np.ndarray, centers: np.ndarray, trig: tuple[np.ndarray, np.ndarray], axes: np.ndarray,

@@ -35,6 +35,9 @@ class Polyline:
         self.tangent = seg / self.seg_len[:, None]
         self.s = np.concatenate([[0.0], np.cumsum(self.seg_len)])  # [P]
         self.heading = np.arctan2(self.tangent[:, 1], self.tangent[:, 0])  # [P-1] of each segment
+        # the segments' start points and tangents by coordinate [1, P-1], for :meth:`project`
+        self._start_x, self._start_y = self.points[None, :-1, 0].copy(), self.points[None, :-1, 1].copy()
+        self._tan_x, self._tan_y = self.tangent[None, :, 0].copy(), self.tangent[None, :, 1].copy()
         # the same in plain floats, for :meth:`at_point`
         self._s_list, self._pts = self.s[:-1].tolist(), self.points.tolist()
         self._tan, self._yaw = self.tangent.tolist(), self.heading.tolist()
@@ -46,13 +49,14 @@ class Polyline:
 
     def project(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Arc length and signed lateral offset (left +) of points [Q, 2], extrapolated at the ends."""
-        q = np.atleast_2d(np.asarray(xy, dtype=float))  # [Q, 2]
-        start, tan = self.points[:-1], self.tangent
-        rel = q[:, None, :] - start[None]  # [Q, S, 2]
-        t = rel[..., 0] * tan[:, 0] + rel[..., 1] * tan[:, 1]  # along each segment
+        q = np.asarray(xy, dtype=float).reshape(-1, 2)  # [Q, 2]
+        tan_x, tan_y = self._tan_x, self._tan_y
+        rx, ry = q[:, :1] - self._start_x, q[:, 1:] - self._start_y  # [Q, S] from each segment's start
+        t = rx * tan_x + ry * tan_y  # along each segment
         tc = np.minimum(np.maximum(t, 0.0), self.seg_len)
-        ex, ey = rel[..., 0] - tc * tan[:, 0], rel[..., 1] - tc * tan[:, 1]  # from the segment's nearest point
+        ex, ey = rx - tc * tan_x, ry - tc * tan_y  # from the segment's nearest point
         best = np.argmin(ex * ex + ey * ey, axis=1)  # [Q] the nearest segment (lowest index on ties)
+        tan = self.tangent
         # the end segments extrapolate, so that s and the offset stay smooth past the ends
         tb = t[np.arange(len(q)), best]
         last = len(self.seg_len) - 1
@@ -149,6 +153,8 @@ def stage_reference(
             continue
         _, lat = other.project(pts)
         offsets[j] = -lat  # the target point's offset from lane j, negated = lane j's offset from the target
+    if np.isnan(offsets).sum() == offsets.size - len(pts):  # no other drivable lane: the road is the target's
+        return np.column_stack([pts, np.cos(yaw), np.sin(yaw), lo, hi])
     used = road_lanes(offsets, widths, target)  # [L, N] lane j is part of the road at step k
     half = 0.5 * np.asarray(widths, dtype=float)[:, None]
     lo = np.minimum(lo, np.where(used, offsets - half, np.inf).min(axis=0))

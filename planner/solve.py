@@ -36,12 +36,12 @@ class Scene:
         return heading_trig(self.headings)
 
     @functools.cached_property
-    def samples_by_step(self) -> tuple[list, list]:
-        """The samples in plain floats, for the roll-outs that look at one step at a time: [N][m K] (x, y)
-        and [m K] (semi-axis a, semi-axis b) of each sample's obstacle."""
+    def samples_by_step(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The samples by step, for the roll-outs that look at one step at a time: x [N, m K] and y [N, m K]
+        of each sample, and the semi-axes [m K, 2] of its obstacle."""
         m, k, n = self.centers.shape[:3]
-        return (self.centers.transpose(2, 0, 1, 3).reshape(n, m * k, 2).tolist(),
-                np.repeat(self.axes, k, axis=0).tolist())
+        by_step = self.centers.transpose(2, 0, 1, 3).reshape(n, m * k, 2)
+        return by_step[..., 0].copy(), by_step[..., 1].copy(), np.repeat(self.axes, k, axis=0)
 
 
 @dataclass
@@ -100,22 +100,32 @@ class BufferedCall:
         return {**self.__dict__, "_buffer": None}
 
     def __call__(self, *positional, **args) -> dict[str, np.ndarray]:
-        """The results by output name (copies). Arguments by name, or the first ones in order."""
+        """The results by output name (copies). Arguments by name, or the first ones in order.
+
+        An argument that is the same float64 C-contiguous array object as on the last call is not handed
+        to the buffer again (it points at that array's memory, which the object keeps alive): the SQP loops
+        pass the same iterate, parameters and multipliers, updated in place, on every iteration."""
         args.update(zip(self.names, positional))
         if self._buffer is None:
             buf, trigger = self.f.buffer()
             outs = {self.f.name_out(i): np.zeros(self.f.nnz_out(i)) for i in range(self.f.n_out())}
             for i, out in enumerate(outs.values()):
                 buf.set_res(i, memoryview(out))
-            self._buffer = (buf, trigger, outs)
-        buf, trigger, outs = self._buffer
-        held = []  # the arrays the buffer points at, alive until the call returns
+            self._buffer = (buf, trigger, outs, [None] * len(self.names), [None] * len(self.names))
+        buf, trigger, outs, given, held = self._buffer
         for i, (name, default) in enumerate(zip(self.names, self.defaults)):
-            arr = default if args.get(name) is None else np.ascontiguousarray(args[name], dtype=np.float64).ravel()
+            a = args.get(name)
+            if a is None:
+                a = default
+            if a is given[i]:
+                continue
+            arr = np.ascontiguousarray(a, dtype=np.float64).ravel()
             if arr.size != default.size:
                 raise ValueError(f"{self.f.name()}: argument {name} has {arr.size} numbers, expected {default.size}")
-            held.append(arr)
             buf.set_arg(i, memoryview(arr))
+            held[i] = arr  # alive while the buffer points at it
+            # the object itself is remembered only when the buffer reads its own memory (no converted copy)
+            given[i] = a if isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous else None
         trigger()
         return {k: v.copy() for k, v in outs.items()} if self.copy else outs
 
@@ -244,6 +254,6 @@ def violations(states: np.ndarray, slots: np.ndarray, ref_k: np.ndarray, offsets
     dy = py[:, None] - slots[..., 1, None]
     u = (slots[..., 2, None] * dx + slots[..., 3, None] * dy) / slots[..., 4, None]
     v = (-slots[..., 3, None] * dx + slots[..., 2, None] * dy) / slots[..., 5, None]
-    h = np.where(slots[..., 6, None] > 0, u**2 + v**2 - 1.0, 1.0).min(axis=(1, 2))  # [N]
+    h = np.where(slots[..., 6, None] > 0, u**2 + v**2 - 1.0, 1.0).reshape(len(states), -1).min(axis=1)  # [N]
     e = -ref_k[:, 3] * (states[:, 0] - ref_k[:, 0]) + ref_k[:, 2] * (states[:, 1] - ref_k[:, 1])
     return -h, np.maximum(ref_k[:, 4] + half_width - e, e - ref_k[:, 5] + half_width)

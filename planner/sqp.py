@@ -235,12 +235,13 @@ class SQP:
         lb_flat[nx:], ub_flat[nx:] = -np.inf, np.inf  # the last stage has no inputs
         lbg_path, ubg_path = lbg[rows.path], ubg[rows.path]
         sigma, dx, it, qp_iter = 0.0, np.zeros_like(x), 0, 0
+        step, cand = np.empty_like(x), np.empty_like(x)  # the line search's trial point, filled in place
         status, success = "Maximum_Iterations_Exceeded", False
         while True:
             d = self.qp_data(x, p, lam_g)  # the function's own buffers, valid until its next call
             f, g = float(d["f"][0]), d["g"]
             pr_inf = max(_max_viol(x, lbx, ubx), _max_viol(g, lbg, ubg))
-            du_inf = float(np.max(np.abs(d["glag"] + lam_x)))
+            du_inf = float(np.abs(d["glag"] + lam_x).max())
             if self.early_stop is not None and self.early_stop.eval([x])[0]:
                 status = "User_Requested_Stop"
                 break
@@ -249,7 +250,7 @@ class SQP:
                 break
             if it >= self.max_iter:
                 break
-            if it >= 1 and float(np.max(np.abs(dx))) <= MIN_STEP:
+            if it >= 1 and float(np.abs(dx).max()) <= MIN_STEP:
                 status = "Search_Direction_Becomes_Too_Small"
                 break
             # the QP in the step: dynamics z_{k+1} + dz_{k+1} = F + A dz + B dw, the path rows linearised,
@@ -282,13 +283,13 @@ class SQP:
             dlam_x[:NZ] = 0.0
             dlam_x[NINIT:NZ] = -r0[NINIT:NZ]
             # the L1 merit, its penalty and the backtracking line search
-            sigma = max(sigma, 1.01 * max(float(np.max(np.abs(dlam_x))), float(np.max(np.abs(dlam_g)))))
+            sigma = max(sigma, 1.01 * max(float(np.abs(dlam_x).max()), float(np.abs(dlam_g).max())))
             infeas = _sum_viol(x, lbx, ubx) + _sum_viol(g, lbg, ubg)
             merit = f + sigma * infeas
             slope = float(dx @ d["h"][:nx]) - sigma * infeas
             t = 1.0
             for ls in range(1, MAX_ITER_LS + 1):
-                cand = x + t * dx
+                np.add(x, np.multiply(dx, t, out=step), out=cand)  # x + t dx
                 out = self.fg(cand, p)
                 f_c, g_c = float(out["f"][0]), out["g"]
                 if not np.isfinite(f_c):  # as a failed evaluation: a shorter step, the last one regardless
@@ -310,9 +311,14 @@ class SQP:
 
 
 def _max_viol(v, lo, hi) -> float:
-    return float(max(np.max(lo - v, initial=0.0), np.max(v - hi, initial=0.0)))
+    """The largest bound violation of v (0 when within its bounds)."""
+    return max(float(np.maximum(lo - v, v - hi).max()), 0.0)
 
 
 def _sum_viol(v, lo, hi) -> float:
-    return float(np.maximum(v - hi, 0.0).sum() + np.maximum(lo - v, 0.0).sum())
+    """The sum of v's bound violations (the L1 merit's infeasibility)."""
+    return float(_ADD(np.maximum(v - hi, 0.0)) + _ADD(np.maximum(lo - v, 0.0)))
+
+
+_ADD = np.add.reduce
 
