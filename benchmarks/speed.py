@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 from common import atomic
+from common.cli import Parser, run_command
 
 TARGETS = {
     "predictor": "inference latency and training throughput of the predictor",
@@ -26,7 +27,7 @@ TARGETS = {
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.speed", description=__doc__.splitlines()[0])
+    parser = Parser(prog="python -m benchmarks.speed", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="target", required=True)
     argv = list(sys.argv[1:] if argv is None else argv)
     for name, help_ in TARGETS.items():
@@ -35,10 +36,13 @@ def main(argv: list[str] | None = None) -> int:
         if argv and argv[0] == name:
             importlib.import_module(f"benchmarks.speed_{name}").add_arguments(p)
     args = parser.parse_args(argv)
-    rows = importlib.import_module(f"benchmarks.speed_{args.target}").run(args)
-    if args.json:
-        atomic.write_text(args.json, json.dumps(rows, indent=2))
-    return 0
+
+    def run(args: argparse.Namespace) -> int:
+        rows = importlib.import_module(f"benchmarks.speed_{args.target}").run(args)
+        if args.json:
+            atomic.write_text(args.json, json.dumps(rows, indent=2))
+        return 0
+    return run_command(f"python -m benchmarks.speed {args.target}", run, args)
 
 
 if __name__ == "__main__":

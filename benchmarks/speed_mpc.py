@@ -9,7 +9,8 @@ Two tables, each with its baselines measured in the same run:
   scenario group (default, hard, all): median, p95, cold start (the first plan of each
   episode), the fallback rate by cause, the rate of ``soft`` plans. Variants: the planner
   as configured by default, the same uncompiled (``jit=False``), the same with CasADi's exact
-  Lagrangian Hessian instead of the Gauss-Newton one (``hessian="exact"``, in sqpmethod with HPIPM), and with
+  Lagrangian Hessian instead of the Gauss-Newton one (``hessian="exact"``, in sqpmethod with HPIPM), the
+  defaults of earlier planner revisions and other options (``--variants``: which of them), and with
   ``--baseline-rev REV[,REV2]`` the planner of each git revision (``today's planner``: a temporary
   worktree, run in a subprocess). The naive Opti formulation is timed on
   ``--naive-problems`` of the recorded K = 5 problems (its obstacles padded to M = 8).
@@ -63,6 +64,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--baseline-rev", default=None,
                    help="git revision(s), comma-separated, whose planner is timed on the recorded set too "
                         "(today's planner)")
+    p.add_argument("--variants", default="all",
+                   help="recorded table: the planner variants to time, comma-separated (planner, hpipm, ...; "
+                        "see RECORDED_VARIANTS), or all")
     p.add_argument("--naive-problems", type=int, default=20, help="recorded K = 5 problems for the naive baseline")
     p.add_argument("--repeats", type=int, default=6, help="scenes per (solver, M, K) cell")
     p.add_argument("--solvers", default="sqp,ipopt,fatrop", help="comma-separated solvers to time")
@@ -276,31 +280,45 @@ def naive_on_recorded(episodes: list[mpc_problems.Episode], n: int, m: int = 8, 
     return round(float(np.median(times)), 2)
 
 
+# the recorded table's planner variants (--variants): the defaults, the defaults before planner revisions 3 to 7,
+# and options not on by default
+RECORDED_VARIANTS = {
+    "planner": ("planner", {}),
+    "uncompiled": ("planner, uncompiled", {"jit": False}),
+    "exact-hessian": ("planner, exact Hessian", {"hessian": "exact", "qpsol": "hpipm"}),
+    "standing-hits": ("planner, standing hits kept (revision 2)", {"ignore_standing_hits": False}),
+    "retry1": ("planner, one retry iteration", {"sqp_retry_iter": 1}),
+    "rescue4": ("planner, 4-iteration rescue", {"sqp_rescue_iter": 4}),
+    "full-recheck": ("planner, lean recheck off (revision 3)", {"lean_recheck": False}),
+    "no-early-stops": ("planner, no early stops (revision 4)", {"accept_early": False}),
+    "road-slack-1e4": ("planner, corridor slack weight 1e4 (revision 5)", {"w_road_slack_sq": None}),
+    "slack-sq-300": ("planner, quadratic slack weight 300", {"w_slack_sq": 300.0}),
+    "hpipm": ("planner, HPIPM in sqpmethod (revision 6)", {"qpsol": "hpipm"}),
+}
+
+
+def recorded_variants(spec: str) -> list[str]:
+    """The names in ``--variants`` (comma-separated, or "all"); InputError naming an unknown one."""
+    names = list(RECORDED_VARIANTS) if spec.strip() == "all" else [v.strip() for v in spec.split(",") if v.strip()]
+    unknown = [v for v in names if v not in RECORDED_VARIANTS]
+    if unknown or not names:
+        raise InputError(f"--variants: unknown variant {unknown[0] if unknown else spec!r} "
+                         f"(all, or some of {', '.join(RECORDED_VARIANTS)})")
+    return names
+
+
 def run_recorded(args: argparse.Namespace) -> list[dict]:
-    """The recorded table: every variant on the recorded problems, with the naive baseline."""
+    """The recorded table: the variants asked for on the recorded problems, with the naive baseline."""
+    variants = recorded_variants(args.variants)
     if not args.problems.is_file():
         print(f"{args.problems} not found: recording it (python -m benchmarks.mpc_problems)", file=sys.stderr)
         mpc_problems.save(mpc_problems.record(), args.problems)
     episodes = mpc_problems.load(args.problems)
     naive = {5: naive_on_recorded(episodes, args.naive_problems)}
-    rows = summarize_records("planner", replay_records(episodes), naive)
-    rows += summarize_records("planner, uncompiled", replay_records(episodes, jit=False), naive)
-    rows += summarize_records("planner, exact Hessian", replay_records(episodes, hessian="exact", qpsol="hpipm"), naive)
-    # the defaults before planner revisions 3, 4, 5, 6 and 7, and options not on by default
-    rows += summarize_records("planner, standing hits kept (revision 2)",
-                              replay_records(episodes, ignore_standing_hits=False), naive)
-    rows += summarize_records("planner, one retry iteration", replay_records(episodes, sqp_retry_iter=1), naive)
-    rows += summarize_records("planner, 4-iteration rescue", replay_records(episodes, sqp_rescue_iter=4), naive)
-    rows += summarize_records("planner, lean recheck off (revision 3)", replay_records(episodes, lean_recheck=False),
-                              naive)
-    rows += summarize_records("planner, no early stops (revision 4)", replay_records(episodes, accept_early=False),
-                              naive)
-    rows += summarize_records("planner, corridor slack weight 1e4 (revision 5)",
-                              replay_records(episodes, w_road_slack_sq=None), naive)
-    rows += summarize_records("planner, quadratic slack weight 300", replay_records(episodes, w_slack_sq=300.0),
-                              naive)
-    rows += summarize_records("planner, HPIPM in sqpmethod (revision 6)", replay_records(episodes, qpsol="hpipm"),
-                              naive)
+    rows = []
+    for name in variants:
+        label, options = RECORDED_VARIANTS[name]
+        rows += summarize_records(label, replay_records(episodes, **options), naive)
     for rev in filter(None, (args.baseline_rev or "").split(",")):
         rows += summarize_records(f"planner of {rev}", revision_records(rev, args.problems), naive)
     print(markdown(rows, RECORDED_KEYS))

@@ -73,3 +73,25 @@ def test_only_the_retuned_scenarios_are_revised():
     import sim
 
     assert sim.env_class("sumo-cut-in").revision >= 2 and sim.env_class("cut-in").revision == 1
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["mpc", "--tables", "recorded", "--variants", "planner,nope"], "unknown variant 'nope'"),
+    (["mpc", "--tables", "recorded,bogus"], "unknown table 'bogus'"),
+])
+def test_speed_benchmark_bad_input_exits_2(argv, needle, tmp_path, capsys):
+    from benchmarks import speed
+
+    out = tmp_path / "rows.json"
+    assert speed.main([*argv, "--json", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and len(err.splitlines()) == 1 and err.startswith("python -m benchmarks.speed mpc: error:")
+    assert not out.exists()
+
+
+def test_speed_benchmark_variants_pick_the_named_rows_in_order():
+    from benchmarks.speed_mpc import RECORDED_VARIANTS, recorded_variants
+
+    assert recorded_variants("hpipm, planner") == ["hpipm", "planner"]
+    assert recorded_variants("all") == list(RECORDED_VARIANTS)
+    assert RECORDED_VARIANTS["planner"] == ("planner", {})
