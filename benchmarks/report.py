@@ -109,8 +109,9 @@ def cell_row(scenario: str, mode: str, k: int, rows: list[dict]) -> dict:
             statuses[status] += count
     # per cause, the share of all plans (the planner's statuses: planner.types.Plan.status)
     out["fallback_causes"] = {c: _num(n / plans) for c, n in sorted(statuses.items())
-                              if c not in ("ok", "soft")} if plans else {}
+                              if c not in ("ok", "soft", "stop")} if plans else {}
     out["soft_rate"] = _num(statuses.get("soft", 0) / plans) if plans and statuses else None
+    out["stop_rate"] = _num(statuses.get("stop", 0) / plans) if plans and statuses else None
     out["predict_ms_median"], out["predict_ms_p95"] = _num(percentile(preds, 50), 2), _num(percentile(preds, 95), 2)
     out["aggressiveness_met"] = _num(mean_interval([r.get("aggressiveness_met") for r in ok])[0])
     partners: dict[str, int] = defaultdict(int)

@@ -258,6 +258,7 @@ def summarize_records(variant: str, records: list[list], naive_ms: dict[int, flo
                      "fallback_rate": round(sum(r[6] for r in rs) / n, 4),
                      "fallback_causes": {c: round(v / n, 4) for c, v in sorted(causes.items())},
                      "soft_rate": round(sum(r[5] == "soft" for r in rs) / n, 4),
+                     "stop_rate": round(sum(r[5] == "stop" for r in rs) / n, 4),
                      "baseline_median_ms": naive_ms.get(k) if group == "all" else None})
     return rows
 

@@ -92,6 +92,13 @@ class MPCPlanner:
         self._age_warm_starts()
         cands = self._solve_lanes(t0, state, reference, lines, drivable, scene)
         self._store_warm_starts(cands)
+        if self.cfg.blameless_stop and not any(c.status == "ok" for c in cands) and not self._over_budget(t0):
+            stop = self._blameless_stop(state, reference, lines, drivable, scene)
+            if stop is not None:
+                self._target = stop.lane
+                return self._finish(Plan(controls=stop.z[1:, 4:6].copy(), states=stop.z[:, :4].copy(), status="stop",
+                                         solve_ms=_ms(t0), slack=stop.slack, fallback=False, target_lane=stop.lane,
+                                         cost=stop.cost))
         return self._select_or_fall_back(t0, cands, state, int(reference.ego_lane), lines, scene)
 
     def _check_inputs(self, ego: EgoState, reference: Reference, obstacles: Obstacles, sanitize: bool
@@ -137,9 +144,7 @@ class MPCPlanner:
         """One candidate per lane, committed target first; the other lanes only every
         ``lane_recheck_every`` calls or whenever the committed one is not feasible."""
         cfg = self.cfg
-        last_u = self._last.controls[0] if self._last is not None else np.zeros(2)
-        init = np.concatenate([state, [np.clip(last_u[0], *cfg.accel_bounds),
-                                       np.clip(last_u[1], -cfg.steer_bound, cfg.steer_bound)]])
+        init = self._initial_state(state)
         # the first plan of an episode starts cold: the ego lane alone unless it fails (a cold solve is the
         # slowest), the lanes beside it from the next recheck on
         first = self._last is None
@@ -162,6 +167,60 @@ class MPCPlanner:
             cand.cost += cfg.w_speed * cfg.horizon * (v_free - v_des) ** 2
             cands.append(cand)
         return cands
+
+    def _initial_state(self, state: np.ndarray) -> np.ndarray:
+        """[6] the NLP's initial state: the ego's [4] and the last plan's first controls (the rate limits' start)."""
+        cfg = self.cfg
+        last_u = self._last.controls[0] if self._last is not None else np.zeros(2)
+        return np.concatenate([state, [np.clip(last_u[0], *cfg.accel_bounds),
+                                       np.clip(last_u[1], -cfg.steer_bound, cfg.steer_bound)]])
+
+    def _over_budget(self, t0: float) -> bool:
+        return self.cfg.time_budget_ms is not None and _ms(t0) > self.cfg.time_budget_ms
+
+    def _blameless_stop(self, state: np.ndarray, reference: Reference, lines: list[Polyline | None],
+                        drivable: np.ndarray, scene: Scene) -> Candidate | None:
+        """(``blameless_stop``) No lane has a clear plan: a stop in the ego's lane that no sample reaches while
+        the ego still moves, or None.
+
+        The braking plans along the lane (:func:`planner.fallback.brake_levels`, gentlest first) are searched
+        for one that every sample reaching it reaches only where it already stands (below
+        ``STANDING_SPEED``): a car that drives into a standing ego is not the ego's to avoid (the at-fault
+        rule; ``ignore_standing_hits`` applies it while the ego stands now). With those steps of those samples
+        dropped (moved to ``scene.far``), the NLP is solved from scratch for the lane at desired speed 0 (the
+        cold roll-out brakes to a stop within the rate limits), every other sample and the followers kept.
+        Its plan is taken when, against every sample, it too is reached only where it stands."""
+        cfg, lane = self.cfg, int(reference.ego_lane)
+        dropped = None
+        for decel in fallback.brake_levels(cfg.brake_decel):
+            _, states = fallback.brake_plan(state, lines[lane], cfg.horizon, cfg.dt, cfg.wheelbase, decel,
+                                            cfg.steer_bound)
+            dropped = self._hits_while_standing(states, scene)
+            if dropped is not None:
+                break
+        if dropped is None:
+            return None
+        centers = scene.centers.copy()
+        centers[dropped] = scene.far
+        stopping = Scene(centers, scene.headings, scene.axes, scene.far)
+        warm = self._warm.pop(lane, None)  # the stop starts from the braking roll-out, not the lane's warm start
+        init = self._initial_state(state)
+        s_ego = float(lines[lane].project(state[:2])[0][0])
+        cand = self._solve_lane(lane, init, state, s_ego, 0.0, reference, lines, drivable, stopping, urgent=True)
+        if cand.usable and self._hits_while_standing(cand.z[:, :4], scene) is not None:
+            self._warm[lane] = (cand.x, cand.multipliers, self._calls)
+            return cand
+        if warm is not None:
+            self._warm[lane] = warm
+        return None
+
+    def _hits_while_standing(self, states: np.ndarray, scene: Scene) -> np.ndarray | None:
+        """[m, K, N] where the samples overlap the ego's states [N+1, 4] at steps 1..N, when each of those is
+        a step at which the ego stands (below STANDING_SPEED); None when a sample reaches it while it moves."""
+        if scene.centers.shape[0] == 0:
+            return np.zeros((0,) + scene.centers.shape[1:3], dtype=bool)
+        hit = ellipse_measure(states[1:], scene.centers, scene.trig, scene.axes, self.disc_offsets) < 0.0
+        return None if (hit & (states[1:, 3] > STANDING_SPEED)).any() else hit
 
     def _store_warm_starts(self, cands: list[Candidate]) -> None:
         """A solution with slack, or an unfinished iterate, is a good start for the next call; a failure is not."""

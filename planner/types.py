@@ -76,7 +76,8 @@ class Plan:
 
     controls: np.ndarray  # [N, 2] (acceleration m/s^2, steering rad) applied over each step
     states: np.ndarray  # [N+1, 4] (x, y, yaw, v), states[0] = the current state
-    # "ok" | "soft" (an MPC plan that could not clear every sample, the least harmful) or, with
+    # "ok" | "soft" (an MPC plan that could not clear every sample, the least harmful) | "stop" (an MPC plan
+    # that stops where the samples that reach it do so only while it stands: ``blameless_stop``) or, with
     # fallback = True, the cause: "solver_failed" | "slack_violation" | "time_budget" | "infeasible_start"
     status: str
     solve_ms: float  # wall time of the whole plan() call (all candidate lanes)
@@ -152,6 +153,10 @@ class PlannerConfig:
     # (its fault, not the ego's; off, as before revision 3: those plans are infeasible and fall back to
     # braking in place; a moving ego keeps every constraint either way)
     ignore_standing_hits: bool = True
+    # when no lane has a clear plan: stop in the ego's lane where every sample that reaches the ego does so only
+    # once it stands (a standing ego is never at fault), planned by the MPC against every other sample
+    # (MPCPlanner._blameless_stop; a plan of status "stop", not a fallback)
+    blameless_stop: bool = False
     max_iter: int = 60
     tol: float = 1e-3
     # sqp: SQP iterations per warm-started solve (real-time iterations), for a warm iterate whose
