@@ -185,8 +185,8 @@ def mpc_recorded(rows: list) -> str:
 def mpc_options(runs: list) -> str:
     """Several runs of ``benchmarks.speed mpc --tables recorded``: every variant but the uncompiled and the
     exact-Hessian one, all recorded scenarios, medians over the runs (each run's figure in brackets)."""
-    out = ["| planner | K | plans | median ms | p95 ms | fallbacks | by cause | soft plans |",
-           "|---|---:|---:|---|---|---:|---|---:|"]
+    out = ["| planner | K | plans | median ms | p95 ms | fallbacks | by cause | soft plans | stops |",
+           "|---|---:|---:|---|---|---:|---|---:|---:|"]
     def all_scenarios(run: list) -> dict:
         return {(r["variant"], r["K"]): r for r in run if r.get("table") == "recorded" and r["group"] == "all"}
 
@@ -205,7 +205,7 @@ def mpc_options(runs: list) -> str:
         first = rs[0]
         out.append(f"| {variant} | {k} | {first['plans']} | {each('median_ms')} | {each('p95_ms')} | "
                    f"{100 * first['fallback_rate']:.1f} % | {_causes(first['fallback_causes'])} | "
-                   f"{100 * first['soft_rate']:.1f} % |")
+                   f"{100 * first['soft_rate']:.1f} % | {100 * first.get('stop_rate', 0.0):.1f} % |")
     return "\n".join(out) + "\n"
 
 

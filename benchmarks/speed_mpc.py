@@ -295,6 +295,7 @@ RECORDED_VARIANTS = {
     "road-slack-1e4": ("planner, corridor slack weight 1e4 (revision 5)", {"w_road_slack_sq": None}),
     "slack-sq-300": ("planner, quadratic slack weight 300", {"w_slack_sq": 300.0}),
     "hpipm": ("planner, HPIPM in sqpmethod (revision 6)", {"qpsol": "hpipm"}),
+    "blameless-stop": ("planner, blameless stops", {"blameless_stop": True}),
 }
 
 

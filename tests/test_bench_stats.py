@@ -99,11 +99,11 @@ def test_at_fault_counts_drive_the_paired_test():
 
 
 def test_fallback_causes_are_shares_of_all_plans():
-    """Each cause's share of the cell's plans, 'soft' plans apart (they are plans, not fallbacks)."""
-    statuses = [{"ok": 7, "solver_failed": 1, "soft": 1, "infeasible_start": 1}, {"ok": 9, "time_budget": 1}]
+    """Each cause's share of the cell's plans, 'soft' plans and 'stop' plans apart (they are plans, not fallbacks)."""
+    statuses = [{"ok": 7, "solver_failed": 1, "soft": 1, "infeasible_start": 1}, {"ok": 8, "time_budget": 1, "stop": 1}]
     rows = [_row("highway", "random", 5, e, False, plan_statuses=s) for e, s in enumerate(statuses)]
     res = build_results({"primary_k": 5, "seed": 0, "episodes": 2}, rows, ["highway"])
     (r,) = res["rows"]
     assert r["fallback_causes"] == {"infeasible_start": 0.05, "solver_failed": 0.05, "time_budget": 0.05}
-    assert r["soft_rate"] == 0.05
+    assert r["soft_rate"] == 0.05 and r["stop_rate"] == 0.05
     assert "0.100 (start 0.050, solve 0.050, time 0.050)" in markdown(res)
