@@ -281,7 +281,7 @@ def naive_on_recorded(episodes: list[mpc_problems.Episode], n: int, m: int = 8, 
     return round(float(np.median(times)), 2)
 
 
-# the recorded table's planner variants (--variants): the defaults, the defaults before planner revisions 3 to 7,
+# the recorded table's planner variants (--variants): the defaults, the defaults before planner revisions 3 to 8,
 # and options not on by default
 RECORDED_VARIANTS = {
     "planner": ("planner", {}),
@@ -295,7 +295,7 @@ RECORDED_VARIANTS = {
     "road-slack-1e4": ("planner, corridor slack weight 1e4 (revision 5)", {"w_road_slack_sq": None}),
     "slack-sq-300": ("planner, quadratic slack weight 300", {"w_slack_sq": 300.0}),
     "hpipm": ("planner, HPIPM in sqpmethod (revision 6)", {"qpsol": "hpipm"}),
-    "blameless-stop": ("planner, blameless stops", {"blameless_stop": True}),
+    "no-blameless-stop": ("planner, no blameless stops (revision 7)", {"blameless_stop": False}),
 }
 
 

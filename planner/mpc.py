@@ -15,7 +15,9 @@ Each call runs these stages (the methods of the same names):
    (``_store_warm_starts`` keeps the new ones), each lane's desired speed capped behind its
    leader (``_headway_speed``); unconverged iterates are judged by their rolled-out controls
    (``_rolled_out``), a failed warm start is solved again from scratch.
-6. ``_select_or_fall_back``: the cheapest clear lane with hysteresis, or -- never raising --
+6. ``_blameless_stop`` when no lane has a clear plan: the MPC's stop that the samples reach only while the ego
+   stands (status ``stop``; ``blameless_stop``), else
+7. ``_select_or_fall_back``: the cheapest clear lane with hysteresis, or -- never raising --
    ``_fallback``: the previous plan shifted if still clear, the gentlest clear braking, else
    the least harmful of the brakes and the MPC's own plans (``_harm``; an MPC plan is
    status ``soft``), the cause in ``Plan.status``.
@@ -152,7 +154,7 @@ class MPCPlanner:
         v_free = float(min(reference.desired_speed, reference.speed_limit))
         cands: list[Candidate] = []
         for lane in self._candidate_lanes(reference, lines, drivable):
-            if cfg.time_budget_ms is not None and cands and _ms(t0) > cfg.time_budget_ms:
+            if cands and self._over_budget(t0):
                 break  # no time for more lanes
             if not recheck and cands and cands[0].status == "ok" and (first or cands[0].lane == self._target):
                 break  # the committed lane is still fine
@@ -176,6 +178,7 @@ class MPCPlanner:
                                        np.clip(last_u[1], -cfg.steer_bound, cfg.steer_bound)]])
 
     def _over_budget(self, t0: float) -> bool:
+        """The call started at t0 has spent its ``time_budget_ms`` (never without one)."""
         return self.cfg.time_budget_ms is not None and _ms(t0) > self.cfg.time_budget_ms
 
     def _blameless_stop(self, state: np.ndarray, reference: Reference, lines: list[Polyline | None],
@@ -189,7 +192,8 @@ class MPCPlanner:
         rule; ``ignore_standing_hits`` applies it while the ego stands now). With those steps of those samples
         dropped (moved to ``scene.far``), the NLP is solved from scratch for the lane at desired speed 0 (the
         cold roll-out brakes to a stop within the rate limits), every other sample and the followers kept.
-        Its plan is taken when, against every sample, it too is reached only where it stands."""
+        Its plan is taken when, against every sample, it too is reached only where it stands, and it keeps to
+        the road as any plan must (its corridor slack at most ``slack_tol``)."""
         cfg, lane = self.cfg, int(reference.ego_lane)
         dropped = None
         for decel in fallback.brake_levels(cfg.brake_decel):
@@ -207,7 +211,8 @@ class MPCPlanner:
         init = self._initial_state(state)
         s_ego = float(lines[lane].project(state[:2])[0][0])
         cand = self._solve_lane(lane, init, state, s_ego, 0.0, reference, lines, drivable, stopping, urgent=True)
-        if cand.usable and self._hits_while_standing(cand.z[:, :4], scene) is not None:
+        on_road = float(np.max(cand.z[1:, 7])) - 1e-3 <= cfg.slack_tol  # the roll-outs' slacks carry 1e-3 extra
+        if cand.usable and on_road and self._hits_while_standing(cand.z[:, :4], scene) is not None:
             self._warm[lane] = (cand.x, cand.multipliers, self._calls)
             return cand
         if warm is not None:
@@ -236,7 +241,7 @@ class MPCPlanner:
         cfg = self.cfg
         best = self._choose(cands)
         slack = best.slack if best is not None else min((c.slack for c in cands), default=np.inf)
-        if cfg.time_budget_ms is not None and _ms(t0) > cfg.time_budget_ms:
+        if self._over_budget(t0):
             return self._fallback("time_budget", state, scene, lines, ego_lane, t0, slack, [])
         if best is None:
             if _cut_through(state, scene, self.disc_offsets, cfg.dt):

@@ -19,8 +19,9 @@ from common.errors import InputError
 # 2: the Gauss-Newton SQP with exact QP multipliers; 3: ignore_standing_hits on by default; 4: lean_recheck
 # on by default;
 # 5: accept_early on by default; 6: w_road_slack_sq = 300, the corridor slack's own lighter weight;
-# 7: qpsol = "riccati", the project's own QP solver in an SQP loop that follows sqpmethod's steps)
-REVISION = 7
+# 7: qpsol = "riccati", the project's own QP solver in an SQP loop that follows sqpmethod's steps;
+# 8: blameless_stop on by default)
+REVISION = 8
 SOLVERS = ("fatrop", "ipopt", "sqp")
 HESSIANS = ("gauss-newton", "exact")
 
@@ -155,8 +156,10 @@ class PlannerConfig:
     ignore_standing_hits: bool = True
     # when no lane has a clear plan: stop in the ego's lane where every sample that reaches the ego does so only
     # once it stands (a standing ego is never at fault), planned by the MPC against every other sample
-    # (MPCPlanner._blameless_stop; a plan of status "stop", not a fallback)
-    blameless_stop: bool = False
+    # (MPCPlanner._blameless_stop; a plan of status "stop", not a fallback; off, as before revision 8: the
+    # least harmful of the brakes and the MPC's plans, or a fallback). Standing, ignore_standing_hits lets the
+    # ego drive off again (without it, the stop would be blameless on every call)
+    blameless_stop: bool = True
     max_iter: int = 60
     tol: float = 1e-3
     # sqp: SQP iterations per warm-started solve (real-time iterations), for a warm iterate whose

@@ -66,7 +66,7 @@ def test_an_unsolved_problem_is_a_solver_failure():
 def test_the_cold_rescue_solves_what_the_warm_start_could_not(rescue):
     """A car appears standing 60 m ahead: the warm start (free road at 20 m/s) is too far from a plan
     that stops behind it for the real-time iterations; solved again from scratch, it is planned."""
-    planner = one_lane_planner(cold_rescue=rescue)
+    planner = one_lane_planner(cold_rescue=rescue, blameless_stop=False)  # the stop would be a rescue too
     ref = reference(straight_road(1), 0, 20.0, 30.0)
     assert planner.plan(EgoState(0.0, 0.0, 0.0, 20.0), ref, Obstacles.empty(k=1)).status == "ok"
     plan = planner.plan(EgoState(4.0, 0.0, 0.0, 20.0), ref, cars((64.0, 0.0, 0.0)))
@@ -110,7 +110,7 @@ def test_a_car_queued_right_behind_does_not_freeze_the_ego(ignore):
     revision 3), driving off is no deeper in it than braking in place, and the MPC's plan wins a tie: the
     ego drives off (a 'soft' plan) instead of being held there for good. Ignored (the default), the steps
     at which it covers the standing ego are dropped and driving off is an ordinary plan."""
-    planner = one_lane_planner(ignore_standing_hits=ignore)
+    planner = one_lane_planner(ignore_standing_hits=ignore, blameless_stop=ignore)  # revision 2 had neither
     plan = planner.plan(EgoState(0.0, 0.0, 0.0, 0.0), reference(straight_road(1), 0, 15.0, 30.0),
                         cars((-6.5, 0.0, 0.0)))
     assert not plan.fallback and plan.status == ("ok" if ignore else "soft")
