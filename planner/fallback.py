@@ -48,6 +48,30 @@ def brake_levels(max_decel: float) -> list[float]:
     return [f * max_decel for f in BRAKE_FRACTIONS]
 
 
+class BrakePlans:
+    """The braking plans of :func:`brake_levels` from one state along one lane, gentlest first, each rolled out
+    once, when first asked (the blameless stop and the fallback of one plan look at the same ones)."""
+
+    def __init__(self, state: np.ndarray, line: Polyline | None, n: int, dt: float, wheelbase: float,
+                 max_decel: float, steer_bound: float):
+        self._args = (state, line, n, dt, wheelbase, steer_bound)
+        self.levels = brake_levels(max_decel)
+        self._plans: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def __len__(self) -> int:
+        return len(self.levels)
+
+    def __getitem__(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Controls [N, 2] and states [N+1, 4] of the i-th level (:func:`brake_plan`)."""
+        if i not in self._plans:
+            state, line, n, dt, wheelbase, steer_bound = self._args
+            self._plans[i] = brake_plan(state, line, n, dt, wheelbase, self.levels[i], steer_bound)
+        return self._plans[i]
+
+    def __iter__(self):
+        return (self[i] for i in range(len(self)))
+
+
 def brake_plan(state: np.ndarray, line: Polyline | None, n: int, dt: float, wheelbase: float,
                decel: float, steer_bound: float) -> tuple[np.ndarray, np.ndarray]:
     """Controls [N, 2] and states [N+1, 4] of braking at `decel` to a stop while following `line`."""

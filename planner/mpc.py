@@ -94,14 +94,15 @@ class MPCPlanner:
         self._age_warm_starts()
         cands = self._solve_lanes(t0, state, reference, lines, drivable, scene)
         self._store_warm_starts(cands)
+        brakes = self._brake_plans(state, lines, int(reference.ego_lane))  # rolled out only when looked at
         if self.cfg.blameless_stop and not any(c.status == "ok" for c in cands) and not self._over_budget(t0):
-            stop = self._blameless_stop(state, reference, lines, drivable, scene)
+            stop = self._blameless_stop(state, reference, lines, drivable, scene, brakes)
             if stop is not None:
                 self._target = stop.lane
                 return self._finish(Plan(controls=stop.z[1:, 4:6].copy(), states=stop.z[:, :4].copy(), status="stop",
                                          solve_ms=_ms(t0), slack=stop.slack, fallback=False, target_lane=stop.lane,
                                          cost=stop.cost))
-        return self._select_or_fall_back(t0, cands, state, int(reference.ego_lane), lines, scene)
+        return self._select_or_fall_back(t0, cands, state, int(reference.ego_lane), lines, scene, brakes)
 
     def _check_inputs(self, ego: EgoState, reference: Reference, obstacles: Obstacles, sanitize: bool
                       ) -> tuple[np.ndarray, list[Polyline | None], Obstacles]:
@@ -181,12 +182,18 @@ class MPCPlanner:
         """The call started at t0 has spent its ``time_budget_ms`` (never without one)."""
         return self.cfg.time_budget_ms is not None and _ms(t0) > self.cfg.time_budget_ms
 
+    def _brake_plans(self, state: np.ndarray, lines: list[Polyline | None], lane: int) -> fallback.BrakePlans:
+        """The braking plans from ``state`` along ``lane``, gentlest first (the fallback's and the stop's)."""
+        cfg = self.cfg
+        return fallback.BrakePlans(state, lines[lane], cfg.horizon, cfg.dt, cfg.wheelbase, cfg.brake_decel,
+                                   cfg.steer_bound)
+
     def _blameless_stop(self, state: np.ndarray, reference: Reference, lines: list[Polyline | None],
-                        drivable: np.ndarray, scene: Scene) -> Candidate | None:
+                        drivable: np.ndarray, scene: Scene, brakes: fallback.BrakePlans) -> Candidate | None:
         """(``blameless_stop``) No lane has a clear plan: a stop in the ego's lane that no sample reaches while
         the ego still moves, or None.
 
-        The braking plans along the lane (:func:`planner.fallback.brake_levels`, gentlest first) are searched
+        The braking plans along the ego's lane (``brakes``, gentlest first) are searched
         for one that every sample reaching it reaches only where it already stands (below
         ``STANDING_SPEED``): a car that drives into a standing ego is not the ego's to avoid (the at-fault
         rule; ``ignore_standing_hits`` applies it while the ego stands now). With those steps of those samples
@@ -196,9 +203,7 @@ class MPCPlanner:
         the road as any plan must (its corridor slack at most ``slack_tol``)."""
         cfg, lane = self.cfg, int(reference.ego_lane)
         dropped = None
-        for decel in fallback.brake_levels(cfg.brake_decel):
-            _, states = fallback.brake_plan(state, lines[lane], cfg.horizon, cfg.dt, cfg.wheelbase, decel,
-                                            cfg.steer_bound)
+        for _, states in brakes:
             dropped = self._hits_while_standing(states, scene)
             if dropped is not None:
                 break
@@ -236,13 +241,13 @@ class MPCPlanner:
                 self._warm.pop(c.lane, None)
 
     def _select_or_fall_back(self, t0: float, cands: list[Candidate], state: np.ndarray, ego_lane: int,
-                             lines: list[Polyline | None], scene: Scene) -> Plan:
+                             lines: list[Polyline | None], scene: Scene, brakes: fallback.BrakePlans) -> Plan:
         """The chosen candidate as the plan (and the committed lane), else :meth:`_fallback` saying why."""
         cfg = self.cfg
         best = self._choose(cands)
         slack = best.slack if best is not None else min((c.slack for c in cands), default=np.inf)
         if self._over_budget(t0):
-            return self._fallback("time_budget", state, scene, lines, ego_lane, t0, slack, [])
+            return self._fallback("time_budget", state, scene, lines, ego_lane, t0, slack, [], brakes)
         if best is None:
             if _cut_through(state, scene, self.disc_offsets, cfg.dt):
                 cause = "infeasible_start"
@@ -250,7 +255,8 @@ class MPCPlanner:
                 cause = "slack_violation"
             else:
                 cause = "solver_failed"
-            return self._fallback(cause, state, scene, lines, ego_lane, t0, slack, [c for c in cands if c.usable])
+            return self._fallback(cause, state, scene, lines, ego_lane, t0, slack, [c for c in cands if c.usable],
+                                  brakes)
         self._target = best.lane
         controls = best.z[1:, 4:6].copy()  # the control applied over step k is (a, steer) of z_{k+1}
         return self._finish(Plan(controls=controls, states=best.z[:, :4].copy(), status="ok", solve_ms=_ms(t0),
@@ -500,8 +506,10 @@ class MPCPlanner:
     # ---------------------------------------------------------------- fallback
 
     def _fallback(self, status: str, ego: np.ndarray, scene: Scene, lines: list[Polyline | None],
-                  ego_lane: int, t0: float, slack: float, soft: list[Candidate]) -> Plan:
-        """No candidate clears every sample (``status`` says why). In this order:
+                  ego_lane: int, t0: float, slack: float, soft: list[Candidate],
+                  brakes: fallback.BrakePlans | None = None) -> Plan:
+        """No candidate clears every sample (``status`` says why; ``brakes``: the braking plans along the ego's
+        lane, when the caller has them). In this order:
 
         1. the previous plan shifted, when it is still clear of every sample (``previous``);
         2. the gentlest of the braking plans along the lane (:func:`planner.fallback.brake_levels`:
@@ -522,14 +530,13 @@ class MPCPlanner:
                 return self._finish(Plan(controls=controls, states=states, status=status, solve_ms=_ms(t0),
                                          slack=slack, fallback=True, target_lane=self._last.target_lane,
                                          fallback_mode="previous"))
-        brakes, harms = [], []
-        for decel in fallback.brake_levels(cfg.brake_decel):  # gentlest first: the first clear one is the pick
-            brakes.append(fallback.brake_plan(ego, lines[ego_lane], cfg.horizon, cfg.dt, cfg.wheelbase, decel,
-                                              cfg.steer_bound))
-            harms.append(self._harm(brakes[-1][1], scene))
+        brakes = self._brake_plans(ego, lines, ego_lane) if brakes is None else brakes
+        harms = []
+        for _, states in brakes:  # gentlest first: the first clear one is the pick
+            harms.append(self._harm(states, scene))
             if harms[-1] == clear:
                 break
-        pick = harms.index(clear) if clear in harms else min(range(len(brakes)), key=harms.__getitem__)
+        pick = harms.index(clear) if clear in harms else min(range(len(harms)), key=harms.__getitem__)
         if harms[pick] != clear and soft:
             harm, _, c = min((self._harm(c.z[:, :4], scene), i, c) for i, c in enumerate(soft))
             if harm <= harms[pick]:

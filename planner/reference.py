@@ -153,12 +153,11 @@ def stage_reference(
             continue
         _, lat = other.project(pts)
         offsets[j] = -lat  # the target point's offset from lane j, negated = lane j's offset from the target
-    if np.isnan(offsets).sum() == offsets.size - len(pts):  # no other drivable lane: the road is the target's
-        return np.column_stack([pts, np.cos(yaw), np.sin(yaw), lo, hi])
-    used = road_lanes(offsets, widths, target)  # [L, N] lane j is part of the road at step k
-    half = 0.5 * np.asarray(widths, dtype=float)[:, None]
-    lo = np.minimum(lo, np.where(used, offsets - half, np.inf).min(axis=0))
-    hi = np.maximum(hi, np.where(used, offsets + half, -np.inf).max(axis=0))
+    if np.isnan(offsets).sum() < offsets.size - len(pts):  # another drivable lane (else the road is the target's)
+        used = road_lanes(offsets, widths, target)  # [L, N] lane j is part of the road at step k
+        half = 0.5 * np.asarray(widths, dtype=float)[:, None]
+        lo = np.minimum(lo, np.where(used, offsets - half, np.inf).min(axis=0))
+        hi = np.maximum(hi, np.where(used, offsets + half, -np.inf).max(axis=0))
     return np.column_stack([pts, np.cos(yaw), np.sin(yaw), lo, hi])
 
 
