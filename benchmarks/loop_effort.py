@@ -53,7 +53,7 @@ class CountingPlanner:
     def plan(self, ego, reference, obstacles, sanitize: bool = False):
         self.planner.nlp.effort_log = solves = []
         plan = self.planner.plan(ego, reference, obstacles, sanitize)
-        outcome = "fallback" if plan.fallback else (plan.status if plan.status in ("soft", "stop") else "plan")
+        outcome = "fallback" if plan.fallback else ("plan" if plan.status == "ok" else plan.status)
         self.calls.append({"ms": plan.solve_ms, "iterations": sum(i for _, i in solves),
                            "solves": [f"{name}:{i}" for name, i in solves], "outcome": outcome})
         return plan

@@ -34,6 +34,7 @@ from benchmarks.stats import (
 )
 from common import atomic
 from common.modes import SAMPLED_MODES, Mode
+from planner.types import PLAN_STATUSES
 
 ROW_FIELDS = [
     "scenario", "mode", "k", "episodes", "errors", "scenario_errors", "discarded_starts", "collisions",
@@ -109,7 +110,7 @@ def cell_row(scenario: str, mode: str, k: int, rows: list[dict]) -> dict:
             statuses[status] += count
     # per cause, the share of all plans (the planner's statuses: planner.types.Plan.status)
     out["fallback_causes"] = {c: _num(n / plans) for c, n in sorted(statuses.items())
-                              if c not in ("ok", "soft", "stop")} if plans else {}
+                              if c not in PLAN_STATUSES} if plans else {}
     out["soft_rate"] = _num(statuses.get("soft", 0) / plans) if plans and statuses else None
     out["stop_rate"] = _num(statuses.get("stop", 0) / plans) if plans and statuses else None
     out["predict_ms_median"], out["predict_ms_p95"] = _num(percentile(preds, 50), 2), _num(percentile(preds, 95), 2)

@@ -71,6 +71,9 @@ class Obstacles:
         return cls(np.zeros((0, k, t, 2)), np.zeros((0, 2)), None, dt)
 
 
+PLAN_STATUSES = ("ok", "soft", "stop")  # Plan.status of the MPC's own plans; any other status is a fallback's cause
+
+
 @dataclass(kw_only=True)
 class Plan:
     """One MPC result (or a fallback): controls to apply and the predicted ego states (built by keyword)."""

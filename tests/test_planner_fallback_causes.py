@@ -193,3 +193,42 @@ def test_no_stop_where_a_sample_reaches_the_ego_while_it_still_moves():
     assert planner._blameless_stop(ego, reference(straight_road(1), 0, 15.0, 30.0), planner._lines,
                                    np.ones(1, bool), scene_of(planner, ego, rear),
                                    planner._brake_plans(ego, planner._lines, 0)) is None
+
+
+def solver_calls(planner: MPCPlanner) -> list[str]:
+    """The names of the solver functions ``planner`` calls from now on, in order (appended to the list returned)."""
+    calls: list[str] = []
+    solve_once = planner.nlp.solve_once
+
+    def counted(solver, *args, **kw):
+        calls.append(solver.name())
+        return solve_once(solver, *args, **kw)
+
+    planner.nlp.solve_once = counted
+    return calls
+
+
+@pytest.mark.parametrize("hold", [False, True])
+def test_a_held_stop_is_solved_first_and_spares_the_lane_its_rescue(hold):
+    """The head-on car again: once the ego stops for it, the next plan continues the stop from the last one
+    (``hold_stop``) before the lane, which then gets a recheck's single warm-started iteration: two solver calls
+    in all. Without the option the lane gets its retry and its rescue from scratch first, and the stop is
+    solved from scratch after them. Both go on stopping; once the road clears the ego drives off."""
+    planner = one_lane_planner(hold_stop=hold)
+    ref = reference(straight_road(1), 0, 15.0, 30.0)
+    plan = planner.plan(EgoState(0.0, 0.0, 0.0, 5.0), ref, cars((35.0, 0.0, -8.0)))
+    assert plan.status == "stop"
+    calls = solver_calls(planner)
+    nxt = planner.plan(EgoState(*plan.states[1]), ref, cars((35.0 - 8.0 * 0.2, 0.0, -8.0)))
+    assert nxt.status == "stop" and nxt.states[-1, 3] < 0.5
+    warm, retry, cold = (planner.solvers.warm.name(), planner.solvers.retry.name(), planner.solvers.cold.name())
+    if hold:
+        assert calls == [warm, warm]  # the stop, then the lane
+    else:
+        assert calls[:2] == [warm, retry] and calls.count(cold) == 2  # the lane's rescue, the stop from scratch
+    state, statuses = nxt.states[1], []
+    for _ in range(5):  # the car has gone
+        plan = planner.plan(EgoState(*state), ref, Obstacles.empty())
+        statuses.append(plan.status)
+        state = plan.states[1]
+    assert statuses[0] == "ok" and set(statuses) == {"ok"} and state[3] > nxt.states[1][3]
