@@ -10,6 +10,8 @@ accurate to O(curvature * ds^2) without a path-relative model.
 from __future__ import annotations
 
 import bisect
+import functools
+import math
 
 import numpy as np
 
@@ -38,9 +40,12 @@ class Polyline:
         # the segments' start points and tangents by coordinate [1, P-1], for :meth:`project`
         self._start_x, self._start_y = self.points[None, :-1, 0].copy(), self.points[None, :-1, 1].copy()
         self._tan_x, self._tan_y = self.tangent[None, :, 0].copy(), self.tangent[None, :, 1].copy()
-        # the same in plain floats, for :meth:`at_point`
-        self._s_list, self._pts = self.s[:-1].tolist(), self.points.tolist()
-        self._tan, self._yaw = self.tangent.tolist(), self.heading.tolist()
+
+    @functools.cached_property
+    def _floats(self) -> tuple[list, list, list, list]:
+        """The segments' start arc lengths, the points, tangents and headings in plain floats, for
+        :meth:`at_point` (built on its first call: most lines of a plan are only projected onto)."""
+        return self.s[:-1].tolist(), self.points.tolist(), self.tangent.tolist(), self.heading.tolist()
 
     @property
     def length(self) -> float:
@@ -78,9 +83,10 @@ class Polyline:
     def at_point(self, s: float) -> tuple[float, float, float]:
         """:meth:`at` for one arc length in plain floats, (x, y, heading): the same values, without NumPy's
         per-call cost (the roll-outs ask once per step)."""
-        i = min(max(bisect.bisect_right(self._s_list, s) - 1, 0), len(self._tan) - 1)
-        (px, py), (tx, ty), ds = self._pts[i], self._tan[i], s - self._s_list[i]
-        return px + ds * tx, py + ds * ty, self._yaw[i]
+        s_list, pts, tan, yaw = self._floats
+        i = min(max(bisect.bisect_right(s_list, s) - 1, 0), len(tan) - 1)
+        (px, py), (tx, ty), ds = pts[i], tan[i], s - s_list[i]
+        return px + ds * tx, py + ds * ty, yaw[i]
 
 
 def _segments(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -92,10 +98,12 @@ def _segments(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def lane_polylines(lanes: np.ndarray) -> list[Polyline | None]:
     """One Polyline per lane; None where the lane has fewer than 2 finite points."""
+    lanes = np.asarray(lanes, dtype=float)
+    finite = np.isfinite(lanes).all(axis=2)  # [L, P]
     out: list[Polyline | None] = []
-    for lane in np.asarray(lanes, dtype=float):
-        pts = lane[np.all(np.isfinite(lane), axis=1)]
-        ok = len(pts) >= 2 and np.linalg.norm(pts[-1] - pts[0]) > 1e-3
+    for lane, keep in zip(lanes, finite):
+        pts = lane if keep.all() else lane[keep]
+        ok = len(pts) >= 2 and math.hypot(*(pts[-1] - pts[0])) > 1e-3
         out.append(Polyline(pts) if ok else None)
     return out
 

@@ -7,7 +7,7 @@ import pytest
 
 from common.kinematics import simulate
 from planner import EgoState, MPCPlanner, PlannerConfig
-from planner.reference import Polyline, road_lanes, stage_reference
+from planner.reference import Polyline, lane_polylines, road_lanes, stage_reference
 from planner.solve import Scene
 from planner.testing import car_ahead, closed_loop, no_obstacles, reference, straight_road
 
@@ -78,6 +78,23 @@ def test_a_polyline_point_in_floats_is_the_array_lookup_exactly():
     for s in np.concatenate([rng.uniform(-20, line.length + 20, 500), line.s, [0.0, line.length]]):
         pts, yaw = line.at(s)
         assert line.at_point(float(s)) == (pts[0, 0], pts[0, 1], yaw[0])
+
+
+def test_lane_polylines_drop_non_finite_points_and_keep_no_degenerate_lane():
+    """A lane's NaN points (padding) are left out, the lane itself is not changed, and a lane with fewer than
+    two finite points, or whose ends coincide, has no polyline."""
+    xs = np.arange(6) * 5.0
+    straight = np.column_stack([xs, np.zeros(6)])
+    padded = straight.copy()
+    padded[4:] = np.nan
+    lanes = np.stack([straight, padded, np.full((6, 2), np.nan), np.tile([1.0, 2.0], (6, 1))])
+    before = lanes.copy()
+    lines = lane_polylines(lanes)
+    assert lines[2] is None and lines[3] is None
+    assert np.array_equal(lines[0].points, straight) and np.array_equal(lines[1].points, straight[:4])
+    assert np.array_equal(lanes, before, equal_nan=True)
+    lines[0].points[0] = 99.0  # the polyline's own copy
+    assert lanes[0, 0, 0] == 0.0
 
 
 def _project_brute(line: Polyline, q: np.ndarray) -> np.ndarray:
