@@ -184,14 +184,16 @@ def mpc_recorded(rows: list) -> str:
 
 def mpc_options(runs: list) -> str:
     """Several runs of ``benchmarks.speed mpc --tables recorded``: every variant but the uncompiled and the
-    exact-Hessian one, all recorded scenarios, medians over the runs (each run's figure in brackets)."""
-    out = ["| planner | K | plans | median ms | p95 ms | fallbacks | by cause | soft plans | stops |",
-           "|---|---:|---:|---|---|---:|---|---:|---:|"]
-    def all_scenarios(run: list) -> dict:
-        return {(r["variant"], r["K"]): r for r in run if r.get("table") == "recorded" and r["group"] == "all"}
-
+    exact-Hessian one, all recorded scenarios, medians over the runs (each run's figure in brackets); the SQP
+    iterations per plan (the same in every run) where the runs count them."""
     if runs and isinstance(runs[0], dict):  # one run's file
         runs = [runs]
+    iterations = any("iterations_mean" in r for run in runs for r in run)
+    out = ["| planner | K | plans | median ms | p95 ms | fallbacks | by cause | soft plans | stops |"
+           + (" SQP iterations, mean / p95 |" if iterations else ""),
+           "|---|---:|---:|---|---|---:|---|---:|---:|" + ("---:|" if iterations else "")]
+    def all_scenarios(run: list) -> dict:
+        return {(r["variant"], r["K"]): r for r in run if r.get("table") == "recorded" and r["group"] == "all"}
 
     per_run = [all_scenarios(run) for run in runs]
     keys = [key for key in per_run[0] if key[0] not in ("planner, uncompiled", "planner, exact Hessian")]
@@ -205,8 +207,13 @@ def mpc_options(runs: list) -> str:
         first = rs[0]
         out.append(f"| {variant} | {k} | {first['plans']} | {each('median_ms')} | {each('p95_ms')} | "
                    f"{100 * first['fallback_rate']:.1f} % | {_causes(first['fallback_causes'])} | "
-                   f"{100 * first['soft_rate']:.1f} % | {100 * first.get('stop_rate', 0.0):.1f} % |")
+                   f"{100 * first['soft_rate']:.1f} % | {100 * first.get('stop_rate', 0.0):.1f} % |"
+                   + (f" {_iteration_cell(first)} |" if iterations else ""))
     return "\n".join(out) + "\n"
+
+
+def _iteration_cell(row: dict) -> str:
+    return "–" if "iterations_mean" not in row else f"{row['iterations_mean']:.2f} / {row['iterations_p95']:.0f}"
 
 
 def mpc_scenes(rows: list) -> str:

@@ -186,20 +186,25 @@ def time_cell(solver: str, m: int, k: int, repeats: int, seed: int, steps: int =
 
 
 RECORDED_KEYS = ["variant", "K", "group", "plans", "median_ms", "p95_ms", "cold_median_ms", "fallback_rate",
-                 "fallback_causes", "soft_rate", "baseline_median_ms"]
+                 "fallback_causes", "soft_rate", "iterations_mean", "iterations_p95", "baseline_median_ms"]
 
 
 def replay_records(episodes: list[mpc_problems.Episode], **options) -> list[list]:
-    """[scenario, mode, K, index, ms, status, fallback] of every plan, each episode replayed in order."""
+    """[scenario, mode, K, index, ms, status, fallback, SQP iterations] of every plan, each episode replayed in
+    order (the iterations of all the call's solves: :class:`benchmarks.loop_effort.CountingPlanner`)."""
+    from benchmarks.loop_effort import CountingPlanner
     from planner import make_config
 
-    planners: dict[int, MPCPlanner] = {}
+    planners: dict[int, CountingPlanner] = {}
     out = []
     for ep in tqdm(episodes, desc=f"recorded {options or 'defaults'}", leave=False):
         if ep.k not in planners:
-            planners[ep.k] = MPCPlanner(make_config(samples=ep.k, **options))
-        for i, plan in enumerate(mpc_problems.replay(planners[ep.k], ep)):
-            out.append([ep.scenario, ep.mode, ep.k, i, float(plan.solve_ms), plan.status, bool(plan.fallback)])
+            planners[ep.k] = CountingPlanner(MPCPlanner(make_config(samples=ep.k, **options)))
+        counting = planners[ep.k]
+        counting.calls = []
+        for i, (plan, call) in enumerate(zip(mpc_problems.replay(counting, ep), counting.calls)):
+            out.append([ep.scenario, ep.mode, ep.k, i, float(plan.solve_ms), plan.status, bool(plan.fallback),
+                        call["iterations"]])
     return out
 
 
@@ -259,8 +264,17 @@ def summarize_records(variant: str, records: list[list], naive_ms: dict[int, flo
                      "fallback_causes": {c: round(v / n, 4) for c, v in sorted(causes.items())},
                      "soft_rate": round(sum(r[5] == "soft" for r in rs) / n, 4),
                      "stop_rate": round(sum(r[5] == "stop" for r in rs) / n, 4),
+                     **_iterations(rs),
                      "baseline_median_ms": naive_ms.get(k) if group == "all" else None})
     return rows
+
+
+def _iterations(records: list[list]) -> dict:
+    """The SQP iterations per plan (mean, p95), where the records count them (not a --baseline-rev's)."""
+    its = [r[7] for r in records if len(r) > 7]
+    if len(its) < len(records):
+        return {}
+    return {"iterations_mean": round(float(np.mean(its)), 2), "iterations_p95": float(np.percentile(its, 95))}
 
 
 def naive_on_recorded(episodes: list[mpc_problems.Episode], n: int, m: int = 8, k: int = 5) -> float:
@@ -383,5 +397,5 @@ SCENE_KEYS = ["solver", "M", "K", "H", "median_ms", "p95_ms", "cold_median_ms", 
 def markdown(rows: list[dict], keys: list[str]) -> str:
     """The rows as a Markdown table (for the README)."""
     lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
-    lines += ["| " + " | ".join(str(r[key]) for key in keys) + " |" for r in rows]
+    lines += ["| " + " | ".join(str(r.get(key)) for key in keys) + " |" for r in rows]
     return "\n".join(lines)

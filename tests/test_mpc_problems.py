@@ -65,3 +65,22 @@ def test_a_missing_or_foreign_file_is_one_clear_error(tmp_path):
 def test_cli_rejects_an_unknown_scenario(capsys):
     assert mpc_problems.main(["--scenarios", "nowhere", "--out", "/tmp/never.npz"]) == 2
     assert "nowhere" in capsys.readouterr().err
+
+
+def test_the_recorded_table_counts_each_plans_sqp_iterations(recorded):
+    """``benchmarks.speed mpc``'s records carry every plan's SQP iterations (all its solves), the same on a second
+    replay (they do not depend on the machine), and the rows their mean and p95; a revision's records without
+    them give rows without them."""
+    from benchmarks.speed_mpc import replay_records, summarize_records
+
+    _, loaded = recorded
+    first, second = replay_records(loaded), replay_records(loaded)
+    assert [r[7] for r in first] == [r[7] for r in second]
+    its = [r[7] for r in first]
+    assert all(isinstance(i, int) and i >= 1 for i in its)  # every plan solves at least one iteration
+    assert max(its) > 1  # the first plans start cold: more than one iteration
+    row = next(r for r in summarize_records("planner", first, {}) if r["group"] == "all")
+    assert row["iterations_mean"] == round(float(np.mean(its)), 2)
+    assert row["iterations_p95"] == float(np.percentile(its, 95))
+    bare = next(r for r in summarize_records("rev", [r[:7] for r in first], {}) if r["group"] == "all")
+    assert "iterations_mean" not in bare

@@ -56,6 +56,12 @@ def test_mpc_options_takes_the_median_of_the_runs():
     assert lines[3].startswith("| planner, both | 5 | 10 | 2.5 (2.0, 3.0, 2.5) |")
     one = mpc_options(runs[0]).splitlines()  # one run's file: its own figures
     assert one[2].startswith("| planner | 5 | 10 | 4.0 (4.0) | 40.0 (40.0) |")
+    assert "iterations" not in lines[0]  # runs that did not count them: no column
+    counted = [[{**r, "iterations_mean": 2.5, "iterations_p95": 6.0} if r["variant"] == "planner" else r
+                for r in run] for run in runs]
+    lines = mpc_options(counted).splitlines()
+    assert lines[0].endswith("| SQP iterations, mean / p95 |")
+    assert lines[2].endswith("| 2.50 / 6 |") and lines[3].endswith("| – |")
 
 
 def test_loop_effort_rows_per_variant():
