@@ -7,7 +7,8 @@ Two tables, each with its baselines measured in the same run:
   episode replayed in order through one planner so that its warm starts are its own, the
   whole ``plan()`` call timed (wall ms, Python included). Rows per planner variant, K and
   scenario group (default, hard, all): median, p95, cold start (the first plan of each
-  episode), the fallback rate by cause, the rate of ``soft`` plans. Variants: the planner
+  episode), the fallback rate by cause, the rates of ``soft`` plans and stops, the SQP iterations
+  per plan (mean, p95: the same on every machine). Variants: the planner
   as configured by default, the same uncompiled (``jit=False``), the same with CasADi's exact
   Lagrangian Hessian instead of the Gauss-Newton one (``hessian="exact"``, in sqpmethod with HPIPM), the
   defaults of earlier planner revisions and other options (``--variants``: which of them), and with
