@@ -311,7 +311,6 @@ RECORDED_VARIANTS = {
     "slack-sq-300": ("planner, quadratic slack weight 300", {"w_slack_sq": 300.0}),
     "hpipm": ("planner, HPIPM in sqpmethod (revision 6)", {"qpsol": "hpipm"}),
     "no-blameless-stop": ("planner, no blameless stops (revision 7)", {"blameless_stop": False}),
-    "no-hold-stop": ("planner, stops not held (revision 8)", {"hold_stop": False}),
 }
 
 

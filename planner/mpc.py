@@ -16,8 +16,7 @@ Each call runs these stages (the methods of the same names):
    leader (``_headway_speed``); unconverged iterates are judged by their rolled-out controls
    (``_rolled_out``), a failed warm start is solved again from scratch.
 6. ``_blameless_stop`` when no lane has a clear plan: the MPC's stop that the samples reach only while the ego
-   stands (status ``stop``; ``blameless_stop``); after a stop, it is held: solved first, from the last one,
-   the lanes of step 5 then given a recheck's lean effort (``hold_stop``), else
+   stands (status ``stop``; ``blameless_stop``), else
 7. ``_select_or_fall_back``: the cheapest clear lane with hysteresis, or -- never raising --
    ``_fallback``: the previous plan shifted if still clear, the gentlest clear braking, else
    the least harmful of the brakes and the MPC's own plans (``_harm``; an MPC plan is
@@ -93,16 +92,12 @@ class MPCPlanner:
         scene = self._without_standing_hits(state, scene)
         self._drop_undrivable_target(drivable)
         self._age_warm_starts()
-        brakes = self._brake_plans(state, lines, int(reference.ego_lane))  # rolled out only when looked at
-        stop = self._blameless_stop(state, reference, lines, drivable, scene, brakes, held=True) \
-            if self._holding_stop(int(reference.ego_lane)) else None
-        cands = self._solve_lanes(t0, state, reference, lines, drivable, scene, held=stop is not None)
+        cands = self._solve_lanes(t0, state, reference, lines, drivable, scene)
         self._store_warm_starts(cands)
-        if self.cfg.blameless_stop and not any(c.status == "ok" for c in cands):
-            if stop is None and not self._over_budget(t0):
-                stop = self._blameless_stop(state, reference, lines, drivable, scene, brakes)
+        brakes = self._brake_plans(state, lines, int(reference.ego_lane))  # rolled out only when looked at
+        if self.cfg.blameless_stop and not any(c.status == "ok" for c in cands) and not self._over_budget(t0):
+            stop = self._blameless_stop(state, reference, lines, drivable, scene, brakes)
             if stop is not None:
-                self._warm[stop.lane] = (stop.x, stop.multipliers, self._calls)
                 self._target = stop.lane
                 return self._finish(Plan(controls=stop.z[1:, 4:6].copy(), states=stop.z[:, :4].copy(), status="stop",
                                          solve_ms=_ms(t0), slack=stop.slack, fallback=False, target_lane=stop.lane,
@@ -148,10 +143,9 @@ class MPCPlanner:
         self._warm = {lane: w for lane, w in self._warm.items() if self._age(lane) < self.cfg.horizon}
 
     def _solve_lanes(self, t0: float, state: np.ndarray, reference: Reference, lines: list[Polyline | None],
-                     drivable: np.ndarray, scene: Scene, held: bool = False) -> list[Candidate]:
+                     drivable: np.ndarray, scene: Scene) -> list[Candidate]:
         """One candidate per lane, committed target first; the other lanes only every
-        ``lane_recheck_every`` calls or whenever the committed one is not feasible. ``held``: a held stop is
-        this call's plan unless a lane is clear (``hold_stop``), so no lane is an emergency."""
+        ``lane_recheck_every`` calls or whenever the committed one is not feasible."""
         cfg = self.cfg
         init = self._initial_state(state)
         # the first plan of an episode starts cold: the ego lane alone unless it fails (a cold solve is the
@@ -166,8 +160,8 @@ class MPCPlanner:
             if not recheck and cands and cands[0].status == "ok" and (first or cands[0].lane == self._target):
                 break  # the committed lane is still fine
             # the extra effort (a retry, a rescue from scratch) goes to a lane only while no lane has a plan:
-            # a recheck is no emergency, nor is a lane beside a held stop
-            urgent = not held and not any(c.status == "ok" for c in cands)
+            # a recheck is no emergency
+            urgent = not any(c.status == "ok" for c in cands)
             s_ego = float(lines[lane].project(state[:2])[0][0])
             v_des = min(v_free, self._headway_speed(lines[lane], 0.5 * float(reference.widths[lane]), s_ego, scene))
             cand = self._solve_lane(lane, init, state, s_ego, v_des, reference, lines, drivable, scene, urgent)
@@ -194,15 +188,8 @@ class MPCPlanner:
         return fallback.BrakePlans(state, lines[lane], cfg.horizon, cfg.dt, cfg.wheelbase, cfg.brake_decel,
                                    cfg.steer_bound)
 
-    def _holding_stop(self, ego_lane: int) -> bool:
-        """(``hold_stop``) The last plan was a stop in the ego's lane, its solution is the lane's warm start."""
-        last = self._last
-        return (self.cfg.blameless_stop and self.cfg.hold_stop and last is not None and last.status == "stop"
-                and last.target_lane == ego_lane and ego_lane in self._warm)
-
     def _blameless_stop(self, state: np.ndarray, reference: Reference, lines: list[Polyline | None],
-                        drivable: np.ndarray, scene: Scene, brakes: fallback.BrakePlans, held: bool = False
-                        ) -> Candidate | None:
+                        drivable: np.ndarray, scene: Scene, brakes: fallback.BrakePlans) -> Candidate | None:
         """(``blameless_stop``) No lane has a clear plan: a stop in the ego's lane that no sample reaches while
         the ego still moves, or None.
 
@@ -213,9 +200,7 @@ class MPCPlanner:
         dropped (moved to ``scene.far``), the NLP is solved from scratch for the lane at desired speed 0 (the
         cold roll-out brakes to a stop within the rate limits), every other sample and the followers kept.
         Its plan is taken when, against every sample, it too is reached only where it stands, and it keeps to
-        the road as any plan must (its corridor slack at most ``slack_tol``). ``held`` (``hold_stop``: the last
-        plan was this stop, the lane's warm start): the stop is continued from it with a recheck's lean effort
-        instead. The caller keeps the stop as the lane's warm start when it takes it."""
+        the road as any plan must (its corridor slack at most ``slack_tol``)."""
         cfg, lane = self.cfg, int(reference.ego_lane)
         dropped = None
         for _, states in brakes:
@@ -227,16 +212,16 @@ class MPCPlanner:
         centers = scene.centers.copy()
         centers[dropped] = scene.far
         stopping = Scene(centers, scene.headings, scene.axes, scene.far)
-        # from scratch, the stop starts from the braking roll-out, not the lane's warm start
-        warm = None if held else self._warm.pop(lane, None)
+        warm = self._warm.pop(lane, None)  # the stop starts from the braking roll-out, not the lane's warm start
         init = self._initial_state(state)
         s_ego = float(lines[lane].project(state[:2])[0][0])
-        cand = self._solve_lane(lane, init, state, s_ego, 0.0, reference, lines, drivable, stopping, urgent=not held)
-        if warm is not None:
-            self._warm[lane] = warm
+        cand = self._solve_lane(lane, init, state, s_ego, 0.0, reference, lines, drivable, stopping, urgent=True)
         on_road = float(np.max(cand.z[1:, 7])) - 1e-3 <= cfg.slack_tol  # the roll-outs' slacks carry 1e-3 extra
         if cand.usable and on_road and self._hits_while_standing(cand.z[:, :4], scene) is not None:
+            self._warm[lane] = (cand.x, cand.multipliers, self._calls)
             return cand
+        if warm is not None:
+            self._warm[lane] = warm
         return None
 
     def _hits_while_standing(self, states: np.ndarray, scene: Scene) -> np.ndarray | None:

@@ -20,8 +20,8 @@ from common.errors import InputError
 # on by default;
 # 5: accept_early on by default; 6: w_road_slack_sq = 300, the corridor slack's own lighter weight;
 # 7: qpsol = "riccati", the project's own QP solver in an SQP loop that follows sqpmethod's steps;
-# 8: blameless_stop on by default; 9: hold_stop on by default)
-REVISION = 9
+# 8: blameless_stop on by default)
+REVISION = 8
 SOLVERS = ("fatrop", "ipopt", "sqp")
 HESSIANS = ("gauss-newton", "exact")
 
@@ -163,11 +163,6 @@ class PlannerConfig:
     # least harmful of the brakes and the MPC's plans, or a fallback). Standing, ignore_standing_hits lets the
     # ego drive off again (without it, the stop would be blameless on every call)
     blameless_stop: bool = True
-    # (blameless_stop) while the last plan was a stop, the stop is solved first, warm-started from it, and when it
-    # holds, the lanes get a recheck's lean effort (a held stop is a plan: no retry, no rescue from scratch; the
-    # ego drives off once a lane's warm-started iteration is clear). Off, as before revision 9: every lane gets the
-    # full effort first and the stop is solved from scratch after them
-    hold_stop: bool = True
     max_iter: int = 60
     tol: float = 1e-3
     # sqp: SQP iterations per warm-started solve (real-time iterations), for a warm iterate whose
