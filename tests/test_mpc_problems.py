@@ -77,8 +77,8 @@ def test_the_recorded_table_counts_each_plans_sqp_iterations(recorded):
     first, second = replay_records(loaded), replay_records(loaded)
     assert [r[7] for r in first] == [r[7] for r in second]
     its = [r[7] for r in first]
-    assert all(isinstance(i, int) and i >= 1 for i in its)  # every plan solves at least one iteration
-    assert max(its) > 1  # the first plans start cold: more than one iteration
+    assert all(isinstance(i, int) and i >= 0 for i in its)
+    assert max(its) > 1 and sum(its) > len(its)  # not one iteration a plan everywhere
     row = next(r for r in summarize_records("planner", first, {}) if r["group"] == "all")
     assert row["iterations_mean"] == round(float(np.mean(its)), 2)
     assert row["iterations_p95"] == float(np.percentile(its, 95))

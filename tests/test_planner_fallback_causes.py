@@ -193,4 +193,3 @@ def test_no_stop_where_a_sample_reaches_the_ego_while_it_still_moves():
     assert planner._blameless_stop(ego, reference(straight_road(1), 0, 15.0, 30.0), planner._lines,
                                    np.ones(1, bool), scene_of(planner, ego, rear),
                                    planner._brake_plans(ego, planner._lines, 0)) is None
-
