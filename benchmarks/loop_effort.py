@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from collections import Counter
 from pathlib import Path
 
@@ -52,9 +53,11 @@ class CountingPlanner:
 
     def plan(self, ego, reference, obstacles, sanitize: bool = False):
         self.planner.nlp.effort_log = solves = []
+        cpu = time.process_time()
         plan = self.planner.plan(ego, reference, obstacles, sanitize)
+        cpu_ms = 1e3 * (time.process_time() - cpu)  # the process's CPU time: what a loaded machine does not inflate
         outcome = "fallback" if plan.fallback else ("plan" if plan.status == "ok" else plan.status)
-        self.calls.append({"ms": plan.solve_ms, "iterations": sum(i for _, i in solves),
+        self.calls.append({"ms": plan.solve_ms, "cpu_ms": cpu_ms, "iterations": sum(i for _, i in solves),
                            "solves": [f"{name}:{i}" for name, i in solves], "outcome": outcome})
         return plan
 

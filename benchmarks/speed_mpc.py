@@ -8,7 +8,8 @@ Two tables, each with its baselines measured in the same run:
   whole ``plan()`` call timed (wall ms, Python included). Rows per planner variant, K and
   scenario group (default, hard, all): median, p95, cold start (the first plan of each
   episode), the fallback rate by cause, the rates of ``soft`` plans and stops, the SQP iterations
-  per plan (mean, p95: the same on every machine). Variants: the planner
+  per plan (mean, p95: the same on every machine) and the calls' CPU time (median, p95: the process's,
+  which a loaded machine inflates less than wall time). Variants: the planner
   as configured by default, the same uncompiled (``jit=False``), the same with CasADi's exact
   Lagrangian Hessian instead of the Gauss-Newton one (``hessian="exact"``, in sqpmethod with HPIPM), the
   defaults of earlier planner revisions and other options (``--variants``: which of them), and with
@@ -187,12 +188,14 @@ def time_cell(solver: str, m: int, k: int, repeats: int, seed: int, steps: int =
 
 
 RECORDED_KEYS = ["variant", "K", "group", "plans", "median_ms", "p95_ms", "cold_median_ms", "fallback_rate",
-                 "fallback_causes", "soft_rate", "iterations_mean", "iterations_p95", "baseline_median_ms"]
+                 "fallback_causes", "soft_rate", "iterations_mean", "iterations_p95", "cpu_median_ms", "cpu_p95_ms",
+                 "baseline_median_ms"]
 
 
 def replay_records(episodes: list[mpc_problems.Episode], **options) -> list[list]:
-    """[scenario, mode, K, index, ms, status, fallback, SQP iterations] of every plan, each episode replayed in
-    order (the iterations of all the call's solves: :class:`benchmarks.loop_effort.CountingPlanner`)."""
+    """[scenario, mode, K, index, ms, status, fallback, SQP iterations, CPU ms] of every plan, each episode
+    replayed in order (the iterations of all the call's solves and the process's CPU time of the call:
+    :class:`benchmarks.loop_effort.CountingPlanner`)."""
     from benchmarks.loop_effort import CountingPlanner
     from planner import make_config
 
@@ -205,7 +208,7 @@ def replay_records(episodes: list[mpc_problems.Episode], **options) -> list[list
         counting.calls = []
         for i, (plan, call) in enumerate(zip(mpc_problems.replay(counting, ep), counting.calls)):
             out.append([ep.scenario, ep.mode, ep.k, i, float(plan.solve_ms), plan.status, bool(plan.fallback),
-                        call["iterations"]])
+                        call["iterations"], call["cpu_ms"]])
     return out
 
 
@@ -271,11 +274,13 @@ def summarize_records(variant: str, records: list[list], naive_ms: dict[int, flo
 
 
 def _iterations(records: list[list]) -> dict:
-    """The SQP iterations per plan (mean, p95), where the records count them (not a --baseline-rev's)."""
-    its = [r[7] for r in records if len(r) > 7]
-    if len(its) < len(records):
+    """The SQP iterations per plan (mean, p95) and the CPU ms (median, p95), where the records count them (not a
+    --baseline-rev's)."""
+    if any(len(r) < 9 for r in records):
         return {}
-    return {"iterations_mean": round(float(np.mean(its)), 2), "iterations_p95": float(np.percentile(its, 95))}
+    its, cpu = [r[7] for r in records], [r[8] for r in records]
+    return {"iterations_mean": round(float(np.mean(its)), 2), "iterations_p95": float(np.percentile(its, 95)),
+            "cpu_median_ms": round(float(np.median(cpu)), 2), "cpu_p95_ms": round(float(np.percentile(cpu, 95)), 2)}
 
 
 def naive_on_recorded(episodes: list[mpc_problems.Episode], n: int, m: int = 8, k: int = 5) -> float:

@@ -69,8 +69,8 @@ def test_cli_rejects_an_unknown_scenario(capsys):
 
 def test_the_recorded_table_counts_each_plans_sqp_iterations(recorded):
     """``benchmarks.speed mpc``'s records carry every plan's SQP iterations (all its solves), the same on a second
-    replay (they do not depend on the machine), and the rows their mean and p95; a revision's records without
-    them give rows without them."""
+    replay (they do not depend on the machine), and its CPU time; the rows their mean and p95 (the CPU time's
+    median and p95); a revision's records without them give rows without them."""
     from benchmarks.speed_mpc import replay_records, summarize_records
 
     _, loaded = recorded
@@ -82,5 +82,7 @@ def test_the_recorded_table_counts_each_plans_sqp_iterations(recorded):
     row = next(r for r in summarize_records("planner", first, {}) if r["group"] == "all")
     assert row["iterations_mean"] == round(float(np.mean(its)), 2)
     assert row["iterations_p95"] == float(np.percentile(its, 95))
+    cpu = [r[8] for r in first]
+    assert all(c > 0 for c in cpu) and row["cpu_median_ms"] == round(float(np.median(cpu)), 2)
     bare = next(r for r in summarize_records("rev", [r[:7] for r in first], {}) if r["group"] == "all")
-    assert "iterations_mean" not in bare
+    assert "iterations_mean" not in bare and "cpu_median_ms" not in bare
