@@ -268,12 +268,12 @@ def summarize_records(variant: str, records: list[list], naive_ms: dict[int, flo
                      "fallback_causes": {c: round(v / n, 4) for c, v in sorted(causes.items())},
                      "soft_rate": round(sum(r[5] == "soft" for r in rs) / n, 4),
                      "stop_rate": round(sum(r[5] == "stop" for r in rs) / n, 4),
-                     **_iterations(rs),
+                     **_effort(rs),
                      "baseline_median_ms": naive_ms.get(k) if group == "all" else None})
     return rows
 
 
-def _iterations(records: list[list]) -> dict:
+def _effort(records: list[list]) -> dict:
     """The SQP iterations per plan (mean, p95) and the CPU ms (median, p95), where the records count them (not a
     --baseline-rev's)."""
     if any(len(r) < 9 for r in records):

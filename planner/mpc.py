@@ -506,10 +506,9 @@ class MPCPlanner:
     # ---------------------------------------------------------------- fallback
 
     def _fallback(self, status: str, ego: np.ndarray, scene: Scene, lines: list[Polyline | None],
-                  ego_lane: int, t0: float, slack: float, soft: list[Candidate],
-                  brakes: fallback.BrakePlans | None = None) -> Plan:
+                  ego_lane: int, t0: float, slack: float, soft: list[Candidate], brakes: fallback.BrakePlans) -> Plan:
         """No candidate clears every sample (``status`` says why; ``brakes``: the braking plans along the ego's
-        lane, when the caller has them). In this order:
+        lane, :meth:`_brake_plans`). In this order:
 
         1. the previous plan shifted, when it is still clear of every sample (``previous``);
         2. the gentlest of the braking plans along the lane (:func:`planner.fallback.brake_levels`:
@@ -530,7 +529,6 @@ class MPCPlanner:
                 return self._finish(Plan(controls=controls, states=states, status=status, solve_ms=_ms(t0),
                                          slack=slack, fallback=True, target_lane=self._last.target_lane,
                                          fallback_mode="previous"))
-        brakes = self._brake_plans(ego, lines, ego_lane) if brakes is None else brakes
         harms = []
         for _, states in brakes:  # gentlest first: the first clear one is the pick
             harms.append(self._harm(states, scene))

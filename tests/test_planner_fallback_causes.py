@@ -95,12 +95,14 @@ def test_an_mpc_plan_that_meets_the_samples_later_than_every_brake_is_kept_as_a_
     assert all(planner._harm(z[:, :4], scene) < planner._harm(b, scene) for b in brakes)
     lines = planner._lines
     planner.reset()  # no previous plan to reuse
-    plan = planner._fallback("slack_violation", ego, scene, lines, 0, 0.0, 1.0, [away])
+    plan = planner._fallback("slack_violation", ego, scene, lines, 0, 0.0, 1.0, [away],
+                             planner._brake_plans(ego, lines, 0))
     assert plan.status == "soft" and not plan.fallback
     np.testing.assert_array_equal(plan.controls, controls)
     # without that plan, the least harmful brake is the one that meets the car latest: holding the speed
     planner.reset()
-    plan = planner._fallback("slack_violation", ego, scene, lines, 0, 0.0, 1.0, [])
+    plan = planner._fallback("slack_violation", ego, scene, lines, 0, 0.0, 1.0, [],
+                             planner._brake_plans(ego, lines, 0))
     assert plan.fallback and plan.fallback_mode == "brake" and plan.controls[0, 0] == 0.0
 
 
