@@ -182,6 +182,22 @@ def mpc_recorded(rows: list) -> str:
     return "\n".join(out) + "\n"
 
 
+def _ms(v: float | None) -> str:
+    return "–" if v is None else f"{v:.1f}"
+
+
+def bench_planner(results: dict) -> str:
+    """A ``prefcvae bench`` run's planner columns per scenario and mode at its primary K: the solve times of all
+    the row's plans (median / p95), the fallbacks by cause, soft plans and stops."""
+    out = ["| scenario | mode | K | episodes | solve ms median / p95 | fallbacks | by cause | soft plans | stops |",
+           "|---|---|---:|---:|---:|---:|---|---:|---:|"]
+    for r in primary_rows(results):
+        out.append(f"| {r['scenario']} | {r['mode']} | {r['k']} | {r['episodes']} | "
+                   f"{_ms(r['solve_ms_median'])} / {_ms(r['solve_ms_p95'])} | {100 * r['fallback_rate']:.1f} % | {_causes(r['fallback_causes'])} | "
+                   f"{100 * r.get('soft_rate', 0.0):.1f} % | {100 * r.get('stop_rate', 0.0):.1f} % |")
+    return "\n".join(out) + "\n"
+
+
 def mpc_options(runs: list) -> str:
     """Several runs of ``benchmarks.speed mpc --tables recorded``: every variant but the uncompiled and the
     exact-Hessian one, all recorded scenarios, medians over the runs (each run's figure in brackets); the SQP
@@ -440,7 +456,7 @@ def loop_speed(rows: list) -> str:
     return "\n".join(out) + "\n"
 
 
-TABLES = {"rerun": rerun, "study": study, "study_modes": study_modes, "study_cost": study_cost, "loop_speed": loop_speed, "evaluate": evaluate, "prediction_speed": prediction_speed, "semantic_dims": semantic_dims, "style": style, "style_traffic": style_traffic, "planner_ab": planner_ab, "coverage": coverage, "matrix": matrix, "paired": paired, "calibration": calibration, "mpc_options": mpc_options, "soak": soak, "kills": kills,
+TABLES = {"rerun": rerun, "study": study, "study_modes": study_modes, "study_cost": study_cost, "loop_speed": loop_speed, "evaluate": evaluate, "prediction_speed": prediction_speed, "semantic_dims": semantic_dims, "style": style, "style_traffic": style_traffic, "planner_ab": planner_ab, "coverage": coverage, "matrix": matrix, "paired": paired, "calibration": calibration, "mpc_options": mpc_options, "bench_planner": bench_planner, "soak": soak, "kills": kills,
           "sublane": sublane, "mpc_recorded": mpc_recorded, "mpc_scenes": mpc_scenes, "loop_effort": loop_effort}
 
 

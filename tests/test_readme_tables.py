@@ -2,7 +2,16 @@
 
 from __future__ import annotations
 
-from benchmarks.readme_tables import BLOCK, REPO, calibration, loop_effort, matrix, mpc_options, render
+from benchmarks.readme_tables import (
+    BLOCK,
+    REPO,
+    bench_planner,
+    calibration,
+    loop_effort,
+    matrix,
+    mpc_options,
+    render,
+)
 
 
 def test_every_generated_block_matches_its_results_file():
@@ -41,6 +50,19 @@ def test_calibration_says_which_band_a_scenario_misses():
     assert lines[3].endswith("| missed: static 0.20 < 0.25; oracle 0.05 > 0.03; random 0.30 outside [0.05, 0.20] |")
     no_oracle = calibration({"config": {"primary_k": 5}, "rows": [row("static", 30), row("cv", 10)]}).splitlines()
     assert no_oracle[2].endswith("| missed: cv 0.10 < 0.15 (no oracle run) |")
+
+
+def test_bench_planner_rows_at_the_primary_k():
+    def row(mode, k, median, causes):
+        return {"scenario": "s", "mode": mode, "k": k, "episodes": 3, "solve_ms_median": median, "solve_ms_p95": 4.04,
+                "fallback_rate": sum(causes.values()), "fallback_causes": causes, "soft_rate": 0.007, "stop_rate": 0.02}
+
+    results = {"config": {"primary_k": 5}, "rows": [row("controlled", 5, 1.6, {}), row("random", 9, 1.4, {}),
+                                                    row("random", 5, None, {"solver_failed": 0.01, "time_budget": 0.0})]}
+    lines = bench_planner(results).splitlines()
+    assert len(lines) == 4  # header, rule, the two rows at K = 5
+    assert lines[2] == "| s | controlled | 5 | 3 | 1.6 / 4.0 | 0.0 % | – | 0.7 % | 2.0 % |"
+    assert lines[3] == "| s | random | 5 | 3 | – / 4.0 | 1.0 % | solve 1.0 % | 0.7 % | 2.0 % |"
 
 
 def test_mpc_options_takes_the_median_of_the_runs():
