@@ -33,7 +33,7 @@ import sys
 from pathlib import Path
 
 from benchmarks.cells import present_modes, primary_rows
-from benchmarks.report import CAUSE_SHORT, POOLED, rate_text
+from benchmarks.report import CAUSE_SHORT, POOLED, fmt_number, rate_text
 from common import atomic
 from common.modes import Mode
 
@@ -182,18 +182,15 @@ def mpc_recorded(rows: list) -> str:
     return "\n".join(out) + "\n"
 
 
-def _ms(v: float | None) -> str:
-    return "–" if v is None else f"{v:.1f}"
-
-
 def bench_planner(results: dict) -> str:
     """A ``prefcvae bench`` run's planner columns per scenario and mode at its primary K: the solve times of all
     the row's plans (median / p95), the fallbacks by cause, soft plans and stops."""
     out = ["| scenario | mode | K | episodes | solve ms median / p95 | fallbacks | by cause | soft plans | stops |",
            "|---|---|---:|---:|---:|---:|---|---:|---:|"]
     for r in primary_rows(results):
-        out.append(f"| {r['scenario']} | {r['mode']} | {r['k']} | {r['episodes']} | "
-                   f"{_ms(r['solve_ms_median'])} / {_ms(r['solve_ms_p95'])} | {100 * r['fallback_rate']:.1f} % | {_causes(r['fallback_causes'])} | "
+        solve = f"{fmt_number(r['solve_ms_median'], 1)} / {fmt_number(r['solve_ms_p95'], 1)}"
+        out.append(f"| {r['scenario']} | {r['mode']} | {r['k']} | {r['episodes']} | {solve} | "
+                   f"{100 * r['fallback_rate']:.1f} % | {_causes(r['fallback_causes'])} | "
                    f"{100 * r.get('soft_rate', 0.0):.1f} % | {100 * r.get('stop_rate', 0.0):.1f} % |")
     return "\n".join(out) + "\n"
 

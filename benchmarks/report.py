@@ -240,7 +240,8 @@ def style_rows(cells: dict[tuple, list[dict]]) -> list[dict]:
     return out
 
 
-def _fmt(x, nd=2) -> str:
+def fmt_number(x, nd=2) -> str:
+    """x to nd decimals, "–" for None (a missing figure)."""
     return "–" if x is None else f"{x:.{nd}f}"
 
 
@@ -271,7 +272,7 @@ def markdown(results: dict) -> str:
     buf = io.StringIO()
     buf.write(f"# Closed-loop benchmark\n\n`{cfg.get('command', 'prefcvae bench')}`  \n")
     buf.write(f"seed {cfg.get('seed')}, {cfg.get('episodes')} episode(s) per cell, "
-              f"wall time {_fmt(cfg.get('wall_s'), 0)} s, machine: {cfg.get('machine', '?')}\n\n")
+              f"wall time {fmt_number(cfg.get('wall_s'), 0)} s, machine: {cfg.get('machine', '?')}\n\n")
     buf.write(f"## Collision rate per scenario and mode (K = {k0}, Wilson 95 % interval)\n\n")
     buf.write("| scenario | mode | K | episodes | errors | at-fault collisions [95 % CI] | all collisions [95 % CI] | "
               "near-miss | off-road | speed m/s | progress m | min TTC p5 s | jerk m/s³ | solve ms med/p95 | fallback (causes) | "
@@ -280,10 +281,10 @@ def markdown(results: dict) -> str:
     for r in primary_rows(results):
         buf.write(f"| {r['scenario']} | {r['mode']} | {r['k']} | {r['episodes']} | {r['errors']} | "
                   f"{rate_text(r, 'at_fault')} | {rate_text(r)} | "
-                  f"{_fmt(r['near_miss_rate'])} | {_fmt(r['offroad_rate'])} | {_fmt(r['mean_speed'], 1)} | "
-                  f"{_fmt(r['progress_m'], 0)} | {_fmt(r['min_ttc_s_p5'])} | {_fmt(r['jerk_rms'], 1)} | "
-                  f"{_fmt(r['solve_ms_median'], 1)}/{_fmt(r['solve_ms_p95'], 1)} | {fallback_text(r)} | "
-                  f"{_fmt(r['predict_ms_median'], 1)} |\n")
+                  f"{fmt_number(r['near_miss_rate'])} | {fmt_number(r['offroad_rate'])} | {fmt_number(r['mean_speed'], 1)} | "
+                  f"{fmt_number(r['progress_m'], 0)} | {fmt_number(r['min_ttc_s_p5'])} | {fmt_number(r['jerk_rms'], 1)} | "
+                  f"{fmt_number(r['solve_ms_median'], 1)}/{fmt_number(r['solve_ms_p95'], 1)} | {fallback_text(r)} | "
+                  f"{fmt_number(r['predict_ms_median'], 1)} |\n")
     if results.get("comparisons"):
         buf.write("\n## Paired comparisons, at-fault collisions (same seeds)\n\n" + COMPARISON_NOTE + "\n\n")
         buf.write(comparison_table(results["comparisons"]))
@@ -331,7 +332,7 @@ def comparison_table(comparisons: list[dict]) -> str:
                      f"{c['b_at_fault']} | {c['only_a']} | {c['only_b']} | "
                      + ("–" if c["difference"] is None else f"{c['difference']:+.3f} [{c['ci_low']:+.2f}, "
                         f"{c['ci_high']:+.2f}]")
-                     + f" | {_fmt(c['mcnemar_p'], 3)} | {_fmt(c.get('p_holm'), 3)} | {_fmt(c['mde'], 3)} | "
+                     + f" | {fmt_number(c['mcnemar_p'], 3)} | {fmt_number(c.get('p_holm'), 3)} | {fmt_number(c['mde'], 3)} | "
                        f"{c['pairs_needed'] or '–'} |")
     return "\n".join(lines) + "\n"
 
@@ -356,7 +357,7 @@ def summary_table(results: dict) -> str:
         lines.append(f"paired at K = {k0}: A - B at fault [95 % CI], exact McNemar p, MDE at 80 % power")
         for c in comparisons:
             lines.append(f"{c['scenario']:<{width}}  {c['a'] + ' - ' + c['b']:<24} {comparison_text(c)}, "
-                         f"MDE {_fmt(c['mde'], 2)} (n {c['pairs']})")
+                         f"MDE {fmt_number(c['mde'], 2)} (n {c['pairs']})")
     return "\n".join(lines)
 
 
