@@ -182,6 +182,13 @@ def mpc_recorded(rows: list) -> str:
     return "\n".join(out) + "\n"
 
 
+def _outcome_cells(r: dict) -> str:
+    """The cells ``fallbacks | by cause | soft plans | stops |`` of a row with plan rates (stops 0 in files from
+    before the planner had them)."""
+    return (f"{100 * r['fallback_rate']:.1f} % | {_causes(r['fallback_causes'])} | {100 * r['soft_rate']:.1f} % | "
+            f"{100 * r.get('stop_rate', 0.0):.1f} % |")
+
+
 def bench_planner(results: dict) -> str:
     """A ``prefcvae bench`` run's planner columns per scenario and mode at its primary K: the solve times of all
     the row's plans (median / p95), the fallbacks by cause, soft plans and stops."""
@@ -189,9 +196,7 @@ def bench_planner(results: dict) -> str:
            "|---|---|---:|---:|---:|---:|---|---:|---:|"]
     for r in primary_rows(results):
         solve = f"{fmt_number(r['solve_ms_median'], 1)} / {fmt_number(r['solve_ms_p95'], 1)}"
-        out.append(f"| {r['scenario']} | {r['mode']} | {r['k']} | {r['episodes']} | {solve} | "
-                   f"{100 * r['fallback_rate']:.1f} % | {_causes(r['fallback_causes'])} | "
-                   f"{100 * r.get('soft_rate', 0.0):.1f} % | {100 * r.get('stop_rate', 0.0):.1f} % |")
+        out.append(f"| {r['scenario']} | {r['mode']} | {r['k']} | {r['episodes']} | {solve} | {_outcome_cells(r)}")
     return "\n".join(out) + "\n"
 
 
@@ -219,9 +224,7 @@ def mpc_options(runs: list) -> str:
 
         first = rs[0]
         out.append(f"| {variant} | {k} | {first['plans']} | {each('median_ms')} | {each('p95_ms')} | "
-                   f"{100 * first['fallback_rate']:.1f} % | {_causes(first['fallback_causes'])} | "
-                   f"{100 * first['soft_rate']:.1f} % | {100 * first.get('stop_rate', 0.0):.1f} % |"
-                   + (f" {_iteration_cell(first)} |" if iterations else ""))
+                   f"{_outcome_cells(first)}" + (f" {_iteration_cell(first)} |" if iterations else ""))
     return "\n".join(out) + "\n"
 
 
