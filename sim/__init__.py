@@ -1,6 +1,7 @@
 """Driving scenarios behind one gymnasium interface (highway-env and SUMO backends).
 
 ``sim.make(name, seed=..., **options)`` builds a scenario (names in ``sim.SCENARIOS``);
+``sim.backend_of(name)`` is the simulator behind it (the env class's ``backend`` attribute);
 ``import sim`` also registers them for ``gymnasium.make("prefcvae/Highway-v0", ...)``.
 
 ==================  ==============================================================
@@ -59,6 +60,11 @@ def env_class(name: str) -> type:
         raise InputError(f"unknown scenario {name!r} (expected one of {', '.join(SCENARIOS)})")
     module, cls = _REGISTRY[name][1].split(":")
     return getattr(importlib.import_module(module), cls)
+
+
+def backend_of(name: str) -> str:
+    """The simulator behind a scenario (``"highway"`` or ``"sumo"``): its env class's ``backend``."""
+    return env_class(name).backend
 
 
 def check_options(name: str, **options) -> dict:

@@ -75,6 +75,7 @@ def network_corridors(network, step: float = 2.0, default_speed: float = 30.0) -
 class HighwayEnvScenario(DrivingEnv):
     """Base of the highway-env scenarios: subclasses name the env class and its config."""
 
+    backend = "highway"  # the simulator behind every subclass (sim.backend_of reads it)
     hw_class: type = None
     hw_config: dict = {}
     traffic_speed = 25.0  # m/s, the "normal" driver's desired speed before the style factor

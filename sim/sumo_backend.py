@@ -129,6 +129,7 @@ def _flow(fid: str, src: str, dst: str, per_hour: float) -> str:
 class SumoScenario(DrivingEnv):
     """Base of the SUMO scenarios: subclasses name the network, flows and the ego's start."""
 
+    backend = "sumo"  # the simulator behind every subclass (sim.backend_of reads it)
     network: str = ""
     ego_route_edges: tuple[str, ...] = ()
     ego_start_lane = 0  # SUMO lane index on the first route edge
