@@ -16,15 +16,15 @@ from common.cli import Parser, run_command
 
 # name -> (owner module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "train": ("predictor.train", "train a beta-AgentFormer (optionally with the PrefCVAE loss)"),
-    "evaluate": ("predictor.evaluate", "accuracy and controllability metrics of a checkpoint"),
-    "bench": ("benchmarks.closed_loop", "closed-loop safety benchmark: controlled vs random predictions"),
-    "study": ("benchmarks.study", "the powered closed-loop study: controlled vs random at K 1-9, paired, in chunks"),
-    "demo": ("benchmarks.demo", "record one closed-loop episode as a GIF"),
+    "train": ("predictor.cli.train", "train a beta-AgentFormer (optionally with the PrefCVAE loss)"),
+    "evaluate": ("predictor.cli.evaluate", "accuracy and controllability metrics of a checkpoint"),
+    "bench": ("benchmarks.bench_cli", "closed-loop safety benchmark: controlled vs random predictions"),
+    "study": ("benchmarks.study_cli", "the powered closed-loop study: controlled vs random at K 1-9, paired, in chunks"),
+    "demo": ("benchmarks.demo_cli", "record one closed-loop episode as a GIF"),
 }
 DATA_COMMANDS: dict[str, tuple[str, str]] = {
-    "stats": ("predictor.data.stats", "scenes, windows, agents and speed percentiles per split"),
-    "nuscenes": ("predictor.data.nuscenes_convert", "convert a raw nuScenes dataroot to the label format"),
+    "stats": ("predictor.cli.data_stats", "scenes, windows, agents and speed percentiles per split"),
+    "nuscenes": ("predictor.cli.data_nuscenes", "convert a raw nuScenes dataroot to the label format"),
     "highway": ("sim.record", "record highway-env traffic in the label format"),
     "sumo": ("sim.record", "record SUMO traffic in the label format"),
 }

@@ -28,13 +28,13 @@ import casadi as ca
 import numpy as np
 
 from . import compiled
+from .backends import EarlyStop, Solvers
+from .config import PlannerConfig
 from .nlp import (
     NINIT,
     NW,
     NZ,
-    EarlyStop,
     Layout,
-    Solvers,
     build_nlp,
     constraint_function,
     rolled_out_violation,
@@ -42,7 +42,6 @@ from .nlp import (
     stage_functions,
 )
 from .solve import BufferedCall
-from .types import PlannerConfig
 
 NV = NZ + NW
 QP_FLAGS = ("-O3", "-march=native", "-fPIC", "-shared")
@@ -222,7 +221,7 @@ class SQP:
         return self._stats
 
     def name(self) -> str:
-        """The role's name, as the CasADi solver of the same role is named (``benchmarks.loop_effort``)."""
+        """The role's name, as the CasADi solver of the same role is named (``benchmarks.speed.loop_effort``)."""
         return self._name
 
     def __call__(self, x0, p, lbx, ubx, lbg, ubg, lam_g0=None, lam_x0=None) -> dict:

@@ -70,7 +70,7 @@ class DrivingEnv(gym.Env):
     scenario_config: dict[str, Any] = {}
     event_plan: EventPlan | None = None  # the hard scenarios' scripted events (sim.events)
     # raised whenever a change to the scenario changes its episodes; episode fingerprints carry it
-    # (benchmarks.closed_loop.spec_hash), so a resumed run never mixes two versions of a scenario
+    # (benchmarks.engine.runs.spec_hash), so a resumed run never mixes two versions of a scenario
     revision: int = 1
 
     def __init__(self, seed: int | None = None, render_mode: str | None = "rgb_array", **options):

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from benchmarks.cli import main
-from benchmarks.episode import run_agent
-from benchmarks.metrics import METRICS, jerk_rms, outcome, safety, styles_met
-from benchmarks.rollout import EpisodeLog, rollout
+from benchmarks.engine.episode import run_agent
+from benchmarks.engine.rollout import EpisodeLog, rollout
+from benchmarks.metrics.episode import METRICS, jerk_rms, outcome, safety, styles_met
 
 
 def test_bench_runs_a_user_agent_through_the_report(tmp_path):

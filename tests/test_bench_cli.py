@@ -37,8 +37,8 @@ def test_console_exit_code_2(tmp_path):
 
 
 def test_the_map_flag_is_in_the_fingerprint_of_learned_modes_only():
-    from benchmarks.closed_loop import spec_hash
-    from benchmarks.episode import EpisodeSpec
+    from benchmarks.engine.episode import EpisodeSpec
+    from benchmarks.engine.runs import spec_hash
     from common.modes import Mode
 
     def spec(mode, use_map):
@@ -55,8 +55,8 @@ def test_episode_fingerprints_name_the_revisions(monkeypatch, scenario, owner, a
     changes with planner.types.REVISION and with the scenario class's revision (revision 1 leaves it out,
     so runs from before revisions were counted keep their hashes)."""
     import sim
-    from benchmarks import closed_loop
-    from benchmarks.episode import EpisodeSpec
+    from benchmarks.engine import runs as closed_loop
+    from benchmarks.engine.episode import EpisodeSpec
     from common.modes import Mode
 
     target = closed_loop if owner == "planner" else sim.env_class(scenario)
@@ -80,7 +80,7 @@ def test_only_the_retuned_scenarios_are_revised():
     (["mpc", "--tables", "recorded,bogus"], "unknown table 'bogus'"),
 ])
 def test_speed_benchmark_bad_input_exits_2(argv, needle, tmp_path, capsys):
-    from benchmarks import speed
+    from benchmarks.speed import __main__ as speed
 
     out = tmp_path / "rows.json"
     assert speed.main([*argv, "--json", str(out)]) == 2
@@ -90,7 +90,7 @@ def test_speed_benchmark_bad_input_exits_2(argv, needle, tmp_path, capsys):
 
 
 def test_speed_benchmark_variants_pick_the_named_rows_in_order():
-    from benchmarks.speed_mpc import RECORDED_VARIANTS, recorded_variants
+    from benchmarks.speed.mpc import RECORDED_VARIANTS, recorded_variants
 
     assert recorded_variants("hpipm, planner") == ["hpipm", "planner"]
     assert recorded_variants("all") == list(RECORDED_VARIANTS)

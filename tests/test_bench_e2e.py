@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from benchmarks.cli import main
-from benchmarks.episode_store import read_jsonl
+from benchmarks.engine.store import read_jsonl
 from common.modes import NAMES as MODES
 
 pytestmark = pytest.mark.slow

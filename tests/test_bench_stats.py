@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from benchmarks.report import build_results, csv_text, markdown, summary_table, write_all
-from benchmarks.stats import mcnemar_exact, mean_interval, paired_counts, percentile, wilson_interval
+from benchmarks.study.report import build_results, csv_text, markdown, summary_table, write_all
+from benchmarks.study.stats import mcnemar_exact, mean_interval, paired_counts, percentile, wilson_interval
 
 
 def test_wilson_known_values():

@@ -7,6 +7,7 @@ import torch
 
 from common.errors import InputError
 from predictor import checkpoint as ckpt
+from predictor.cli.checkpoint import main as checkpoint_cli
 from predictor.config import load_config
 from predictor.model.mlp_cvae import MLPCVAE
 
@@ -37,7 +38,7 @@ def test_round_trip_rebuilds_the_same_model(saved):
 def test_strip_drops_training_state_and_still_loads(saved, tmp_path):
     path, _ = saved
     out = tmp_path / "small.pt"
-    assert ckpt.main(["strip", str(path), str(out)]) == 0
+    assert checkpoint_cli(["strip", str(path), str(out)]) == 0
     state = ckpt.read_checkpoint(out)
     assert "optimizer" not in state and state["metrics"]["minADE_5"] == 2.5
     assert out.stat().st_size < path.stat().st_size

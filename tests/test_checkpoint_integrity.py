@@ -10,7 +10,7 @@ import torch
 from benchmarks.cli import main
 from common.errors import InputError
 from predictor import checkpoint as ckpt
-from predictor.train import train
+from predictor.training import train
 
 SHIPPED = ckpt.Path(__file__).resolve().parents[1] / "predictor" / "checkpoints" / "sim-mlp.pt"
 

@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from benchmarks import controllability as ctl
+from benchmarks.study import hyperparameters as ctl
 from common.errors import InputError
 
 

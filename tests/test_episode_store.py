@@ -8,7 +8,7 @@ import warnings
 import numpy as np
 import pytest
 
-from benchmarks.episode_store import open_store, read_jsonl
+from benchmarks.engine.store import open_store, read_jsonl
 
 HASHES = {"a|cv|k1|e0": "h0", "a|cv|k1|e1": "h1", "a|cv|k1|e2": "h2"}
 
@@ -47,7 +47,7 @@ def test_a_fresh_run_keeps_the_old_file_aside(tmp_path):
 
 
 def test_compare_runs_names_the_differing_fields_and_ignores_timings():
-    from benchmarks.compare_runs import differences
+    from benchmarks.study.compare import differences
 
     a = [{"key": "s|cv|k1|e0", "collision": False, "wall_s": 1.0}, {"key": "s|cv|k1|e1", "collision": True}]
     b = [{"key": "s|cv|k1|e0", "collision": True, "wall_s": 2.0}, {"key": "s|cv|k1|e2", "collision": True}]
@@ -57,9 +57,9 @@ def test_compare_runs_names_the_differing_fields_and_ignores_timings():
 
 
 def test_paired_comparison_counts_discordant_at_fault_pairs_and_fallbacks(tmp_path):
-    from benchmarks.compare_runs import paired
-    from benchmarks.plots import plot_paired_runs
     from benchmarks.readme_tables import planner_ab
+    from benchmarks.study.compare import paired
+    from benchmarks.study.plots import plot_paired_runs
 
     def row(sc, e, at_fault, fallbacks, k=5, ms=None):
         return {"key": f"{sc}|random|k{k}|e{e}", "status": "ok", "scenario": sc, "k": k, "at_fault": at_fault,
@@ -94,7 +94,7 @@ def test_paired_comparison_counts_discordant_at_fault_pairs_and_fallbacks(tmp_pa
 def test_runs_of_other_seeds_are_pooled_as_distinct_episodes(tmp_path):
     """``compare_runs A,A2 B,B2``: the runs of two base seeds share their keys; pooled, every episode is its
     own pair (keyed by its episode seed too), so 2 + 2 episodes make 4 pairs, not 2."""
-    from benchmarks.compare_runs import load_side, paired
+    from benchmarks.study.compare import load_side, paired
 
     def write(name, seed, at_fault):
         path = tmp_path / name / "episodes.jsonl"

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from benchmarks import loop_effort
+from benchmarks.speed import loop_effort
 
 
 def test_every_plan_call_is_counted_with_its_iterations(tmp_path):

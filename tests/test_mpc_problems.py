@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from benchmarks import mpc_problems
-from benchmarks.closed_loop import resolve_checkpoint
-from benchmarks.mpc_agent import AgentCaches
+from benchmarks.engine.mpc_agent import AgentCaches
+from benchmarks.engine.runs import resolve_checkpoint
+from benchmarks.speed import mpc_problems
 from common.errors import InputError
 from planner import MPCPlanner, make_config
 
@@ -71,7 +71,7 @@ def test_the_recorded_table_counts_each_plans_sqp_iterations(recorded):
     """``benchmarks.speed mpc``'s records carry every plan's SQP iterations (all its solves), the same on a second
     replay (they do not depend on the machine), and its CPU time; the rows their mean and p95 (the CPU time's
     median and p95); a revision's records without them give rows without them."""
-    from benchmarks.speed_mpc import replay_records, summarize_records
+    from benchmarks.speed.mpc import replay_records, summarize_records
 
     _, loaded = recorded
     first, second = replay_records(loaded), replay_records(loaded)

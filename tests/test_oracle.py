@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import sim
-from benchmarks.episode import EpisodeSpec, run_episode
+from benchmarks.engine.episode import EpisodeSpec, run_episode
 from common.errors import InputError
 from common.modes import Mode
 from common.timegrid import FUTURE_FRAMES, STEPS_PER_FRAME
@@ -98,9 +98,9 @@ def test_the_wrapper_gives_the_future_of_a_lane_following_ego():
 
 
 def test_oracle_failures_reruns_an_episode_and_counts_its_last_plans():
-    from benchmarks.episode import EpisodeSpec
-    from benchmarks.mpc_agent import AgentCaches
-    from benchmarks.oracle_failures import diagnose
+    from benchmarks.engine.episode import EpisodeSpec
+    from benchmarks.engine.mpc_agent import AgentCaches
+    from benchmarks.research.oracle_failures import diagnose
 
     row = {"key": "cut-in|oracle|k5|e0", "seed": 3, "collision_kind": None}
     spec = EpisodeSpec(scenario="cut-in", mode="oracle", k=5, episode=0, seed=999, max_steps=20,

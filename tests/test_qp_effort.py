@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import json
 
-from benchmarks import mpc_problems, qp_effort
-from benchmarks.closed_loop import resolve_checkpoint
-from benchmarks.mpc_agent import AgentCaches
+from benchmarks.engine.mpc_agent import AgentCaches
+from benchmarks.engine.runs import resolve_checkpoint
+from benchmarks.speed import mpc_problems, qp_effort
 from planner import MPCPlanner, make_config
 
 

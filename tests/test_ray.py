@@ -7,8 +7,8 @@ import json
 import pytest
 
 from benchmarks import cli
-from benchmarks.compare_runs import differences
-from benchmarks.episode_store import read_jsonl
+from benchmarks.engine.store import read_jsonl
+from benchmarks.study.compare import differences
 
 ray = pytest.importorskip("ray", reason="Ray is part of the dev install (pip install -e '.[dev]')")
 
@@ -45,7 +45,7 @@ def test_a_study_joins_a_running_cluster(tmp_path):
 
 
 def test_a_node_finds_the_checkpoint_in_its_own_install(tmp_path):
-    from benchmarks.workers import node_checkpoint
+    from benchmarks.engine.workers import node_checkpoint
 
     shipped = node_checkpoint("/elsewhere/on/the/driver/predictor/checkpoints/sim-prefcvae.pt")
     assert shipped.endswith("predictor/checkpoints/sim-prefcvae.pt") and shipped.startswith(str(tmp_path.anchor))

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import sim
-from benchmarks.episode import EpisodeLog, retry_seed, scenario_error
+from benchmarks.engine.episode import EpisodeLog, retry_seed, scenario_error
 from sim.start import unsafe_at_start
 
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import sim
-from benchmarks.episode import EpisodeSpec, episode_seed, run_episode
+from benchmarks.engine.episode import EpisodeSpec, episode_seed, run_episode
 from common.errors import InputError
 from common.geometry import rect_overlap
 

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from benchmarks import cli
-from benchmarks.compare_runs import differences
-from benchmarks.episode_store import read_jsonl
-from benchmarks.stats import (
+from benchmarks.engine.store import read_jsonl
+from benchmarks.study.compare import differences
+from benchmarks.study.stats import (
     mcnemar_detectable,
     mcnemar_pairs_needed,
     mcnemar_power_exact,
@@ -143,7 +143,7 @@ def _rows(at_fault_c: list[bool], at_fault_r: list[bool]) -> list[dict]:
 
 
 def test_a_rerun_that_flips_episodes_is_checked_for_its_conclusion():
-    from benchmarks.compare_runs import conclusions
+    from benchmarks.study.compare import conclusions
 
     n = 40
     base = _rows([False] * n, [True] * 12 + [False] * (n - 12))  # random collides 12 times more: significant
@@ -153,7 +153,7 @@ def test_a_rerun_that_flips_episodes_is_checked_for_its_conclusion():
     tie = _rows([False] * n, [True] * 2 + [False] * (n - 2))  # ten flips turn it into a tie
     (c,) = conclusions(base, tie)
     assert not c["same_conclusion"]
-    from benchmarks.compare_runs import rerun_check
+    from benchmarks.study.compare import rerun_check
 
     check = rerun_check(base, flipped)
     assert (check["episodes"], check["episodes_changed"], check["at_fault_flipped"], check["conclusions_changed"]) == (
@@ -163,7 +163,7 @@ def test_a_rerun_that_flips_episodes_is_checked_for_its_conclusion():
 
 
 def test_holm_adjustment_textbook_case():
-    from benchmarks.stats import holm
+    from benchmarks.study.stats import holm
 
     # sorted 0.005, 0.01, 0.03, 0.04 -> x4, x3, x2, x1 = 0.02, 0.03, 0.06, 0.04 -> running max 0.02, 0.03, 0.06, 0.06
     assert holm([0.01, 0.04, 0.03, 0.005]) == pytest.approx([0.03, 0.06, 0.06, 0.02])
@@ -172,7 +172,7 @@ def test_holm_adjustment_textbook_case():
 
 
 def test_comparisons_pool_the_scenarios_pair_by_pair():
-    from benchmarks.report import POOLED, comparison_rows, group
+    from benchmarks.study.report import POOLED, comparison_rows, group
 
     a = _rows([True, False, False], [False, False, True])
     b = [{**r, "scenario": "braking", "key": r["key"].replace("cut-in", "braking")}

@@ -174,8 +174,8 @@ def test_the_observation_map_is_drawn_like_the_recorder_draws_a_scene():
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["highway", "sumo-highway"])
 def test_inferred_mode_end_to_end(scenario):
-    from benchmarks.episode import EpisodeSpec, run_episode
-    from benchmarks.mpc_agent import AgentCaches
+    from benchmarks.engine.episode import EpisodeSpec, run_episode
+    from benchmarks.engine.mpc_agent import AgentCaches
 
     spec = EpisodeSpec(scenario=scenario, mode=Mode.INFERRED.value, k=3, episode=0, seed=4, checkpoint=str(CKPT),
                        max_steps=95, sim_options={"duration": 10.0})
@@ -223,7 +223,7 @@ def test_evaluate_on_recorded_traffic_reports_the_style_spearman(tmp_path, capsy
 
 
 def test_the_traffic_benchmark_checks_its_input_and_bootstraps_its_intervals(capsys):
-    from benchmarks.style_traffic import bootstrap_rho, main
+    from benchmarks.research.style_traffic import bootstrap_rho, main
 
     x = np.arange(20.0)
     assert bootstrap_rho(x, 2 * x + 1) == pytest.approx((1.0, 1.0, 1.0))

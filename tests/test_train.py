@@ -14,7 +14,7 @@ from common.errors import InputError
 from predictor import checkpoint as ckpt
 from predictor.config import load_config
 from predictor.data import scene_files
-from predictor.train import BucketBatchSampler, train
+from predictor.training import BucketBatchSampler, train
 
 
 def tiny_config(shared_data, preset: str = "mlp", n_train: int = 3, **train_opts):
@@ -137,7 +137,7 @@ def test_two_process_ddp_on_cpu(shared_data, tmp_path):
     """torchrun with 2 gloo processes: each rank trains on half of the windows, rank 0 writes."""
     out = tmp_path / "ddp"
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29517",
-           "-m", "predictor.train", "--data", str(shared_data), "--out", str(out), "--preset", "mlp",
+           "-m", "predictor.cli.train", "--data", str(shared_data), "--out", str(out), "--preset", "mlp",
            "--epochs", "1", "--batch-size", "4", "--max-windows", "40", "--val-windows", "16", "--threads", "1"]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     res = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
