@@ -26,7 +26,10 @@ Contract (the planner, the simulators' predictor wrapper and the benchmarks rely
   a NaN row (or ``beliefs=None``) = the agent's prior; ``random`` — k draws from the prior
   (``seed`` makes them reproducible); ``mode`` — the prior mode, repeated k times; ``cv`` —
   constant velocity from the last two observed frames; ``static`` — frozen at the current
-  position. ``cv``/``static`` need no model (``Predictor.baseline()``).
+  position. ``cv``/``static`` need no model (``Predictor.baseline()``). Each mode is a
+  registered :class:`common.modes.ModeSpec` whose ``draw`` names a draw of
+  :mod:`predictor.sampling`; a mode whose draw is not defined there is an ``InputError``, as is
+  an unknown mode.
 * ``headings`` [A] or [A, 4] rad (default: from the history's displacements; 0 for an agent
   that did not move), ``sizes`` [A, 2] (length, width; default 4.5 x 1.9 m).
 * ``map``: a :class:`common.raster.MapRaster` (world frame) around the agents, or None. Each
@@ -54,8 +57,9 @@ import torch
 
 from common.checks import COORD_LIMIT, float_array, within
 from common.errors import InputError
-from common.modes import Mode
-from common.timegrid import FRAME_DT, FUTURE_FRAMES, PAST_FRAMES
+from common.modes import Mode, ModeView
+from common.timegrid import FUTURE_FRAMES, PAST_FRAMES
+from predictor import sampling
 from predictor.data.maps import DEFAULT_AHEAD, DEFAULT_EXTENT, MapRaster, map_patches, pool_factor
 from predictor.data.windows import finite_difference_velocity
 from predictor.inputs import (
@@ -65,10 +69,9 @@ from predictor.inputs import (
     headings_from_history,
     interaction_groups,
 )
-from predictor.model import beta as beta_latent
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "nuscenes-prefcvae.pt"
-MODES = tuple(m for m in Mode if not m.needs_simulator)  # the modes a predictor serves, in common.modes order
+MODES = ModeView(lambda m: not m.needs_simulator)  # the modes a predictor serves, in registration order (live)
 
 
 def _check_map(raster) -> None:
@@ -76,30 +79,10 @@ def _check_map(raster) -> None:
         raise InputError(f"predict: map must be a predictor.data.maps.MapRaster or None, got {type(raster).__name__}")
 
 
-def baseline_futures(filled: np.ndarray, mask: np.ndarray, mode: Mode, k: int) -> np.ndarray:
-    """The model-free modes' futures [A, k, 12, 2] from gap-filled histories [A, 4, 2] (``fill_missing``):
-    ``cv`` goes on at the velocity of the last two observed frames (``mask`` [A, 4]), ``static`` stays."""
-    now = filled[:, -1]  # [A, 2]
-    vel = np.zeros_like(now)
-    if mode is Mode.CV:
-        for a in range(len(filled)):
-            obs = np.flatnonzero(mask[a])
-            if len(obs) >= 2:
-                vel[a] = (filled[a, obs[-1]] - filled[a, obs[-2]]) / ((obs[-1] - obs[-2]) * FRAME_DT)
-    steps = np.arange(1, FUTURE_FRAMES + 1) * FRAME_DT  # [12]
-    fut = now[:, None] + vel[:, None] * steps[:, None]  # [A, 12, 2]
-    return np.repeat(fut[:, None], k, axis=1)
-
-
-def inferred_levels(beliefs: np.ndarray, groups: list[np.ndarray], prior_a: torch.Tensor, prior_b: torch.Tensor,
-                    quantiles: np.ndarray) -> np.ndarray:
-    """Semantic levels [A, k]: each agent's belief Beta (its prior's where the row is NaN) at ``quantiles``."""
-    conc = np.array(beliefs, np.float64)
-    for w, g in enumerate(groups):
-        none = np.isnan(conc[g, 0])
-        conc[g[none], 0] = prior_a[w, : len(g)][torch.as_tensor(none)].double().cpu().numpy()
-        conc[g[none], 1] = prior_b[w, : len(g)][torch.as_tensor(none)].double().cpu().numpy()
-    return beta_latent.quantiles(conc[:, :1], conc[:, 1:], np.asarray(quantiles, np.float64)[None])
+def baseline_futures(filled: np.ndarray, mask: np.ndarray, mode: Mode | str, k: int) -> np.ndarray:
+    """A model-free mode's futures [A, k, 12, 2] from gap-filled histories [A, 4, 2] (``fill_missing``)
+    and their observed frames ``mask`` [A, 4]: the mode's futures draw (:mod:`predictor.sampling`)."""
+    return sampling.futures_draw(Mode.parse(mode, "baseline_futures"), "baseline_futures")(filled, mask, k)
 
 
 class Predictor:
@@ -146,7 +129,8 @@ class Predictor:
                              "a predictor cannot serve it")
         if mode.needs_model and self.model is None:
             raise InputError(f"predict: mode {mode.value!r} needs a checkpoint (Predictor.baseline() has "
-                             f"{', '.join(m.value for m in Mode if not m.needs_model)})")
+                             f"{', '.join(m.value for m in MODES if not m.needs_model)})")
+        draw = sampling.latent_draw(mode) if mode.needs_model else sampling.futures_draw(mode)  # InputError if none
         inp = check_inputs(history, mode, k, levels, headings, sizes, beliefs, len(self.semantic_dims))
         _check_map(map)
         out = np.full((len(inp.history), inp.k, FUTURE_FRAMES, 2), np.nan)
@@ -155,7 +139,7 @@ class Predictor:
             mask = inp.mask[use]
             filled = fill_missing(inp.history[use], mask)
             if not mode.needs_model:
-                out[use] = baseline_futures(filled, mask, mode, inp.k)
+                out[use] = draw(filled, mask, inp.k)
             else:
                 head = headings_from_history(filled, mask) if inp.headings is None else inp.headings[use]
                 levels_ = None if inp.levels is None else np.broadcast_to(
@@ -265,22 +249,11 @@ class Predictor:
         model = self.model
         ctx = model.context(batch)
         ap, bp = (x.float() for x in model.prior(ctx))  # [B, N, nz]
-        if mode is Mode.RANDOM:
-            gen = self._gen if seed is None else torch.Generator(device=self.device).manual_seed(int(seed))
-            z = beta_latent.rsample(ap, bp, n=k, generator=gen)  # [B, N, k, nz]
-        elif mode is Mode.MODE:  # one decode, repeated: the k futures are identical
-            z = beta_latent.mode(ap, bp).unsqueeze(2)  # [B, N, 1, nz]
-        else:  # Mode.CONTROLLED, Mode.INFERRED: the semantic dim on per-agent levels
-            z = beta_latent.mode(ap, bp).unsqueeze(2).repeat(1, 1, k, 1)  # [B, N, k, nz]
-            dims = self.semantic_dims
-            if mode is Mode.INFERRED:  # the first semantic dim (velocity) only
-                dims = dims[:1]
-                levels = inferred_levels(beliefs, groups, ap[..., dims[0]], bp[..., dims[0]],
-                                         mode.belief_quantiles(k))[..., None]
-            for w, g in enumerate(groups):
-                z[w, : len(g), :, dims] = torch.as_tensor(levels[g], dtype=z.dtype, device=z.device)
+        gen = self._gen if seed is None else torch.Generator(device=self.device).manual_seed(int(seed))
+        z = sampling.draw_latents(sampling.LatentRequest(mode, k, ap, bp, groups, self.semantic_dims, levels,
+                                                         beliefs, gen))  # [B, N, k | 1, nz]
         pred = model.decode(ctx, z).float().cpu().numpy().astype(np.float64)  # [B, N, k | 1, 12, 2]
         out = np.empty((len(filled), pred.shape[2], FUTURE_FRAMES, 2))
         for w, g in enumerate(groups):
             out[g] = pred[w, : len(g)] + origins[w]
-        return out.repeat(k, axis=1) if mode is Mode.MODE else out
+        return out.repeat(k, axis=1) if out.shape[1] == 1 and k > 1 else out  # one latent: k equal futures
