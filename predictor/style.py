@@ -211,6 +211,9 @@ def _scene_styles(data_root, split: str) -> list[tuple[object, dict]]:
         if road is not None and (isinstance(road, bool) or not isinstance(road, int | float)
                                  or not np.isfinite(road) or road <= 0):
             raise InputError(f"{side}: road_speed must be a speed > 0 (m/s), got {road!r}")
+        backend = sidecar.get("backend")
+        if backend is not None and (not isinstance(backend, str) or not backend):
+            raise InputError(f"{side}: backend must name the simulator that recorded the scene, got {backend!r}")
         sidecar["agents"] = agents
         out.append((SceneTracks.from_table(label.stem, read_label_file(label)), sidecar))
     return out
@@ -227,7 +230,8 @@ def validate(predictor, data_root, split: str = "val", progress: bool = True) ->
 
     Per vehicle with a style, its inferred level is the mean of its belief over the frames it had
     one. Returns ``style_spearman`` (Spearman rho of level vs aggressiveness, all vehicles) and
-    ``by_backend`` (highway-env / SUMO scenes) for the default reading (``own``: the level the
+    ``by_backend`` (by the sidecar's ``backend``, the simulator that recorded the scene:
+    ``highway`` / ``sumo``; a scene recorded without one counts in the overall rho only) for the default reading (``own``: the level the
     ``inferred`` mode uses); ``reference_spearman``, the same for ``reading="reference"`` at each
     scene's ``road_speed`` (all vehicles, and ``by_backend``); ``speed_spearman``, the same rho for each vehicle's mean
     observed speed (how much of the style shows in velocity at all); ``n_vehicles``, the
@@ -239,7 +243,7 @@ def validate(predictor, data_root, split: str = "val", progress: bool = True) ->
     scenes = _scene_styles(data_root, split)
     points, err = [], {Mode.INFERRED.value: [], Mode.MODE.value: []}
     for tracks, sidecar in tqdm(scenes, desc="style inference", unit="scene", disable=not progress):
-        backend = "sumo" if str(sidecar.get("scenario", "")).startswith("sumo") else "highway"
+        backend = sidecar.get("backend")  # the recorder's scenario class says; older recordings name none
         road = sidecar.get("road_speed")  # older recordings have none: the traffic's speed
         est = {"own": StyleEstimator(predictor),
                "reference": StyleEstimator(predictor, reading="reference", reference_speed=road)}
@@ -269,8 +273,10 @@ def validate(predictor, data_root, split: str = "val", progress: bool = True) ->
         r = spearmanr([p[0] for p in pts], [p[col] for p in pts]).statistic
         return None if not np.isfinite(r) else float(r)
 
+    backends = ("highway", "sumo", *sorted({p[2] for p in points} - {"highway", "sumo", None}))
+
     def per_backend(col):
-        return {b: rho([p for p in points if p[2] == b], col) for b in ("highway", "sumo")}
+        return {b: rho([p for p in points if p[2] == b], col) for b in backends}
 
     acc = {}
     for name, rows in err.items():

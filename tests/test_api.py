@@ -138,8 +138,10 @@ def test_baseline_predictor():
 
 def test_bad_input(mlp):
     hist = straight_history([5.0], [0.0])
-    with pytest.raises(InputError, match="unknown mode"):
+    with pytest.raises(InputError, match=r"^predict: unknown mode 'fast' \(choose from controlled, random, "):
         mlp.predict(hist, "fast", 5)
+    with pytest.raises(InputError, match="is the simulator's own future"):
+        mlp.predict(hist, "oracle", 1)
     with pytest.raises(InputError, match="history must be"):
         mlp.predict(np.zeros((2, 3, 2)), "mode", 5)
     with pytest.raises(InputError, match="k: must be"):
