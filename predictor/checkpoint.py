@@ -18,17 +18,14 @@ warning) and refuses NaN/inf weights.
 mode; a missing, corrupted, foreign (not ours), other-architecture or incompatible-version file
 is an ``InputError`` naming the file and what is wrong.
 
-Command line: ``python -m predictor.checkpoint strip IN OUT`` keeps only what inference needs
-(a few MB); ``python -m predictor.checkpoint info FILE`` prints arch, epoch and metrics.
+``strip(src, dst)`` keeps only what inference needs (a few MB); its command is
+``python -m predictor.cli.checkpoint strip IN OUT`` (and ``info FILE``).
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import hashlib
-import io
-import sys
 import warnings
 from pathlib import Path
 
@@ -184,38 +181,3 @@ def strip(src: str | Path, dst: str | Path) -> dict:
     small["state_dict"] = {k: v.contiguous().clone() for k, v in small["state_dict"].items()}
     save_checkpoint(dst, **small)
     return small
-
-
-def _info(path: str) -> str:
-    state = read_checkpoint(path)
-    buf = io.StringIO()
-    print(f"{path}: arch={state['arch']} version={state['model_version']} epoch={state.get('epoch')} "
-          f"size={Path(path).stat().st_size / 1e6:.2f} MB", file=buf)
-    for k, v in (state.get("metrics") or {}).items():
-        print(f"  {k}: {v}", file=buf)
-    return buf.getvalue().rstrip()
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m predictor.checkpoint", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="cmd", required=True)
-    p = sub.add_parser("strip", help="copy a checkpoint without training state")
-    p.add_argument("src")
-    p.add_argument("dst")
-    p = sub.add_parser("info", help="print arch, epoch, metrics")
-    p.add_argument("path")
-    args = parser.parse_args(argv)
-    try:
-        if args.cmd == "strip":
-            strip(args.src, args.dst)
-            print(_info(args.dst))
-        else:
-            print(_info(args.path))
-    except InputError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,11 +1,11 @@
-"""`prefcvae evaluate`: accuracy and controllability of a checkpoint on one split (paper Sec. metrics).
+"""Accuracy and controllability of a checkpoint on one split (paper Sec. metrics): `prefcvae evaluate`'s library.
 
 Definitions (one pass over the split's windows, batched; evaluated agents = ``eval_mask``):
 
 * ``minADE_5``, ``minFDE_5`` — best of 5 prior samples, no latent assigned (each minimised
   over the 5 on its own, then averaged over agents).
 * Traversal — the semantic latent set to 0.1, 0.2, ..., 0.9 while the other dims keep one
-  prior draw (fixed ``--seed``); the expected future is decoded per level. ``vel_min`` /
+  prior draw (fixed ``seed``); the expected future is decoded per level. ``vel_min`` /
   ``vel_max`` are the mean over agents of the lowest / highest average velocity along it,
   ``monotonic`` whether the split-mean velocity rises strictly with the level, and
   ``vr_agent`` / ``vr_minibatch`` / ``vr_scene`` the fractions of agents / windows / scenes
@@ -16,31 +16,26 @@ Definitions (one pass over the split's windows, batched; evaluated agents = ``ev
   (K = 1, 3, 5, 9; :mod:`predictor.coverage`): K prior samples, the controlled set, the prior
   mode, cv and static; a miss is minFDE_K > 2 m.
 * Encoder quality — each level's prediction is encoded by the posterior q(z | x, y_hat_i)
-  (of ``--encoder-checkpoint`` when given: the cross-model test, that model's encoder with
+  (of ``encoder_checkpoint`` when given: the cross-model test, that model's encoder with
   this checkpoint's decoder), one semantic latent drawn per agent, a Beta fitted per level:
   ``jsd``, ``loglik_mode``, ``mode_dev`` and ``beta_fits`` (``z``, ``alpha``, ``beta``, ``mode``
   per level).
 
-The report is one JSON object written atomically: the keys above, the counts ``n_scenes``,
-``n_windows``, ``n_agents``, ``n_windows_total``, ``gt_mean_velocity`` (of the ground truth)
-and the settings ``checkpoint``, ``arch``, ``nz``, ``encoder_checkpoint``, ``semantic_dim``,
-``semantic_metric``, ``data``, ``split``, ``seed``, ``batch_size``, ``max_windows``,
-``split_windows``, ``k_samples``, ``train_config``, ``wall_s``. ``--plots DIR`` (figures in
-``predictor.figures``, their paths under ``plots``) adds ``traversal_<scene>.png``
-(``--scene`` or the first evaluated scene: its window with the most evaluated agents, drawn
-on the map raster, with metric- and ADE/FDE-vs-level panels) and ``beta_fits.png`` (the 9
-fits over all evaluated agents) and ``coverage.png`` (minADE_K and miss rate against K per
-sampler). Windows, counts and fractions
-are over ``eval_mask`` agents; a window or scene counts when it holds one. ``--max-windows N``
-takes N windows spread evenly over the split. Results are reproducible for a fixed ``--seed``
-and ``--batch-size``. Data options (map patch, extent, use_map) come from the checkpoint's
-training config; an ``--encoder-checkpoint`` sees the same batches.
+The report is one JSON object: the keys above, the counts ``n_scenes``, ``n_windows``,
+``n_agents``, ``n_windows_total``, ``gt_mean_velocity`` (of the ground truth) and the settings
+``checkpoint``, ``arch``, ``nz``, ``encoder_checkpoint``, ``semantic_dim``, ``semantic_metric``,
+``data``, ``split``, ``seed``, ``batch_size``, ``max_windows``, ``split_windows``, ``k_samples``,
+``train_config``, ``wall_s``. Windows, counts and fractions are over ``eval_mask`` agents; a
+window or scene counts when it holds one. ``max_windows = N`` takes N windows spread evenly
+over the split. Results are reproducible for a fixed ``seed`` and ``batch_size``. Data options
+(map patch, extent, use_map) come from the checkpoint's training config; an encoder checkpoint
+sees the same batches. The command (``predictor.cli.evaluate``) writes the report and its figures.
 
 Python use: ``evaluate_checkpoint(ckpt, data_root, split, ...) -> (report, per-agent arrays)``;
 ``run_batches(model, encoder, batches, Semantic(dim, metric), seed)`` and ``summarize(arrays)``
-work on any ``TrajectoryCVAE`` and iterable of batches. ``sample_latents`` (the K samples and
-the traversal) and ``score_decodes`` (the per-agent accuracy and traversal metric) are also
-what training's validation (``predictor.training.validate``) computes its numbers with.
+work on any ``TrajectoryCVAE`` and iterable of batches. Their sampling and scoring
+(``predictor.scoring``) are also what training's validation (``predictor.training.validate``)
+computes its numbers with.
 """
 
 from __future__ import annotations
@@ -66,15 +61,7 @@ from predictor.metrics import (
     violation_rates,
 )
 from predictor.model import beta as beta_latent
-from predictor.scoring import (  # noqa: F401 - part of this module's API
-    K_SAMPLES,
-    Semantic,
-    open_split,
-    prior_traversal,
-    sample_latents,
-    score_decodes,
-    traversal_latents,
-)
+from predictor.scoring import K_SAMPLES, Semantic, open_split, sample_latents, score_decodes
 from predictor.style import has_styles
 from predictor.style import validate as validate_styles
 
@@ -197,14 +184,8 @@ def semantics_of(info: dict) -> list[Semantic]:
 
 def semantic_of(info: dict) -> Semantic:
     """The traversed dim: the one taught average velocity if any, else the first semantic dim, else 0."""
-    dims = (_config_dict(info).get("pref") or {}).get("dims") or []
-    dims = [d if isinstance(d, dict) else {"dim": d.dim, "metric": d.metric} for d in dims]
-    for d in dims:
-        if d.get("metric") == "average_velocity":
-            return Semantic(int(d.get("dim", 0)), "average_velocity")
-    if dims:
-        return Semantic(int(dims[0].get("dim", 0)), str(dims[0].get("metric", "average_velocity")))
-    return Semantic()
+    dims = semantics_of(info)
+    return next((d for d in dims if d.metric == "average_velocity"), dims[0])
 
 
 def data_options(info: dict) -> dict:
@@ -290,56 +271,3 @@ def evaluate_checkpoint(checkpoint, data_root, split: str = "val", *, encoder_ch
         "wall_s": round(time.perf_counter() - t0, 2),
     })
     return report, res
-
-
-# ------------------------------------------------------------------------------- CLI
-
-
-def add_arguments(p) -> None:
-    """Options of `prefcvae evaluate`."""
-    p.add_argument("--checkpoint", required=True, help="checkpoint (.pt) whose prior and decoder are evaluated")
-    p.add_argument("--data", required=True, help="data root with label/<split>/ and map_0.1/")
-    p.add_argument("--split", default="val", help="split folder under label/ (default: val)")
-    p.add_argument("--out", required=True, help="report JSON path")
-    p.add_argument("--plots", default=None, help="folder for the traversal and Beta-fit figures")
-    p.add_argument("--scene", default=None, help="scene drawn in the traversal figure (default: the first)")
-    p.add_argument("--encoder-checkpoint", default=None,
-                   help="cross-model test: encode with this checkpoint's posterior")
-    p.add_argument("--batch-size", type=int, default=32, help="windows per batch (default: 32)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the prior samples (default: 0)")
-    p.add_argument("--max-windows", type=int, default=0,
-                   help="evaluate at most N windows spread evenly over the split (0 = all)")
-    p.add_argument("--no-map", dest="use_map", action="store_false",
-                   help="give the model no map (default: the data's rasters, if the checkpoint reads maps)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-
-
-def run(args) -> int:
-    """Evaluate, write the report (and figures); prints a one-line summary."""
-    if args.batch_size < 1 or args.max_windows < 0:
-        raise InputError("--batch-size must be >= 1 and --max-windows >= 0")
-    report, res = evaluate_checkpoint(args.checkpoint, args.data, args.split,
-                                      encoder_checkpoint=args.encoder_checkpoint, batch_size=args.batch_size,
-                                      seed=args.seed, max_windows=args.max_windows, progress=not args.quiet,
-                                      use_map=args.use_map)
-    if args.plots:
-        from predictor.figures import plot_beta_fits, plot_coverage, plot_style_calibration, plot_traversal
-
-        out = Path(args.plots)
-        model, info = load_model(args.checkpoint)
-        scene = args.scene or str(res["scene"][0])
-        figs = [plot_traversal(model, sd, args.data, args.split, scene, data_options(info), out, seed=args.seed)
-                for sd in sorted(semantics_of(info), key=lambda d: d != semantic_of(info))]  # one per semantic dim
-        if report["beta_fits"]:
-            figs.append(plot_beta_fits(report, res, out))
-        figs.append(plot_coverage(report, out))
-        if report.get("style"):
-            figs.append(plot_style_calibration(report["style"], out))
-        report["plots"] = [str(f) for f in figs]
-    write_json(args.out, report)
-    print(f"{args.out}: minADE_5 {report['minADE_5']:.3f} m, minFDE_5 {report['minFDE_5']:.3f} m, "
-          f"vel {report['vel_min']:.2f}..{report['vel_max']:.2f} m/s, monotonic {report['monotonic']}, "
-          f"VR agent/window/scene {report['vr_agent']:.4f}/{report['vr_minibatch']:.4f}/{report['vr_scene']:.4f}, "
-          f"JSD {report['jsd'] if report['jsd'] is None else round(report['jsd'], 3)}, {report['n_agents']} agents, {report['wall_s']:.0f} s"
-          + ("" if report.get("style_spearman") is None else f", style Spearman {report['style_spearman']:.2f}"))
-    return 0

@@ -1,4 +1,4 @@
-"""`prefcvae data nuscenes`: a raw nuScenes dataroot -> label files (and map rasters) per split.
+"""A raw nuScenes dataroot -> label files (and map rasters) per split (`prefcvae data nuscenes`).
 
 Uses nuscenes-devkit 1.2.0 throughout: ``NuScenes`` for the tables and
 ``get_prediction_challenge_split`` for the prediction-challenge targets, which decide
@@ -227,24 +227,3 @@ def convert(dataroot, version: str, out, *, with_map: bool = True, agents: str =
                 write_map(out, name, rasterize_scene_map(maps[location], table.xy))
         summary[split] = {"scenes": len(scenes), "rows": rows, "targets": flagged}
     return summary
-
-
-def add_arguments(parser) -> None:
-    """Options of `prefcvae data nuscenes`."""
-    parser.add_argument("--dataroot", required=True, type=Path, help="raw nuScenes folder (holds v1.0-*/, maps/)")
-    parser.add_argument("--version", required=True, choices=VERSIONS, help="nuScenes table version")
-    parser.add_argument("--out", required=True, type=Path, help="output data root (label/<split>/, map_0.1/)")
-    parser.add_argument("--no-map", action="store_true", help="skip map rasters (no map expansion needed)")
-    parser.add_argument("--agents", choices=("challenge", "vehicles"), default="challenge",
-                        help="rows written: challenge targets with their past/future (default), or all vehicles")
-
-
-def run(args) -> int:
-    """Convert and print one summary line per split."""
-    summary = convert(args.dataroot, args.version, args.out, with_map=not args.no_map, agents=args.agents)
-    for split, s in summary.items():
-        print(f"{split}: {s['scenes']} scenes, {s['rows']} rows, {s['targets']} prediction targets "
-              f"-> {Path(args.out) / 'label' / split}")
-    if not args.no_map:
-        print(f"maps -> {Path(args.out) / 'map_0.1'}")
-    return 0

@@ -1,4 +1,4 @@
-"""`prefcvae data stats`: scenes, windows, agents and speed percentiles per split.
+"""Scenes, windows, agents and speed percentiles per split (what `prefcvae data stats` prints).
 
 Speeds are the finite-difference speeds between consecutive 2 Hz frames of each agent
 (rows where the agent is present at both frames), in m/s. ``windows`` and
@@ -14,8 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from common import atomic
-from common.errors import InputError
-from predictor.data.dataset import TrajectoryDataset, splits
+from predictor.data.dataset import TrajectoryDataset
 
 PERCENTILES = (10, 50, 90, 99)
 
@@ -80,24 +79,3 @@ def plot_speeds(rows: list[SplitStats], path: Path) -> None:
         atomic.write_with(path, lambda tmp: fig.savefig(tmp, format="png", dpi=120))
     finally:
         plt.close(fig)
-
-
-def add_arguments(parser) -> None:
-    """Options of `prefcvae data stats`."""
-    parser.add_argument("--data", required=True, type=Path, help="data root holding label/<split>/ (and map_0.1/)")
-    parser.add_argument("--plot", type=Path, default=None, help="write a speed histogram per split to this PNG")
-
-
-def run(args) -> int:
-    """Print the table (and write the plot)."""
-    names = splits(args.data)
-    if not names:
-        raise InputError(f"{Path(args.data) / 'label'}: no split folder with scene files")
-    if args.plot is not None and args.plot.suffix.lower() != ".png":
-        raise InputError(f"--plot {args.plot}: the plot is a PNG, give a .png file name")
-    rows = [split_stats(args.data, s) for s in names]
-    print(format_table(rows))
-    if args.plot is not None:
-        plot_speeds(rows, args.plot)
-        print(f"speed histogram written to {args.plot}")
-    return 0

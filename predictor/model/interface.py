@@ -1,6 +1,6 @@
 """What every trajectory CVAE in this project offers (beta-AgentFormer, the MLP reference).
 
-The PrefCVAE loss (`predictor.prefcvae`), training (`predictor.train`), evaluation
+The PrefCVAE loss (`predictor.prefcvae`), training (`predictor.training`), evaluation
 (`predictor.evaluate`) and inference (`predictor.api`) only use these four calls, which
 is what makes the preference term model-agnostic.
 

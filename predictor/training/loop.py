@@ -1,44 +1,11 @@
-"""`prefcvae train`: train a trajectory CVAE (beta-AgentFormer or the MLP reference) with PrefCVAE.
-
-Loss per step (AgentFormer's nuScenes recipe without DLow, plus the paper's preference term):
-
-* ``recon``   — squared error of the decode of one posterior sample, summed over the observed
-  future frames (``fut_mask``) and x/y, averaged over agents;
-* ``kl``      — KL(q(z|x,y) || p(z|x)) summed over latent dims, floored at ``kl_min_clip``;
-* ``variety`` — best-of-K squared error of K prior samples (K = ``train.sample_k``);
-* ``pref``    — ``predictor.prefcvae`` term, lambda * mean(b * L_pref), b ~ Bernoulli(nu).
-
-All decodes of a step share one ``model.decode`` call (S = 1 + K + 2P samples).
-
-Run folder ``--out RUN``: ``config.yaml`` (resolved), ``log.csv`` (every loss term, train and
-val rows), ``tb/`` (TensorBoard), ``ckpt/epoch_NNN.pt`` (last ``keep_last`` kept, with
-optimizer/scheduler/RNG state), ``best.pt`` (by val minADE_5, weights only). ``--resume``
-continues from the newest epoch checkpoint (a killed run loses at most its partial epoch) and
-gives the same weights as an uninterrupted run: the shuffle order and the global RNG are
-re-seeded from (seed, epoch, rank) at every epoch start.
-
-Validation (every ``train.val_every`` epochs and after the last) is
-``predictor.training.validate``: minADE_5 / minFDE_5 of 5 prior samples and a 9-level
-traversal of the first semantic dim (``vel_min``, ``vel_max``, ``monotonic``, ``vr_agent``),
-scored by ``predictor.evaluate``'s code.
-
-Distributed: ``torchrun --nproc_per_node 2 -m predictor.train --data D --out R ...`` (gloo on
-CPU, nccl on CUDA; each rank takes an equal share of the shuffled windows, batched by similar
-agent counts); rank 0 logs, validates and writes checkpoints.
-CUDA steps run under autocast (bfloat16) when ``train.amp``.
-
-:func:`train` is the sequence of the steps below; the loss, the batches, validation and the
-run log are in ``predictor.training``.
-"""
+"""The training loop: :func:`train` is the sequence of the steps below (see ``predictor.training``)."""
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import sys
 import time
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -46,27 +13,20 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
-from common.cli import module_main
 from common.errors import InputError
 from predictor import checkpoint as ckpt
-from predictor.config import Config, TrainConfig, config_from_dict, load_config, save_config
+from predictor.config import Config, TrainConfig, save_config
 from predictor.scoring import Semantic
-from predictor.training import (
-    BucketBatchSampler,
-    LossModule,
+from predictor.training.batches import BucketBatchSampler, make_loader, open_dataset, to_device, window_sizes
+from predictor.training.loss import LossModule
+from predictor.training.run_folder import (
     RunLog,
-    epoch_checkpoints,
-    make_loader,
-    open_dataset,
     prune_checkpoints,
+    read_resume_state,
     rng_state,
     seed_epoch,
-    to_device,
-    validate,
-    window_sizes,
 )
-
-DESCRIPTION = "train a beta-AgentFormer (optionally with the PrefCVAE loss)"
+from predictor.training.validation import validate
 
 
 @dataclass
@@ -129,7 +89,7 @@ def start_process(t: TrainConfig) -> Process:
     dist = int(os.environ.get("WORLD_SIZE", "1")) > 1
     proc = Process(t.device, dist=dist)
     if proc.device.startswith("cuda") and not torch.cuda.is_available():
-        raise InputError(f"--device {proc.device}: CUDA is not available on this machine")
+        raise InputError(f"--device {proc.device}: CUDA is not available")
     if dist:
         import torch.distributed as tdist
 
@@ -142,23 +102,6 @@ def start_process(t: TrainConfig) -> Process:
         torch.set_num_threads(t.threads)
     torch.use_deterministic_algorithms(proc.device == "cpu", warn_only=True)
     return proc
-
-
-def read_resume_state(out: Path) -> dict:
-    """The newest intact epoch checkpoint of the run folder (``--resume``).
-
-    A corrupt newest one (a disk error, a copy cut short) is skipped with a warning, and the
-    run continues from the one before; InputError when there is none, or none intact.
-    """
-    found = epoch_checkpoints(out)
-    if not found:
-        raise InputError(f"--resume: no checkpoint in {out / 'ckpt'}")
-    for path in reversed(found):
-        try:
-            return ckpt.read_checkpoint(path)
-        except InputError as exc:
-            warnings.warn(f"--resume: skipping {path.name}: {exc}", stacklevel=2)
-    raise InputError(f"--resume: no intact checkpoint in {out / 'ckpt'} ({len(found)} corrupt)")
 
 
 def progress_of(state: dict | None) -> Progress:
@@ -283,7 +226,7 @@ def finish(run: Run) -> None:
         torch.distributed.destroy_process_group()
 
 
-# -------------------------------------------------------------------------------- the loop
+
 
 def train(cfg: Config, out: str | Path, resume: bool = False, on_step=None) -> dict:
     """Train per ``cfg`` into the run folder ``out``; returns the last validation metrics.
@@ -309,66 +252,3 @@ def train(cfg: Config, out: str | Path, resume: bool = False, on_step=None) -> d
             torch.distributed.barrier()
     finish(run)
     return progress.metrics
-
-
-# ---------------------------------------------------------------------------------------- CLI
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data", required=True, help="data root holding label/<split>/ and map_0.1/")
-    p.add_argument("--out", required=True, help="run folder (created; with --resume: continued)")
-    p.add_argument("--preset", default="small", help="small | paper | mlp (predictor/configs/<name>.yaml)")
-    p.add_argument("--config", help="YAML file applied on top of the preset (same sections)")
-    p.add_argument("--use-rate", type=float, help="PrefCVAE use rate nu (0 = base model)")
-    p.add_argument("--pref-weight", type=float, help="PrefCVAE weight lambda")
-    p.add_argument("--eta", type=float, help="sigmoid sharpness eta of the oracle preference")
-    p.add_argument("--nz", type=int, help="latent size")
-    p.add_argument("--epochs", type=int)
-    p.add_argument("--batch-size", type=int, help="windows per step")
-    p.add_argument("--lr", type=float)
-    p.add_argument("--seed", type=int)
-    p.add_argument("--device", help="cpu | cuda | cuda:N")
-    p.add_argument("--threads", type=int, help="torch CPU threads (1 lets two trainings share 2 cores)")
-    p.add_argument("--max-windows", type=int, help="train on the first N windows only (tests, smoke runs)")
-    p.add_argument("--val-windows", type=int, help="validate on the first N val windows only")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out from its newest checkpoint")
-    p.add_argument("--init", help="fine-tune: start from this checkpoint's weights (and its model config)")
-
-
-def config_from_args(args) -> Config:
-    """The resolved config: preset, --config file, flags (with --resume: the run's saved config + flags)."""
-    overrides = {
-        "model": {"nz": args.nz},
-        "train": {"epochs": args.epochs, "batch_size": args.batch_size, "lr": args.lr, "seed": args.seed,
-                  "device": args.device, "threads": args.threads, "max_windows": args.max_windows,
-                  "val_windows": args.val_windows},
-        "pref": {"use_rate": args.use_rate, "weight": args.pref_weight, "eta": args.eta},
-        "data": {"root": str(args.data)},
-    }
-    if getattr(args, "init", None):
-        overrides["train"]["init"] = str(args.init)
-    saved = Path(args.out) / "config.yaml"
-    if args.resume and saved.is_file():
-        import yaml
-
-        cfg = config_from_dict(yaml.safe_load(saved.read_text()), str(saved))
-        return load_config(cfg.preset, saved, overrides)
-    cfg = load_config(args.preset, args.config, overrides)
-    if cfg.train.init:  # the architecture must be the checkpoint's, whatever the preset says
-        init = ckpt.read_checkpoint(cfg.train.init)
-        cfg.model = dict(init["model_cfg"], arch=init["arch"])
-    return cfg
-
-
-def run(args) -> int:
-    cfg = config_from_args(args)
-    train(cfg, args.out, resume=args.resume)
-    return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Entry point for ``python -m predictor.train`` (what torchrun launches): the options of `prefcvae train`."""
-    return module_main("prefcvae train", add_arguments, run, DESCRIPTION, argv)
-
-
-if __name__ == "__main__":
-    sys.exit(main())
