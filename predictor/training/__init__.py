@@ -16,7 +16,9 @@ rows), ``tb/`` (TensorBoard), ``ckpt/epoch_NNN.pt`` (last ``keep_last`` kept, wi
 optimizer/scheduler/RNG state), ``best.pt`` (by val minADE_5, weights only). A resumed run
 continues from the newest intact epoch checkpoint (a killed run loses at most its partial
 epoch) and gives the same weights as an uninterrupted run: the shuffle order and the global
-RNG are re-seeded from (seed, epoch, rank) at every epoch start.
+RNG are re-seeded from (seed, epoch, rank) at every epoch start. The data, the config and an
+``init`` checkpoint are read before the folder is made; a run that fails before its first
+epoch checkpoint removes the folders it created (never a folder that was there before).
 
 Validation (every ``train.val_every`` epochs and after the last) is
 :func:`predictor.training.validation.validate`: minADE_5 / minFDE_5 of 5 prior samples and a

@@ -21,8 +21,10 @@ from predictor.training.batches import BucketBatchSampler, make_loader, open_dat
 from predictor.training.loss import LossModule
 from predictor.training.run_folder import (
     RunLog,
+    first_missing,
     prune_checkpoints,
     read_resume_state,
+    remove_failed,
     rng_state,
     seed_epoch,
 )
@@ -231,24 +233,35 @@ def finish(run: Run) -> None:
 def train(cfg: Config, out: str | Path, resume: bool = False, on_step=None) -> dict:
     """Train per ``cfg`` into the run folder ``out``; returns the last validation metrics.
 
-    ``on_step(epoch, step)`` is called after every optimiser step (progress hooks, tests).
+    ``on_step(epoch, step)`` is called after every optimiser step (progress hooks, tests). The
+    model, an ``init`` checkpoint and the data are read before ``out`` is made; a run that fails
+    before its first epoch checkpoint removes the folders it made (a folder that was there stays).
     """
     out = Path(out)
+    created = first_missing(out)  # before any rank can make it: DDP's start is a rendezvous
     proc = start_process(cfg.train)
     state = read_resume_state(out) if resume else None
     progress = progress_of(state)
-    out.mkdir(parents=True, exist_ok=True)
-    if proc.rank == 0:
-        save_config(cfg, out / "config.yaml")
     o = build_optimisation(cfg, proc, state)
     loaders = build_loaders(cfg, proc)
-    log = RunLog(out, progress.epoch, progress.global_step) if proc.rank == 0 else None
-    run = Run(cfg, out, proc, o, loaders, progress, log, time.time())
-    for epoch in range(progress.epoch + 1, cfg.train.epochs + 1):
-        epoch_terms = train_epoch(run, epoch, on_step)
+    log = None
+    try:
+        out.mkdir(parents=True, exist_ok=True)
         if proc.rank == 0:
-            end_epoch(run, epoch, epoch_terms)
-        if proc.dist:
-            torch.distributed.barrier()
+            save_config(cfg, out / "config.yaml")
+            log = RunLog(out, progress.epoch, progress.global_step)
+        run = Run(cfg, out, proc, o, loaders, progress, log, time.time())
+        for epoch in range(progress.epoch + 1, cfg.train.epochs + 1):
+            epoch_terms = train_epoch(run, epoch, on_step)
+            if proc.rank == 0:
+                end_epoch(run, epoch, epoch_terms)
+            if proc.dist:
+                torch.distributed.barrier()
+    except BaseException:
+        if log is not None:
+            log.close()
+        if proc.rank == 0:
+            remove_failed(out, created)
+        raise
     finish(run)
     return progress.metrics

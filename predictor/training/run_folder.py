@@ -2,12 +2,14 @@
 
 :class:`RunLog` writes ``log.csv`` and TensorBoard; :func:`epoch_checkpoints`,
 :func:`prune_checkpoints` and :func:`read_resume_state` manage ``ckpt/epoch_NNN.pt``;
-:func:`seed_epoch` and :func:`rng_state` seed and record the global RNG.
+:func:`seed_epoch` and :func:`rng_state` seed and record the global RNG;
+:func:`first_missing` and :func:`remove_failed` let a run that fails early leave no folder behind.
 """
 
 from __future__ import annotations
 
 import csv
+import shutil
 import time
 import warnings
 from pathlib import Path
@@ -104,3 +106,19 @@ def read_resume_state(out: Path) -> dict:
             warnings.warn(f"--resume: skipping {path.name}: {exc}", stacklevel=2)
     raise InputError(f"--resume: no intact checkpoint in {out / 'ckpt'} ({len(found)} corrupt)")
 
+
+def first_missing(path: Path) -> Path | None:
+    """The outermost folder that making ``path`` would create (None when ``path`` exists)."""
+    missing = None
+    for p in (path, *path.parents):
+        if p.exists():
+            break
+        missing = p
+    return missing
+
+
+def remove_failed(out: Path, created: Path | None) -> None:
+    """After a failed run: remove ``created`` (what the run made, ``out`` or a parent of it) unless the
+    run left an epoch checkpoint to resume from. A folder that existed before is never touched."""
+    if created is not None and created.is_dir() and not epoch_checkpoints(out):
+        shutil.rmtree(created, ignore_errors=True)
