@@ -82,7 +82,7 @@ def make(name: str, seed: int | None = None, **options) -> gym.Env:
 def _register() -> None:
     for gym_id, entry in _REGISTRY.values():
         if gym_id not in gym.registry:
-            gym.register(id=gym_id, entry_point=entry, disable_env_checker=True)
+            gym.register(id=gym_id, entry_point=entry)  # gymnasium's passive env checker stays on
 
 
 _register()

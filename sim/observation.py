@@ -16,6 +16,12 @@ Observation (V = ``max_vehicles``, L = ``n_lanes``, P = ``lane_points``):
   count), ``NO_LANE_END`` when it does not end so. Junction scenarios pass the ego's route as ``route``: it is always included (it is the ego lane)
   and other lanes only as its parallel neighbours.
 
+Every entry has finite bounds in SI units (:func:`observation_space`): positions within
+``POSITION_BOUND`` m of the world origin (every scenario's roads lie well inside), headings within
+``HEADING_BOUND`` rad (SUMO reports (-3pi/2, pi/2], highway-env does not wrap), speeds within
+``SPEED_BOUND`` m/s (highway-env lets a vehicle reverse), sizes up to ``SIZE_BOUND`` m, lane widths
+up to ``LANE_WIDTH_BOUND`` m, speed limits up to ``SPEED_BOUND``.
+
 The history is kept at the 10 Hz step rate (16 snapshots) and read back every 5th one, so the
 four frames are exactly 0.5 s apart at every step, not only on 2 Hz boundaries.
 """
@@ -35,26 +41,37 @@ LANE_BEHIND, LANE_AHEAD = 30.0, 120.0
 NO_LANE_END = 1e4  # lane_ends of a lane that goes on as far as the road
 LANE_END_MARGIN = 20.0  # m a neighbour must go on past a lane's end for that end to count
 MAP_MARGIN = 30.0  # m of raster around the observed lanes (as the recorder pads its scenes)
+# the observation's bounds (finite, physical; see the module docstring)
+POSITION_BOUND = 1e5  # m from the world origin
+HEADING_BOUND = 2 * np.pi  # rad
+SPEED_BOUND = 100.0  # m/s
+SIZE_BOUND = 30.0  # m, a vehicle's length or width
+LANE_WIDTH_BOUND = 10.0  # m
 
 
 def observation_space(max_vehicles: int, n_lanes: int, lane_points: int) -> spaces.Dict:
-    """The Dict space of the contract."""
+    """The Dict space of the contract, with finite physical bounds on every entry."""
     V, L, P, T = max_vehicles, n_lanes, lane_points, PAST_FRAMES
-    f = dict(low=-np.inf, high=np.inf, dtype=np.float32)
+    pos, yaw, speed, size = POSITION_BOUND, HEADING_BOUND, SPEED_BOUND, SIZE_BOUND
+
+    def box(low, high, shape) -> spaces.Box:
+        return spaces.Box(np.broadcast_to(np.float32(low), shape), np.broadcast_to(np.float32(high), shape),
+                          dtype=np.float32)
+
     return spaces.Dict({
-        "ego": spaces.Box(shape=(6,), **f),
-        "others_hist": spaces.Box(shape=(V, T, 2), **f),
-        "others_heading": spaces.Box(shape=(V, T), **f),
-        "others_speed": spaces.Box(shape=(V, T), **f),
-        "others_size": spaces.Box(shape=(V, 2), **f),
+        "ego": box([-pos, -pos, -yaw, -speed, 0.0, 0.0], [pos, pos, yaw, speed, size, size], (6,)),
+        "others_hist": box(-pos, pos, (V, T, 2)),
+        "others_heading": box(-yaw, yaw, (V, T)),
+        "others_speed": box(-speed, speed, (V, T)),
+        "others_size": box(0.0, size, (V, 2)),
         "others_id": spaces.Box(low=-1, high=np.iinfo(np.int64).max, shape=(V,), dtype=np.int64),
         "others_mask": spaces.Box(low=0, high=1, shape=(V, T), dtype=np.int8),
-        "lanes": spaces.Box(shape=(L, P, 2), **f),
-        "lane_widths": spaces.Box(low=0.0, high=np.inf, shape=(L,), dtype=np.float32),
+        "lanes": box(-pos, pos, (L, P, 2)),
+        "lane_widths": box(0.0, LANE_WIDTH_BOUND, (L,)),
         "lane_mask": spaces.Box(low=0, high=1, shape=(L,), dtype=np.int8),
-        "lane_ends": spaces.Box(low=-np.inf, high=np.inf, shape=(L,), dtype=np.float32),
+        "lane_ends": box(0.0, NO_LANE_END, (L,)),
         "ego_lane": spaces.Box(low=0, high=max(L - 1, 0), shape=(1,), dtype=np.int64),
-        "speed_limit": spaces.Box(low=0.0, high=np.inf, shape=(1,), dtype=np.float32),
+        "speed_limit": box(0.0, speed, (1,)),
     })
 
 
