@@ -57,9 +57,9 @@ def test_compare_runs_names_the_differing_fields_and_ignores_timings():
 
 
 def test_paired_comparison_counts_discordant_at_fault_pairs_and_fallbacks(tmp_path):
-    from benchmarks.readme_tables import planner_ab
     from benchmarks.study.compare import paired
     from benchmarks.study.plots import plot_paired_runs
+    from docs.gen.tables_closed_loop import planner_ab
 
     def row(sc, e, at_fault, fallbacks, k=5, ms=None):
         return {"key": f"{sc}|random|k{k}|e{e}", "status": "ok", "scenario": sc, "k": k, "at_fault": at_fault,

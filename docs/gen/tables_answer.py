@@ -1,0 +1,159 @@
+"""The answer to the project's question, from the primary study's ``results.json``, and the results manifest.
+
+``answer`` reads ``results/study-primary/results.json``: a ``primary`` row per K (``k``, ``n_pairs``,
+``controlled_rate``, ``random_rate``, ``difference`` = controlled − random, ``ci_low``, ``ci_high``, ``p``,
+``stopped_because``; rates and differences as fractions) and a ``speed_matched`` row per K (``k``,
+``controlled_speed``, ``random_rate_at_controlled_speed``, ``difference``, ``ci_low``, ``ci_high``). It says
+what the file holds: an interim state while any K has no ``stopped_because``, the final answer once every K
+has one, and which command makes the file while there is none.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+PRIMARY_COMMAND = "prefcvae study --protocol benchmarks/protocols/primary.toml --out results/study-primary"
+
+
+def _pts(x: float | None) -> str:
+    """A fraction as signed percentage points."""
+    return "–" if x is None else f"{100 * x:+.1f}"
+
+
+def _pct(x: float | None) -> str:
+    return "–" if x is None else f"{100 * x:.1f} %"
+
+
+def _interval(row: dict) -> str:
+    if row.get("difference") is None:
+        return "–"
+    return f"{_pts(row['difference'])} [{_pts(row.get('ci_low'))}, {_pts(row.get('ci_high'))}]"
+
+
+def _verdict(row: dict) -> str:
+    """What one K's interval shows, in words."""
+    lo, hi = row.get("ci_low"), row.get("ci_high")
+    if lo is None or hi is None:
+        return "no interval yet"
+    if hi < 0:
+        return "fewer at-fault collisions with controlled futures"
+    if lo > 0:
+        return "more at-fault collisions with controlled futures"
+    return f"no difference shown; the interval rules out differences beyond {100 * max(-lo, hi):.1f} points"
+
+
+def _stopped(row: dict) -> str:
+    reason = row.get("stopped_because")
+    return str(reason).replace("_", " ") if reason else "not yet"
+
+
+def _status(rows: list[dict]) -> str:
+    pairs = ", ".join(f"{r.get('n_pairs', 0):,} at K = {r['k']}" for r in rows)
+    if all(r.get("stopped_because") for r in rows):
+        reasons = "; ".join(f"K = {r['k']}: {_stopped(r)}" for r in rows)
+        return f"**Final**: the study reached its stopping rule ({reasons}), with {pairs} pairs."
+    return (f"**Interim**: {pairs} pairs so far; the study has not reached its stopping rule, so these "
+            f"intervals will narrow. `{PRIMARY_COMMAND}` resumes it.")
+
+
+def answer(results: dict | None) -> str:
+    """The headline (one or two sentences per K), the interim or final status and a small table."""
+    if results is None:
+        return ("The primary study has not committed its results yet. "
+                f"`{PRIMARY_COMMAND}` runs it (and resumes it where it stopped); then "
+                "`python -m docs.gen.tables` writes its answer here.\n")
+    rows = sorted(results.get("primary") or [], key=lambda r: r["k"])
+    if not rows:
+        return f"`results/study-primary/results.json` holds no primary comparison yet (`{PRIMARY_COMMAND}`).\n"
+    matched = {r["k"]: r for r in results.get("speed_matched") or []}
+    out = [_status(rows), ""]
+    for r in rows:
+        k = r["k"]
+        line = (f"- **K = {k}**: planning against {k} controlled futures, the ego collided at fault in "
+                f"{_pct(r.get('controlled_rate'))} of branches, against {_pct(r.get('random_rate'))} with {k} random "
+                f"futures: {_interval(r)} points (95 % CI), {_p_is(r.get('p'))}, {r.get('n_pairs', 0):,} pairs; "
+                f"{_verdict(r)}.")
+        m = matched.get(k)
+        if m is not None and m.get("difference") is not None:
+            line += (f" At equal caution (random's rate at controlled's mean speed, "
+                     f"{m['controlled_speed']:.1f} m/s: {_pct(m.get('random_rate_at_controlled_speed'))}) the "
+                     f"difference is {_interval(m)} points; {_verdict(m)}.")
+        out.append(line)
+    out += ["", "| K | pairs | controlled | random | controlled − random, points [95 % CI] | p | "
+            "at equal caution, points [95 % CI] | stopped because |", "|---:|---:|---:|---:|---|---:|---|---|"]
+    for r in rows:
+        m = matched.get(r["k"], {})
+        out.append(f"| {r['k']} | {r.get('n_pairs', 0):,} | {_pct(r.get('controlled_rate'))} | "
+                   f"{_pct(r.get('random_rate'))} | {_interval(r)} | {_p(r.get('p'))} | {_interval(m)} | "
+                   f"{_stopped(r)} |")
+    if results.get("protocol_sha256"):
+        out += ["", f"Protocol `benchmarks/protocols/primary.toml`, SHA-256 `{results['protocol_sha256'][:16]}…`."]
+    return "\n".join(out) + "\n"
+
+
+def _p(p: float | None) -> str:
+    if p is None:
+        return "–"
+    return f"{p:.3f}" if p >= 0.001 else "< 0.001"
+
+
+def _p_is(p: float | None) -> str:
+    """``p = 0.412`` or ``p < 0.001`` for a sentence."""
+    text = _p(p)
+    return "p –" if p is None else ("p " if text.startswith("<") else "p = ") + text
+
+
+# ---------------------------------------------------------------------------------------------- the manifest
+
+
+def _files(root: Path, entry: dict) -> list[Path]:
+    """The files an entry covers: itself, or every file under its folder (``path`` ending in ``/``)."""
+    path = root / entry["path"]
+    if entry["path"].endswith("/"):
+        return sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else []
+    return [path] if path.is_file() else []
+
+
+def _recorded_commit(folder: Path) -> str | None:
+    """The commit a run folder's ``results.json`` recorded (``config.versions.git_commit``), if any."""
+    try:
+        return json.loads((folder / "results.json").read_text())["config"]["versions"]["git_commit"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _size(n: int) -> str:
+    return f"{n / 1e6:.2f} MB" if n >= 100_000 else f"{n / 1e3:.1f} kB"
+
+
+def _manifest(manifest: dict, root: Path, commits: bool) -> str:
+    head = ["result", "holds", "command"] + (["commit"] if commits else []) + ["planner revision", "predictor",
+                                                                                 "measured on", "files (size)"]
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    total = count = 0
+    for e in manifest["entries"]:
+        files = _files(root, e)
+        sizes = [(p.relative_to(root / e["path"]).as_posix() if e["path"].endswith("/") else p.name,
+                  p.stat().st_size) for p in files]
+        total += sum(n for _, n in sizes)
+        count += len(sizes)
+        listed = ", ".join(f"`{name}` ({_size(n)})" for name, n in sizes) or "not committed yet"
+        cells = [f"`{e['path']}`", e["holds"], f"`{e['command']}`"]
+        if commits:
+            commit, source = e.get("commit") or _recorded_commit(root / e["path"]), e.get("commit_from", "recorded")
+            cells.append(f"`{commit[:10]}` ({source})" if commit else "–")
+        cells += [str(e.get("planner_revision") or "–"), e.get("predictor") or "–", e.get("hardware") or "–", listed]
+        out.append("| " + " | ".join(cells) + " |")
+    out += ["", f"{count} files, {_size(total)} in all."]
+    return "\n".join(out) + "\n"
+
+
+def manifest_table(manifest: dict, root: Path) -> str:
+    """``results/MANIFEST.md``'s table: every result set with its command, commit, revisions and file sizes."""
+    return _manifest(manifest, root, commits=True)
+
+
+def files_table(manifest: dict, root: Path) -> str:
+    """The same for the documentation's results page, without the commits (they are in the manifest)."""
+    return _manifest(manifest, root, commits=False)
