@@ -18,10 +18,10 @@ from common.modes import NAMES as MODES
 
 pytestmark = pytest.mark.slow
 
-ISSUE_ROW_FIELDS = ["scenario", "mode", "k", "episodes", "collisions", "collision_rate", "collision_ci_low",
-                    "collision_ci_high", "mean_speed", "progress_m", "min_ttc_s_p5", "near_miss_rate",
-                    "offroad_rate", "jerk_rms", "solve_ms_median", "solve_ms_p95", "fallback_rate",
-                    "predict_ms_median"]
+ROW_FIELDS = ["scenario", "mode", "k", "episodes", "collisions", "collision_rate", "collision_ci_low",
+              "collision_ci_high", "mean_speed", "progress_m", "min_ttc_s_p5", "near_miss_rate",
+              "offroad_rate", "jerk_rms", "solve_ms_median", "solve_ms_p95", "fallback_rate",
+              "predict_ms_median"]
 EPISODE_FIELDS = ["collision", "collision_time_s", "collision_with", "offroad", "progress_m", "mean_speed",
                   "min_ttc_s", "min_distance_m", "near_miss_events", "jerk_rms", "solve_ms_median", "solve_ms_p95",
                   "fallbacks", "predict_ms_median", "styles_met", "dominant_style"]
@@ -48,7 +48,7 @@ def test_every_backend_and_mode_writes_all_outputs(tmp_path):
     cells = {(r["scenario"], r["mode"]) for r in res["rows"]}
     assert cells == {(s, m) for s in ("highway", "sumo-highway") for m in MODES}
     for r in res["rows"]:
-        assert set(ISSUE_ROW_FIELDS) <= set(r), set(ISSUE_ROW_FIELDS) - set(r)
+        assert set(ROW_FIELDS) <= set(r), set(ROW_FIELDS) - set(r)
         assert r["episodes"] == 1 and r["errors"] == 0, r
         assert r["solve_ms_median"] > 0 and r["mean_speed"] > 0
     assert {(p["scenario"], p["k"]) for p in res["paired"]} == {("highway", 3), ("sumo-highway", 3)}
@@ -58,7 +58,7 @@ def test_every_backend_and_mode_writes_all_outputs(tmp_path):
     for r in rows:
         assert set(EPISODE_FIELDS) <= set(r)
     header = (out / "results.csv").read_text().splitlines()[0].split(",")
-    assert set(ISSUE_ROW_FIELDS) <= set(header)
+    assert set(ROW_FIELDS) <= set(header)
     assert "| highway | controlled | 3 | 1 |" in (out / "results.md").read_text()
     assert sorted(p.name for p in (out / "gifs").iterdir()) == sorted(f"highway_{m}_k3.gif" for m in MODES)
 

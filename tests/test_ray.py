@@ -20,7 +20,7 @@ BENCH = ["bench", "--scenarios", "highway,sumo-highway", "--modes", "controlled,
 def test_local_ray_cluster_gives_the_episodes_of_local_workers(tmp_path):
     assert not ray.is_initialized()
     assert cli.main(BENCH + ["--workers", "2", "--out", str(tmp_path / "local")]) == 0
-    # "local" starts a cluster on this machine (every CPU: ray.init(num_cpus=2) here) and shuts it down after
+    # "local" starts a throw-away cluster on the local host (every CPU: ray.init(num_cpus=2) here) and shuts it down after
     assert cli.main(BENCH + ["--ray-address", "local", "--out", str(tmp_path / "ray")]) == 0
     assert not ray.is_initialized()
     local, on_ray = (read_jsonl(tmp_path / x / "episodes.jsonl") for x in ("local", "ray"))

@@ -16,7 +16,7 @@ from common.geometry import rect_overlap
 
 def test_sumo_phantom_partner_far_behind_is_not_a_collision():
     # SUMO's collision list paired the ego of this episode with a vehicle >= 13 m away from 1.1 s on
-    # (the repro of the trust issue: it counted as a collision in every mode). The cause: SUMO's copy
+    # (it counted as a collision in every mode, whatever the ego did). The cause: SUMO's copy
     # of the ego waited for its own insertion checks and entered at its nominal start, tens of metres
     # from ours; now it enters where ours is, and only box overlaps count anyway
     spec = EpisodeSpec(scenario="sumo-merge", mode="cv", k=1, episode=3, seed=episode_seed(0, "sumo-merge", 3),
