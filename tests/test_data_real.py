@@ -58,7 +58,8 @@ def test_window_count_matches_raw_count(shared_data, val):
 
 
 def test_readme_challenge_figures(val):
-    """README: windows with an agent flagged at t and present over t-1..t+12: 3,449 / 7,825."""
+    """The shared data's README: windows with an agent flagged at t and present over t-1..t+12, 3,449, and
+    agent-windows, 7,825."""
     windows = agent_windows = 0
     for tr in val.tracks:
         previous = np.zeros_like(tr.present)

@@ -33,7 +33,7 @@ def test_stats_on_real_data(shared_data, capsys):
     assert main(["data", "stats", "--data", str(shared_data)]) == 0
     lines = {line.split()[0]: line.split() for line in capsys.readouterr().out.splitlines()[2:]}
     assert lines["val"][1] == "185" and lines["train"][1] == "475"
-    assert int(lines["val"][2]) > 3449  # more than the README's challenge-only windows
+    assert int(lines["val"][2]) > 3449  # more than the shared data's challenge-only windows
     p10, p50, p90, p99 = map(float, lines["val"][5:9])
     assert 0 <= p10 < p50 < p90 < p99 < 30  # plausible vehicle speeds, m/s
 

@@ -4,8 +4,7 @@
 inf, huge, empty, wrong-type, wrong-shape and out-of-range values, field by field. A case
 passes when it raises ``InputError`` (one line), or — where the documentation says so —
 returns with the documented handling. Anything else (another exception, a hang past the
-timeout, a non-finite result presented as valid) fails. ``CASES`` counts them all (README,
-*Reliability*).
+timeout, a non-finite result presented as valid) fails. ``CASES`` counts them all.
 """
 
 from __future__ import annotations

@@ -28,7 +28,8 @@ WORDS = {
 API = re.compile(rf"""scope=["']{SITTING}["']""")  # pytest.fixture(scope=...)
 HEX = re.compile(r"\b[0-9a-f]{7,40}\b")
 RECORDS = ("results/",)  # may name commits (see the module docstring)
-NAME_TAGS = re.compile(rf"{SITTING}|{TRACKER}[-_ ]?\d|(?:^|[-_/.])rev(?:ision)?[-_]?\d|(?:^|[-_/.])s\d\d(?:$|[-_/.])", re.I)
+NAME_TAGS = re.compile(  # a sitting, a tracker number, a revision tag (rev6, revision-2) or a sitting tag (s21)
+    rf"{SITTING}|{TRACKER}[-_ ]?\d|(?:^|[-_/.])rev(?:ision)?[-_]?\d|(?:^|[-_/.])s\d\d(?:$|[-_/.])", re.I)
 
 
 def _git(*args: str) -> list[str]:

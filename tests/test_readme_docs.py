@@ -1,21 +1,19 @@
-"""The README's observation and info tables name every key a real env and PredictionWrapper produce."""
+"""The gym reference's observation and info tables (``docs/gen/envs.py``) name every key a real env and
+PredictionWrapper produce."""
 
 from __future__ import annotations
-
-import re
 
 import numpy as np
 import pytest
 
 import sim
+from docs.gen.envs import INFO, OBSERVATION, WRAPPER_INFO
 from predictor.api import DEFAULT_CHECKPOINT, Predictor
 from sim.wrappers import PredictionWrapper
-from tests.conftest import REPO
 
 
 def _documented() -> set[str]:
-    rows = [line for line in (REPO / "README.md").read_text().splitlines() if line.startswith("| `")]
-    return {key for line in rows for key in re.findall(r"`([a-z_]+)`", line.split("|")[1])}
+    return set(OBSERVATION) | set(INFO) | set(WRAPPER_INFO)
 
 
 @pytest.mark.parametrize("mode", ["controlled", "inferred"])
@@ -28,4 +26,4 @@ def test_every_observation_and_info_key_is_documented(mode):
     finally:
         env.close()
     missing = (set(obs) | set(info)) - _documented()
-    assert not missing, f"README tables lack {sorted(missing)}"
+    assert not missing, f"docs/gen/envs.py describes no {sorted(missing)}"

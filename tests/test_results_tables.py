@@ -69,8 +69,9 @@ def test_bench_planner_rows_at_the_primary_k():
         return {"scenario": "s", "mode": mode, "k": k, "episodes": 3, "solve_ms_median": median, "solve_ms_p95": 4.04,
                 "fallback_rate": sum(causes.values()), "fallback_causes": causes, "soft_rate": 0.007, "stop_rate": 0.02}
 
-    results = {"config": {"primary_k": 5}, "rows": [row("controlled", 5, 1.6, {}), row("random", 9, 1.4, {}),
-                                                    row("random", 5, None, {"solver_failed": 0.01, "time_budget": 0.0})]}
+    failed = {"solver_failed": 0.01, "time_budget": 0.0}
+    results = {"config": {"primary_k": 5},
+               "rows": [row("controlled", 5, 1.6, {}), row("random", 9, 1.4, {}), row("random", 5, None, failed)]}
     lines = bench_planner(results).splitlines()
     assert len(lines) == 4  # header, rule, the two rows at K = 5
     assert lines[2] == "| s | controlled | 5 | 3 | 1.6 / 4.0 | 0.0 % | – | 0.7 % | 2.0 % |"
@@ -82,8 +83,8 @@ def test_mpc_options_takes_the_median_of_the_runs_and_names_variants_by_their_op
         return {"table": "recorded", "variant": variant, "K": 5, "group": "all", "plans": 10, "median_ms": median,
                 "p95_ms": p95, "fallback_rate": 0.1, "fallback_causes": {"solver_failed": 0.1}, "soft_rate": 0.0}
 
-    runs = [[row("planner", m, 10 * m), row("planner, uncompiled", m, m), row("planner, both (revision 6)", m / 2, 5 * m),
-             row("planner of v0.1", m, m)] for m in (4.0, 6.0, 5.0)]
+    runs = [[row("planner", m, 10 * m), row("planner, uncompiled", m, m),
+             row("planner, both (revision 6)", m / 2, 5 * m), row("planner of v0.1", m, m)] for m in (4.0, 6.0, 5.0)]
     lines = mpc_options(runs).splitlines()
     assert len(lines) == 4  # header, rule, two planners (the uncompiled variant and the baseline are left out)
     assert lines[2].startswith("| planner | 5 | 10 | 5.0 (4.0, 6.0, 5.0) | 50.0 (40.0, 60.0, 50.0) | 10.0 % |")
@@ -125,7 +126,8 @@ def test_an_interim_answer_says_so_and_how_far_it_is(tmp_path):
     k3, k5 = (line for line in text.splitlines() if line.startswith("- **K = "))
     assert k3.startswith("- **K = 3**") and "4.0 % of branches, against 7.0 %" in k3
     assert "-3.0 [-5.0, -1.0] points" in k3 and "p < 0.001" in k3 and "fewer at-fault collisions" in k3
-    assert "At equal caution" in k3 and "22.3 m/s: 5.5 %" in k3 and "-1.5 [-4.0, +1.0] points; no difference shown" in k3
+    assert "At equal caution" in k3 and "22.3 m/s: 5.5 %" in k3
+    assert "-1.5 [-4.0, +1.0] points; no difference shown" in k3
     assert "no difference shown; the interval rules out differences beyond 3.0 points" in k5
     assert "At equal caution" not in k5  # no speed-matched row for K = 5 yet
     assert "| 3 | 900 | 4.0 % | 7.0 % | -3.0 [-5.0, -1.0] | < 0.001 | -1.5 [-4.0, +1.0] | not yet |" in text
@@ -153,7 +155,8 @@ def test_every_file_under_results_has_exactly_one_manifest_entry():
     entries = _manifest()
     for path in sorted(p for p in RESULTS.rglob("*") if p.is_file() and not p.name.startswith("MANIFEST.")):
         rel = path.relative_to(RESULTS).as_posix()
-        covering = [e["path"] for e in entries if rel == e["path"] or (e["path"].endswith("/") and rel.startswith(e["path"]))]
+        covering = [e["path"] for e in entries
+                    if rel == e["path"] or (e["path"].endswith("/") and rel.startswith(e["path"]))]
         assert len(covering) == 1, f"results/{rel}: {len(covering)} entries in results/MANIFEST.json ({covering})"
 
 

@@ -98,7 +98,8 @@ def render(text: str, root: Path = REPO, where: str = "page") -> str:
             if table in TIMED and hardware:
                 body += f"\nMeasured on {'; '.join(sorted(hardware))}.\n"
         else:
-            raise InputError(f"{where}: unknown table={table} (known: {', '.join(sorted(TABLES) + sorted(MANIFEST_TABLES))})")
+            known = ", ".join(sorted(TABLES) + sorted(MANIFEST_TABLES))
+            raise InputError(f"{where}: unknown table={table} (known: {known})")
         return m.group(1) + body + m.group(5)
 
     return BLOCK.sub(block, text)

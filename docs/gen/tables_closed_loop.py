@@ -37,7 +37,8 @@ def matrix(results: dict) -> str:
 
 def paired(results: dict) -> str:
     by = {(r["scenario"], r["mode"], r["k"]): r for r in results["rows"]}
-    out = ["| scenario | K | pairs | controlled | random | only controlled collided | only random collided | McNemar p |",
+    out = ["| scenario | K | pairs | controlled | random | only controlled collided | only random collided "
+           "| McNemar p |",
            "|---|---:|---:|---|---|---:|---:|---:|"]
     for p in results["paired"]:
         c, r = (by[(p["scenario"], m.value, p["k"])] for m in (Mode.CONTROLLED, Mode.RANDOM))
@@ -156,7 +157,8 @@ def planner_ab(result: dict) -> str:
                 f"{100 * r['second_fallback_rate']:.1f} % |")
         if timed:
             line += "".join(" – |" if r[f"{t}_solve_ms_p95"] is None else
-                            f" {r[f'{t}_solve_ms_median']:.1f} / {r[f'{t}_solve_ms_p95']:.1f} |" for t in ("first", "second"))
+                            f" {r[f'{t}_solve_ms_median']:.1f} / {r[f'{t}_solve_ms_p95']:.1f} |"
+                            for t in ("first", "second"))
         out.append(line)
     return "\n".join(out) + "\n"
 

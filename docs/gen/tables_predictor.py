@@ -88,7 +88,8 @@ def style_traffic(report: dict) -> str:
     out = ["| scenario | density | vehicles | mean speed (the bound) | level, own past (`inferred` mode) | "
            "level, reference past |", "|---|---:|---:|---|---|---|"]
     for r in report["rows"]:
-        out.append(f"| {report['scenarios'][r['backend']]} | {r['density']:g} | {r['n_vehicles']} | {cell(r['speed'])} | "
+        out.append(f"| {report['scenarios'][r['backend']]} | {r['density']:g} | {r['n_vehicles']} | "
+                   f"{cell(r['speed'])} | "
                    f"{cell(r['own'])} | {cell(r['reference'])} |")
     return "\n".join(out) + "\n"
 

@@ -105,10 +105,12 @@ def prediction_speed(rows: list) -> str:
 def loop_speed(rows: list) -> str:
     """``benchmarks.speed loop``: real-time factor per core and where the time goes."""
     out = ["| scenario | mode, K | real-time factor per core | episodes/s | sim | predict | plan | other | "
-           "simulator alone | loop / simulator alone | target |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+           "simulator alone | loop / simulator alone | target |",
+           "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
     for r in rows:
         out.append(f"| {r['scenario']} | {r['mode']}, {r['k']} | {r['rtf']:.1f}× | {r['episodes_per_s']:.3f} | "
-                   f"{r['sim_share']:.0%} | {r['predict_share']:.0%} | {r['plan_share']:.0%} | {r['other_share']:.0%} | "
+                   f"{r['sim_share']:.0%} | {r['predict_share']:.0%} | {r['plan_share']:.0%} | "
+                   f"{r['other_share']:.0%} | "
                    f"{r['sim_only_rtf']:.1f}× | {r['rtf_over_sim_only']:.2f} | {r['target_rtf']:g}× "
                    f"{'met' if r['target_met'] else 'missed'} |")
     return "\n".join(out) + "\n"
@@ -118,7 +120,8 @@ def loop_speed(rows: list) -> str:
 def predictor_speed(rows: list) -> str:
     """``benchmarks.speed predictor``: one prediction call (context, prior, K decoded samples) per agent count
     and K, against the same decoder without its key/value cache, and a training step."""
-    out = ["| agents | K | median ms | p95 ms | uncached decoder median ms | speed-up |", "|---:|---:|---:|---:|---:|---:|"]
+    out = ["| agents | K | median ms | p95 ms | uncached decoder median ms | speed-up |",
+           "|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         if r.get("what") == "inference":
             out.append(f"| {r['agents']} | {r['k']} | {r['median_ms']:.1f} | {r['p95_ms']:.1f} | "
