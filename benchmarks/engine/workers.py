@@ -189,7 +189,7 @@ def _run_ray(specs: Sequence[EpisodeSpec], address: str, on_row, bar) -> None:
     started = not ray.is_initialized()
     if started:
         # the hash seed of the workers makes their episodes those of local workers; "local" starts a
-        # cluster on this machine, "auto" joins the one `ray start` runs here, "ray://host:10001" a remote one
+        # throw-away cluster on the local host, "auto" joins the one `ray start` runs here, "ray://host:10001" a remote one
         ray.init(address=address, runtime_env={"env_vars": {"PYTHONHASHSEED": HASH_SEED}}, log_to_driver=False)
     try:
         _collect_ray(ray, specs, on_row, bar)
