@@ -8,7 +8,7 @@ from slow (dark blue) to fast (dark red), with a dot every 2 s so that levels al
 same lane stay apart; the futures of the other modes are one colour. A legend names
 every element. It reads the agent's ``last_frame``
 (:class:`benchmarks.engine.mpc_agent.PredictionMPCAgent`); an agent without one records nothing.
-:meth:`GifRecorder.save_frame` writes one frame as a PNG (the README's still).
+:meth:`GifRecorder.save_frame` writes one frame as a PNG (a still for a page).
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ the episodes the bench runs as indices 0..N-1). Each episode's wall time is spli
 
 The baseline, in the same run and on the same seeds: the simulator alone, driven by the lane
 follower (``sim_only_rtf``). Rows: medians over the episodes of ``rtf`` (simulated s per wall s
-on one core), ``episodes_per_s``, the shares, ``rtf_over_sim_only`` and the issue's target
+on one core), ``episodes_per_s``, the shares, ``rtf_over_sim_only`` and the target
 (15x on SUMO, 8x on highway-env) with ``load_avg_1m`` at the start (a loaded machine reads slower).
 """
 

@@ -400,7 +400,7 @@ SCENE_KEYS = ["solver", "M", "K", "H", "median_ms", "p95_ms", "cold_median_ms", 
 
 
 def markdown(rows: list[dict], keys: list[str]) -> str:
-    """The rows as a Markdown table (for the README)."""
+    """The rows as a Markdown table."""
     lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
     lines += ["| " + " | ".join(str(r.get(key)) for key in keys) + " |" for r in rows]
     return "\n".join(lines)

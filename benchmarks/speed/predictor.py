@@ -15,7 +15,7 @@
   (per batch), ``baseline_windows_per_s`` (uncached decoder).
 
 Inputs are synthetic windows (``predictor.testing.example_batch``) with map patches, so the
-benchmark needs no data. Threads default to 1 (the training setting on this machine).
+benchmark needs no data. Threads default to 1 (as a bench worker and a training run use them).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Which results rows and modes a table or a plot shows, in which order (report, plots, README tables)."""
+"""Which results rows and modes a table or a plot shows, in which order (report, plots, the docs' tables)."""
 
 from __future__ import annotations
 
