@@ -12,16 +12,17 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet --upgrade pip
 	# torch first, exactly this pin: the CPU wheel (an unpinned torch pulls a CUDA build)
 	$(BIN)/pip install --quiet torch==2.13.0
-	$(BIN)/pip install --quiet -e '.[dev,docs]'
+	$(BIN)/pip install --quiet -e '.[dev,docs,rl]'
 	touch $(STAMP)
 
 install: $(STAMP)
 
+# controlled vs random on two hard scenarios, ~3 min on 2 cores (`prefcvae bench --preset full`: every mode)
 bench: $(STAMP)
-	$(BIN)/prefcvae bench --out results/bench
+	$(BIN)/prefcvae bench --out runs/bench
 
 bench-quick: $(STAMP)
-	$(BIN)/prefcvae bench --quick --out results/bench-quick
+	$(BIN)/prefcvae bench --preset quick --out runs/bench-quick
 
 study: $(STAMP)
 	$(BIN)/prefcvae study --out results/study

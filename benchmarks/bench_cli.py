@@ -21,29 +21,37 @@ import warnings
 from pathlib import Path
 
 from benchmarks.engine import runs
+from benchmarks.engine.agents import save_tracebacks
 from benchmarks.engine.runs import K_SWEEP
 from benchmarks.engine.store import open_store
 from benchmarks.engine.workers import run_all
 from benchmarks.study import output
-from common.modes import NAMES
+from benchmarks.study.report import POOLED
+from common.modes import NAMES, Mode
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=Path("results/bench"), help="output folder (default results/bench)")
-    p.add_argument("--scenarios", default=None, help="comma list (default: sim.DEFAULT_SCENARIOS; the hard ones "
-                   "are sim.HARD_SCENARIOS)")
-    p.add_argument("--modes", default=None, help=f"comma list of {', '.join(NAMES)} (default all; none with --agent)")
+    p.add_argument("--scenarios", default=None, help="comma list (default: the preset's; sim.SCENARIOS lists them, "
+                   "sim.HARD_SCENARIOS the hard ones)")
+    p.add_argument("--modes", default=None, help=f"comma list of {', '.join(NAMES)} (default: the preset's; none with --agent)")
     p.add_argument("--agent", default=None, metavar="MODULE:FACTORY",
                    help="also run your own agent: FACTORY(spec) returns an object with reset(seed, info) and "
                         "act(obs, info) -> action (see benchmarks.engine.agents)")
     p.add_argument("--k", default="5", help="samples per vehicle, comma list allowed (default 5; the first is the headline K)")
     p.add_argument("--k-sweep", action=argparse.BooleanOptionalAction, default=None,
-                   help=f"also run controlled/random at K in {K_SWEEP} (default: on in the full run, on "
+                   help=f"also run controlled/random at K in {K_SWEEP} (default: on in --preset full, on "
                         "--sweep-scenarios only)")
-    p.add_argument("--sweep-scenarios", default=None, help="scenarios of the K sweep (default: highway in the full run)")
-    p.add_argument("--episodes", type=int, default=None, help="episodes per (scenario, mode, K)")
-    p.add_argument("--quick", action="store_true", help="a smoke run: 1 short episode per cell (< 3 min)")
-    p.add_argument("--duration", type=float, default=None, help="episode length in s (scenario option)")
+    p.add_argument("--sweep-scenarios", default=None, help="scenarios of the K sweep (default: highway in --preset full)")
+    p.add_argument("--episodes", type=int, default=None, help="episodes per (scenario, mode, K) (default: the preset's)")
+    p.add_argument("--preset", choices=tuple(runs.PRESETS), default=runs.DEFAULT_PRESET,
+                   help="what the run holds unless other flags say otherwise: hard (default, ~3 min on 2 cores): "
+                        "controlled vs random on cut-in and braking, 18 paired 10-s episodes each; full (~8 min): "
+                        "every mode on the six default scenarios, 4 episodes, a K sweep on highway; quick (~1 min): "
+                        "one 3-s episode per cell of full")
+    p.add_argument("--quick", action="store_true", help="the same as --preset quick")
+    p.add_argument("--duration", type=float, default=None, help="episode length in s (scenario option; default: "
+                   "the preset's)")
     p.add_argument("--max-steps", type=int, default=None, help="cap on env steps per episode")
     p.add_argument("--checkpoint", type=Path, default=None, help="predictor checkpoint for every scenario")
     p.add_argument("--predict-every", type=int, default=5, help="env steps between predictions (5 = 2 Hz, 1 = every step)")
@@ -90,4 +98,31 @@ def run(args: argparse.Namespace) -> int:
     final = {**done, **{r["key"]: r for r in store.rows}}
     rows = [final[s.key] for s in todo if s.key in final]
     results = output.write_results(cfg, out, rows, {"resumed_episodes": len(done), "wall_s": round(wall, 1)})
-    return output.finish("bench", results, rows, wall, out)
+    code = output.finish("bench", results, rows, wall, out)
+    saved = save_tracebacks(rows, out)
+    if saved:
+        print(f"prefcvae bench: {len(saved)} failed episode(s); their tracebacks are in {saved[0].parent}/ "
+              f"(the first: {saved[0]})", file=sys.stderr)
+    print(conclusion(results), file=sys.stderr)
+    return code
+
+
+STUDY_RESULTS = "results/study-primary/"  # the committed study that answers the main question
+
+
+def conclusion(results: dict) -> str:
+    """One line: what this run says about controlled vs random samples (pooled over its scenarios)."""
+    k0 = results["config"].get("primary_k")
+    rows = [c for c in results.get("comparisons", []) if (c["a"], c["b"]) == (Mode.CONTROLLED.value, Mode.RANDOM.value)
+            and c["k"] == k0 and c["pairs"] and c["difference"] is not None]
+    pooled = next((c for c in rows if c["scenario"] == POOLED), rows[0] if len(rows) == 1 else None)
+    if pooled is None:
+        return f"conclusion: this run has no controlled - random pairs; {STUDY_RESULTS} answers the main question"
+    where = ", ".join(c["scenario"] for c in rows if c["scenario"] != POOLED)
+    d, p, n = pooled["difference"], pooled["mcnemar_p"], pooled["pairs"]
+    stats = f"{d:+.3f} [{pooled['ci_low']:+.2f}, {pooled['ci_high']:+.2f}], McNemar p {p:.2f}, {n} pairs at K = {k0}"
+    if p < 0.05:
+        return (f"conclusion: planning against controlled samples gave {'fewer' if d < 0 else 'more'} at-fault "
+                f"collisions than random on {where} ({stats})")
+    return (f"conclusion: no difference between controlled and random samples on {where} at this size ({stats}); "
+            f"{STUDY_RESULTS} answers the question with more pairs")

@@ -1,38 +1,16 @@
-"""A user's own agent, as a user would write it, for ``prefcvae bench --agent example_agents:LaneKeeper``.
-
-Constant speed (the speed at reset) and lane keeping (pure pursuit on the ego lane of the
-observation); it ignores the traffic. It knows the simulator only through the observation.
-"""
+"""Agents for the tests: the worked agent of ``examples/my_agent.py``, an object that is not an agent, an agent
+that raises. ``prefcvae bench --agent example_agents:lane_keeper`` runs the worked one from the tests folder."""
 
 from __future__ import annotations
 
-import numpy as np
+import importlib.util
+from pathlib import Path
 
-from common.kinematics import pure_pursuit_steer
-
-
-class LaneKeeper:
-    """reset(seed, info) / act(obs, info) -> [accel, steer]."""
-
-    name = "lane-keeper"
-
-    def __init__(self, spec=None, gain: float = 0.5) -> None:
-        self.spec, self.gain = spec, gain
-        self.speed: float | None = None
-        self.calls = 0
-
-    def reset(self, seed: int, info: dict) -> None:
-        self.speed, self.calls = None, 0
-
-    def act(self, obs: dict, info: dict) -> np.ndarray:
-        ego = np.asarray(obs["ego"], dtype=np.float64)
-        if self.speed is None:
-            self.speed = float(ego[3])
-        lane = np.asarray(obs["lanes"][int(obs["ego_lane"][0])], dtype=np.float64)
-        ahead = lane[np.argmin(np.abs(np.linalg.norm(lane - ego[:2], axis=1) - max(8.0, ego[3])))]
-        self.calls += 1
-        return np.array([self.gain * (self.speed - ego[3]), pure_pursuit_steer(ego[:3], ahead, 5.0, 0.5)],
-                        dtype=np.float32)
+_spec = importlib.util.spec_from_file_location("examples_my_agent",
+                                               Path(__file__).resolve().parents[1] / "examples" / "my_agent.py")
+_module = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_module)
+LaneKeeper = _module.LaneKeeper
 
 
 def lane_keeper(spec) -> LaneKeeper:
@@ -45,3 +23,19 @@ class NoAct:
 
     def reset(self, seed, info):
         pass
+
+
+class Raising:
+    """An agent whose act() raises on its third call."""
+
+    def __init__(self, spec=None) -> None:
+        self.calls = 0
+
+    def reset(self, seed, info):
+        self.calls = 0
+
+    def act(self, obs, info):
+        self.calls += 1
+        if self.calls == 3:
+            raise RuntimeError("the agent's own bug")
+        return [0.0, 0.0]

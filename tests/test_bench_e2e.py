@@ -36,7 +36,8 @@ def _bench(out: Path, *extra: str) -> int:
 
 def test_every_backend_and_mode_writes_all_outputs(tmp_path):
     out = tmp_path / "bench"
-    rc = _bench(out, "--scenarios", "highway,sumo-highway", "--episodes", "1", "--max-steps", "6", "--k", "3",
+    rc = _bench(out, "--scenarios", "highway,sumo-highway", "--modes", ",".join(MODES), "--episodes", "1",
+                "--max-steps", "6", "--k", "3",
                 "--workers", "2", "--no-k-sweep", "--record")
     assert rc == 0
     for name in ("results.json", "results.csv", "results.md", "episodes.jsonl", "collision_rate.png",

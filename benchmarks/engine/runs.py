@@ -29,11 +29,20 @@ CHECKPOINT_DIR = Path(__file__).resolve().parents[2] / "predictor" / "checkpoint
 SIM_CHECKPOINT = "sim-prefcvae.pt"
 FALLBACK_CHECKPOINT = "nuscenes-prefcvae.pt"
 K_SWEEP = (1, 3, 5, 9)
-# sized on this 2-core machine (see the README): full run ~15 min, --quick < 3 min
+# what a run holds unless its flags say otherwise (`prefcvae bench --preset NAME`); timed on 2 cores
 PRESETS = {
-    "full": {"episodes": 4, "duration": 10.0, "k_sweep": True, "sweep_scenarios": ("highway",)},
-    "quick": {"episodes": 1, "duration": 3.0, "k_sweep": False, "sweep_scenarios": ()},
+    # the default: the question (controlled vs random) where it can show, on two hard scenarios with
+    # enough pairs for a pooled interval of about +-0.1, in about 3 min
+    "hard": {"scenarios": ("cut-in", "braking"), "modes": ("controlled", "random"), "episodes": 18,
+             "duration": 10.0, "k_sweep": False, "sweep_scenarios": ()},
+    # every mode on the six default scenarios, a K sweep on highway: about 8 min
+    "full": {"scenarios": sim.DEFAULT_SCENARIOS, "modes": NAMES, "episodes": 4, "duration": 10.0,
+             "k_sweep": True, "sweep_scenarios": ("highway",)},
+    # a smoke run of the full grid: one 3-s episode per cell, about 1 min
+    "quick": {"scenarios": sim.DEFAULT_SCENARIOS, "modes": NAMES, "episodes": 1, "duration": 3.0,
+              "k_sweep": False, "sweep_scenarios": ()},
 }
+DEFAULT_PRESET = "hard"
 
 
 def split_list(text: str, what: str) -> list[str]:
@@ -98,13 +107,14 @@ def resolve(args: argparse.Namespace) -> dict:
     """Validated, fully resolved configuration of the run (what results.json records)."""
     import sim
 
-    preset = PRESETS["quick" if args.quick else "full"]
-    scenarios = split_list(args.scenarios, "--scenarios") if args.scenarios else list(sim.DEFAULT_SCENARIOS)
+    preset_name = "quick" if args.quick else getattr(args, "preset", DEFAULT_PRESET)
+    preset = PRESETS[preset_name]
+    scenarios = split_list(args.scenarios, "--scenarios") if args.scenarios else list(preset["scenarios"])
     for s in scenarios:
         if s not in sim.SCENARIOS:
             raise InputError(f"--scenarios: unknown scenario {s!r} (choose from {', '.join(sim.SCENARIOS)})")
     if args.modes is None:
-        modes = [] if args.agent else list(NAMES)
+        modes = [] if args.agent else list(preset["modes"])
     else:
         modes = [Mode.parse(m, "--modes").value for m in split_list(args.modes, "--modes")]
     if args.agent:
@@ -149,7 +159,7 @@ def resolve(args: argparse.Namespace) -> dict:
         "predict_agents": args.predict_agents, "speed_factor": args.speed_factor, "use_map": args.use_map,
         "sim_options": sim_options, "planner_options": planner_options,
         "checkpoints": checkpoints, "workers": args.workers, "ray_address": args.ray_address,
-        "quick": bool(args.quick), "record": bool(args.record),
+        "preset": preset_name, "quick": preset_name == "quick", "record": bool(args.record),
     }
 
 
