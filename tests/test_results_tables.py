@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 import re
+import subprocess
+from pathlib import Path
 
 import pytest
 
@@ -151,9 +153,19 @@ def _manifest() -> list[dict]:
     return json.loads((RESULTS / "MANIFEST.json").read_text())["entries"]
 
 
+def _result_files() -> list[Path]:
+    """The files under results/ that git tracks or would track (an ignored local output is not a result)."""
+    try:
+        out = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard", "-z", "results"],
+                             cwd=REPO, capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return sorted(p for p in RESULTS.rglob("*") if p.is_file())
+    return sorted(REPO / name for name in out.split("\0") if name and (REPO / name).is_file())
+
+
 def test_every_file_under_results_has_exactly_one_manifest_entry():
     entries = _manifest()
-    for path in sorted(p for p in RESULTS.rglob("*") if p.is_file() and not p.name.startswith("MANIFEST.")):
+    for path in (p for p in _result_files() if not p.name.startswith("MANIFEST.")):
         rel = path.relative_to(RESULTS).as_posix()
         covering = [e["path"] for e in entries
                     if rel == e["path"] or (e["path"].endswith("/") and rel.startswith(e["path"]))]
@@ -173,7 +185,7 @@ def test_every_manifest_entry_has_its_fields_and_files():
 
 
 def test_results_and_figures_stay_small_and_episode_stores_compressed():
-    files = [p for p in RESULTS.rglob("*") if p.is_file()]
+    files = _result_files()
     assert sum(p.stat().st_size for p in files) < 10e6
     assert not [p for p in files if p.name.endswith(".jsonl")], "compress episode stores (.jsonl.gz)"
 
