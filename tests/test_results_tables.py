@@ -124,7 +124,7 @@ def test_an_interim_answer_says_so_and_how_far_it_is(tmp_path):
     (tmp_path / "results/study-primary/results.json").write_text(json.dumps(results))
     block = "<!-- results: results/study-primary/results.json table=answer -->\n<!-- /results -->\n"
     text = render(block, tmp_path)
-    assert "**Interim**: 900 at K = 3, 800 at K = 5 pairs so far" in text and PRIMARY_COMMAND in text
+    assert "**Interim**: 900 pairs at K = 3 and 800 pairs at K = 5 so far" in text and PRIMARY_COMMAND in text
     k3, k5 = (line for line in text.splitlines() if line.startswith("- **K = "))
     assert k3.startswith("- **K = 3**") and "4.0 % of branches, against 7.0 %" in k3
     assert "-3.0 [-5.0, -1.0] points" in k3 and "p < 0.001" in k3 and "fewer at-fault collisions" in k3

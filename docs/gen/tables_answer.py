@@ -49,11 +49,11 @@ def _stopped(row: dict) -> str:
 
 
 def _status(rows: list[dict]) -> str:
-    pairs = ", ".join(f"{r.get('n_pairs', 0):,} at K = {r['k']}" for r in rows)
+    pairs = " and ".join(f"{r.get('n_pairs', 0):,} pairs at K = {r['k']}" for r in rows)
     if all(r.get("stopped_because") for r in rows):
         reasons = "; ".join(f"K = {r['k']}: {_stopped(r)}" for r in rows)
-        return f"**Final**: the study reached its stopping rule ({reasons}), with {pairs} pairs."
-    return (f"**Interim**: {pairs} pairs so far; the study has not reached its stopping rule, so these "
+        return f"**Final**: the study reached its stopping rule ({reasons}), with {pairs}."
+    return (f"**Interim**: {pairs} so far; the study has not reached its stopping rule, so these "
             f"intervals will narrow. `{PRIMARY_COMMAND}` resumes it.")
 
 
