@@ -19,7 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("predictor.cli.train", "train a beta-AgentFormer (optionally with the PrefCVAE loss)"),
     "evaluate": ("predictor.cli.evaluate", "accuracy and controllability metrics of a checkpoint"),
     "bench": ("benchmarks.bench_cli", "closed-loop safety benchmark: controlled vs random predictions"),
-    "study": ("benchmarks.study_cli", "the powered closed-loop study: controlled vs random at K 1-9, paired, in chunks"),
+    "study": ("benchmarks.study_cli", "run a study protocol: event branches, paired arms, a pre-registered stopping rule"),
     "demo": ("benchmarks.demo_cli", "record one closed-loop episode as a GIF"),
 }
 DATA_COMMANDS: dict[str, tuple[str, str]] = {

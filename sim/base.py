@@ -288,13 +288,41 @@ class DrivingEnv(gym.Env):
         ids, states = self._traffic()
         busy = {ev.vehicle for ev in self.events if ev.vehicle is not None and not ev.done}
         for ev in due:
-            vid = pick_target(ev.kind, self._ego(), ids, states, busy, self.event_plan)
-            ev.done = vid is None and now > ev.time + EVENT_PATIENCE  # nobody in place for a while: skipped
+            if ev.pinned is None:
+                vid = pick_target(ev.kind, self._ego(), ids, states, busy, self.event_plan)
+                ev.done = vid is None and now > ev.time + EVENT_PATIENCE  # nobody in place for a while: skipped
+            else:  # chosen ahead of time: that vehicle, or nobody once it has left the road
+                vid = ev.pinned if ev.pinned in ids.tolist() and ev.pinned not in busy else None
+                ev.done = vid is None
             if vid is not None:
                 ev.vehicle, ev.started = vid, round(self.time, 3)
                 ev.ends = ev.started + self.event_plan.duration
                 busy.add(vid)
                 self._event_start(ev)
+
+    def pin_event(self, index: int) -> int | None:
+        """Choose now, from this moment's state, the vehicle that scheduled event ``index`` will command
+        (:func:`sim.events.pick_target` on the current geometry); it then carries the command out at the
+        event's time whatever the ego does meanwhile (or nobody, if it has left the road). Returns its id,
+        or None when no vehicle is in place now (the event is then skipped)."""
+        ev = self.events[index]
+        ids, states = self._traffic()
+        busy = {e.vehicle for e in self.events if e.vehicle is not None and not e.done}
+        ev.pinned = pick_target(ev.kind, self._ego(), ids, states, busy, self.event_plan)
+        ev.done = ev.pinned is None
+        return ev.pinned
+
+    def cancel_events_after(self, index: int) -> None:
+        """Cancel every scheduled event after ``index`` that has not fired (an event branch holds one event)."""
+        for ev in self.events[index + 1:]:
+            if ev.vehicle is None:
+                ev.done = True
+
+    def snapshot(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The world now, for recorders: ego [6], traffic ids int64[N] and states float64[N, 6]
+        (x, y, yaw, speed, length, width)."""
+        ids, states = self._traffic()
+        return self._ego().astype(np.float64), np.asarray(ids, np.int64), np.asarray(states, np.float64)
 
     def _event_start(self, ev: Event) -> None:
         """Give the event's vehicle its command (backend hook)."""

@@ -57,6 +57,7 @@ class Event:
     ends: float = 0.0
     done: bool = False  # ended, or skipped because nobody was in place
     saved: object = None  # what the backend restores at the end
+    pinned: int | None = None  # the vehicle chosen ahead of time (DrivingEnv.pin_event); None: picked when due
 
 
 def schedule(plan: EventPlan, seed: int, duration: float) -> list[Event]:

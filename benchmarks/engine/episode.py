@@ -45,6 +45,8 @@ class EpisodeSpec:
     record: str | None = None  # GIF path, or None
     agent: str | None = None  # "package.module:factory" of a user's agent (None: predictor + MPC)
 
+    kind = "episode"  # what runs it (benchmarks.engine.workers.RUNNERS); not a field
+
     @property
     def key(self) -> str:
         """Identity of the episode in episodes.jsonl (resume skips finished keys)."""

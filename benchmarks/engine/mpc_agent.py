@@ -35,6 +35,7 @@ import time
 import numpy as np
 
 from benchmarks.engine import adapters
+from common.errors import InputError
 from common.modes import Mode
 from common.timegrid import FUTURE_FRAMES, SIM_DT, STEPS_PER_FRAME
 from sim.observation import observation_map
@@ -150,6 +151,8 @@ class PredictionMPCAgent:
         self.predict_ms: list[float] = []
         self.fallbacks, self.non_finite = 0, 0
         self.plan_statuses: dict[str, int] = {}  # Plan.status -> plans: ok, soft, or the fallback's cause
+        self.agent_errors: dict[str, int] = {}  # what the agent caught and fell back on, by cause
+        self.prediction_log: list[tuple[int, np.ndarray, np.ndarray]] = []  # (step, ids, futures used)
         self.last_frame: dict | None = None
 
     def _predict(self, nb: adapters.Neighbours, obs: dict) -> np.ndarray:
@@ -211,10 +214,10 @@ class PredictionMPCAgent:
             fut, bad = replace_non_finite(fut, nb)
             self.non_finite += bad
             self.cache.update(nb, fut, now)
+            self.prediction_log.append((step, nb.ids.copy(), fut))
         if self.plan is None or step % spec.plan_every == 0:
             tracks = self.cache.timed_from(nb, now, self.k)
-            self.plan = self.planner.plan(adapters.ego_state(obs), adapters.reference(obs, spec.speed_factor),
-                                          adapters.obstacles(tracks, nb))
+            self.plan = self._plan(obs, tracks, nb)
             self.plan_step = step
             self.solve_ms.append(float(self.plan.solve_ms))
             self.fallbacks += int(bool(self.plan.fallback))
@@ -225,6 +228,33 @@ class PredictionMPCAgent:
         self.step += 1
         return np.asarray(self.plan.controls[idx], dtype=np.float32)
 
+    def _plan(self, obs: dict, tracks: np.ndarray, nb: adapters.Neighbours):
+        """The planner's plan, or, on an input the planner rejects (a state the simulator produced, e.g. the
+        ego turned across every lane so that no lane is observed), a straight emergency stop, its cause
+        counted in ``agent_errors``: the agent never raises on the simulator's state."""
+        if not np.asarray(obs["lane_mask"]).any():
+            return self._stop("no_lane_observed")
+        try:
+            return self.planner.plan(adapters.ego_state(obs), adapters.reference(obs, self.spec.speed_factor),
+                                     adapters.obstacles(tracks, nb))
+        except InputError as exc:
+            return self._stop(f"planner_input: {str(exc)[:80]}")
+
+    def _stop(self, cause: str) -> EmergencyStop:
+        self.agent_errors[cause] = self.agent_errors.get(cause, 0) + 1
+        return EmergencyStop(self.control_dt)
+
     def episode_stats(self) -> dict:
         return {"solve_ms": self.solve_ms, "fallbacks": self.fallbacks, "predict_ms": self.predict_ms,
-                "predict_non_finite": self.non_finite, "plan_statuses": dict(self.plan_statuses)}
+                "predict_non_finite": self.non_finite, "plan_statuses": dict(self.plan_statuses),
+                "agent_errors": dict(self.agent_errors)}
+
+
+class EmergencyStop:
+    """The plan of an agent whose planner could not be asked: brake at STOP_DECEL, wheels straight."""
+
+    STOP_DECEL = -4.0  # m/s^2
+    status, fallback, solve_ms = "emergency_stop", True, 0.0
+
+    def __init__(self, dt: float, horizon_s: float = 2.0) -> None:
+        self.controls = np.tile([self.STOP_DECEL, 0.0], (max(int(round(horizon_s / dt)), 1), 1))

@@ -4,75 +4,112 @@
     repeat:  action = agent.act(obs, info);  observers(...);  obs, info = env.step(action);  log.observe
     until terminated, truncated or max_steps
 
-Any agent with ``reset`` / ``act`` (:mod:`benchmarks.engine.agents`) runs through it; the metrics
-(:mod:`benchmarks.metrics.episode`) are functions of the log it returns. An *observer* is a callable
-``observer(step, obs, info, action, agent)`` called after every ``act`` (the GIF recorder
-of :mod:`benchmarks.demo_cli` is one); the loop knows nothing of what observers do.
+:func:`drive_from` runs the same loop from a state the caller already holds (an event branch's
+fork). Any agent with ``reset`` / ``act`` (:mod:`benchmarks.engine.agents`) runs through it. The
+log is the recorded trajectory: every vehicle's box at every step, the infos' events and
+collision facts, the agent's own stats; the metrics (:mod:`benchmarks.metrics`) are functions of
+it. An *observer* is a callable ``observer(step, obs, info, action, agent)`` called after every
+``act`` (the GIF recorder is one); the loop knows nothing of what observers do.
 """
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable, Iterable
 
 import numpy as np
 
-from benchmarks.engine import adapters
-
-MET_RADIUS = 30.0  # m: a vehicle closer than this at some step counts as "met"
+from common.timegrid import SIM_DT
 
 Observer = Callable[[int, dict, dict, np.ndarray, object], None]
 
 
 class EpisodeLog:
-    """What one episode leaves behind: per-step measurements, the last info, the agent's own stats."""
+    """The recorded trajectory of one episode or branch: states at every 0.1 s step, the last info, stats.
 
-    def __init__(self, first_info: dict) -> None:
-        self.speeds: list[float] = []
-        self.ttc: list[float] = []
-        self.dist: list[float] = []
-        self.exposure: dict[int, int] = {}  # vehicle id -> steps within MET_RADIUS
-        self.styles: dict[int, float] = {}
-        self.labels: dict[int, str] = {}
-        self.last: dict = dict(first_info)  # info of the last step (of the reset before any step)
+    Row 0 of the tracks is the start (the reset or the fork), row ``i`` the state after step ``i``.
+    """
+
+    def __init__(self, env, first_obs: dict, first_info: dict) -> None:
+        self._env = env
+        self.first_info = dict(first_info)
+        self.last: dict = dict(first_info)  # info of the last step (of the start before any step)
         self.steps = 0
         self.terminated = False
         self.agent_stats: dict = {}
+        self.agent = None  # the agent that drove, for metrics that read what it predicted
         self.unconfirmed_reports = 0  # steps the simulator reported a collision that no box overlap confirms
         self.sim_s = 0.0  # wall time in env.reset / env.step (the simulator and the observation)
         self.agent_s = 0.0  # wall time in agent.reset / agent.act (prediction and planning)
+        self.start_time = float(first_info.get("time", 0.0))
+        plan = getattr(env, "event_plan", None)
+        self.event_duration = float(plan.duration) if plan is not None else None  # s each scripted event lasts
+        self.styles: dict[int, float] = {}
+        self.labels: dict[int, str] = {}
+        self._ego: list[np.ndarray] = []
+        self._speed_limit: list[float] = []
+        self._traffic: list[tuple[np.ndarray, np.ndarray]] = []
+        self._record(first_obs, first_info)
+
+    def _record(self, obs: dict, info: dict) -> None:
+        ego, ids, states = self._env.snapshot()
+        self._ego.append(ego)
+        self._traffic.append((ids, states))
+        self._speed_limit.append(float(obs["speed_limit"][0]))
+        self.styles.update({int(k): float(v) for k, v in (info.get("styles") or {}).items()})
+        self.labels.update({int(k): str(v) for k, v in (info.get("style_labels") or {}).items()})
 
     def observe(self, obs: dict, info: dict) -> None:
         """Log the state after one env.step."""
         self.steps += 1
         self.last = dict(info)
-        self.speeds.append(float(obs["ego"][3]))
-        self.ttc.append(float(info.get("min_ttc", math.inf)))
-        self.dist.append(float(info.get("min_distance", math.inf)))
         if info.get("simulator_collision_with") is not None and not info.get("collision", False):
             self.unconfirmed_reports += 1
-        nb = adapters.neighbours(obs)
-        for vid, d in zip(nb.ids.tolist(), nb.distances.tolist()):
-            if d < MET_RADIUS:
-                self.exposure[vid] = self.exposure.get(vid, 0) + 1
-        self.styles.update({int(k): float(v) for k, v in (info.get("styles") or {}).items()})
-        self.labels.update({int(k): str(v) for k, v in (info.get("style_labels") or {}).items()})
+        self._record(obs, info)
+
+    # --- the trajectory as arrays -----------------------------------------------------
+    @property
+    def times(self) -> np.ndarray:
+        """Simulation time of each recorded row [T] (s)."""
+        return self.start_time + SIM_DT * np.arange(len(self._ego))
+
+    @property
+    def ego(self) -> np.ndarray:
+        """Ego states [T, 6] (x, y, yaw, speed, length, width)."""
+        return np.stack(self._ego)
+
+    @property
+    def speed_limits(self) -> np.ndarray:
+        """The ego lane's speed limit at each row [T] (m/s)."""
+        return np.asarray(self._speed_limit)
+
+    def others(self) -> tuple[np.ndarray, np.ndarray]:
+        """(ids [N], states [T, N, 6]) of every vehicle ever present; NaN rows where one is absent."""
+        ids = sorted({int(v) for vids, _ in self._traffic for v in vids.tolist()})
+        col = {v: j for j, v in enumerate(ids)}
+        out = np.full((len(self._traffic), len(ids), 6), np.nan)
+        for t, (vids, states) in enumerate(self._traffic):
+            if len(vids):
+                out[t, [col[int(v)] for v in vids.tolist()]] = states
+        return np.asarray(ids, np.int64), out
+
+    def track(self, vid: int) -> np.ndarray:
+        """States [T, 6] of one vehicle (NaN where absent)."""
+        out = np.full((len(self._traffic), 6), np.nan)
+        for t, (vids, states) in enumerate(self._traffic):
+            hit = np.flatnonzero(vids == vid)
+            if len(hit):
+                out[t] = states[hit[0]]
+        return out
 
 
-def rollout(env, agent, seed: int, max_steps: int | None = None, observers: Iterable[Observer] = ()) -> EpisodeLog:
-    """Drive one episode of ``env`` with ``agent`` from ``env.reset(seed=seed)``; returns its log."""
+def drive_from(env, agent, obs: dict, info: dict, max_steps: int | None,
+               observers: Iterable[Observer] = (), log: EpisodeLog | None = None) -> EpisodeLog:
+    """Drive ``env`` (a gymnasium env or a bare :class:`sim.base.DrivingEnv`) with ``agent`` from the state
+    that ``obs`` / ``info`` describe, for at most ``max_steps`` steps; returns the log."""
     observers = list(observers)
-    attach = getattr(agent, "attach", None)
-    if callable(attach):  # an agent that reads the simulator itself (the oracle)
-        attach(env.unwrapped)
+    log = log or EpisodeLog(env.unwrapped, obs, info)
     clock = time.perf_counter
-    t0 = clock()
-    obs, info = env.reset(seed=seed)
-    t1 = clock()
-    agent.reset(seed, info)
-    log = EpisodeLog(info)
-    log.sim_s, log.agent_s = t1 - t0, clock() - t1
     while max_steps is None or log.steps < max_steps:
         t0 = clock()
         action = np.asarray(agent.act(obs, info), dtype=np.float32)
@@ -89,4 +126,20 @@ def rollout(env, agent, seed: int, max_steps: int | None = None, observers: Iter
             break
     stats = getattr(agent, "episode_stats", None)
     log.agent_stats = dict(stats()) if callable(stats) else {}
+    log.agent = agent
     return log
+
+
+def rollout(env, agent, seed: int, max_steps: int | None = None, observers: Iterable[Observer] = ()) -> EpisodeLog:
+    """Drive one episode of ``env`` with ``agent`` from ``env.reset(seed=seed)``; returns its log."""
+    attach = getattr(agent, "attach", None)
+    if callable(attach):  # an agent that reads the simulator itself (the oracle)
+        attach(env.unwrapped)
+    clock = time.perf_counter
+    t0 = clock()
+    obs, info = env.reset(seed=seed)
+    t1 = clock()
+    agent.reset(seed, info)
+    log = EpisodeLog(env.unwrapped, obs, info)
+    log.sim_s, log.agent_s = t1 - t0, clock() - t1
+    return drive_from(env, agent, obs, info, max_steps, observers, log)

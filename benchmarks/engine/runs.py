@@ -232,3 +232,14 @@ def spec_hash(spec: EpisodeSpec) -> str:
     return hashlib.sha1(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
+
+
+def branch_hash(task) -> str:
+    """Fingerprint of what determines a branch task's rows: the task (checkpoints by content), the planner
+    revision and the scenario's revision."""
+    d = task.to_dict()
+    for arm in [*d["arms"], d["reference"]]:
+        arm["checkpoint"] = checkpoint_id(arm.get("checkpoint"))
+    d["planner_revision"] = PLANNER_REVISION
+    d["scenario_revision"] = sim.env_class(task.scenario).revision
+    return hashlib.sha1(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]

@@ -31,9 +31,16 @@ def read_jsonl(path: Path) -> list[dict]:
     return rows
 
 
+def task_of(row: dict) -> str | None:
+    """The task a row belongs to: its own key for an episode, its ``task`` for an event branch."""
+    return row.get("task", row.get("key"))
+
+
 def finished(rows: list[dict], hashes: dict[str, str]) -> dict[str, dict]:
-    """The ok rows of this run's episodes (same key and same spec hash), by key."""
-    return {r["key"]: r for r in rows if r.get("status") == "ok" and hashes.get(r.get("key")) == r.get("spec_hash")}
+    """The ok rows of this run's tasks (same task key and same spec hash), by key; a branch row counts only
+    once its task's own row (written last) is there, so a task cut short is run again whole."""
+    ok = {r["key"]: r for r in rows if r.get("status") == "ok" and hashes.get(task_of(r)) == r.get("spec_hash")}
+    return {k: r for k, r in ok.items() if task_of(r) in ok}
 
 
 def _line(row: dict) -> str:
@@ -48,7 +55,7 @@ class EpisodeStore:
         self.fh = open(path, "a")  # noqa: SIM115 - closed in close()
 
     def __call__(self, row: dict) -> None:
-        row["spec_hash"] = self.hashes[row["key"]]
+        row["spec_hash"] = self.hashes[task_of(row)]
         self.fh.write(_line(row))
         self.fh.flush()
         os.fsync(self.fh.fileno())
@@ -67,7 +74,7 @@ def open_store(path: Path, hashes: dict[str, str], resume: bool) -> tuple[Episod
     previous = read_jsonl(path)
     done = finished(previous, hashes)
     # rows that stay: whatever belongs to other runs, and this run's finished rows; not the errors it retries
-    kept = [r for r in previous if r.get("key") not in hashes or r.get("key") in done and r is done[r["key"]]]
+    kept = [r for r in previous if task_of(r) not in hashes or r.get("key") in done and r is done[r["key"]]]
     if path.exists():
         atomic.write_text(path, "".join(_line(r) for r in kept))
     return EpisodeStore(path, hashes), done

@@ -8,8 +8,11 @@
   whose episode raised is replaced too (a failed SUMO start can leave libsumo unusable).
 * ``ray_address``: Ray tasks on an existing cluster (``pip install prefcvae[ray]``).
 
-Every episode ends in exactly one call of ``on_row``: its result, or after a second
-failure an error row. Rows arrive in completion order; the report sorts them.
+A task is an :class:`~benchmarks.engine.episode.EpisodeSpec` (one episode, one row) or a
+:class:`~benchmarks.engine.branches.BranchTask` (one episode seed's event branches, a list of
+rows); its ``kind`` names the function that runs it (:data:`RUNNERS`). Every task ends in
+``on_row`` calls: its rows, or after a second failure one error row. Rows arrive in completion
+order; the report sorts them.
 """
 
 from __future__ import annotations
@@ -26,17 +29,35 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from benchmarks.engine.branches import run_branch_task
 from benchmarks.engine.episode import EpisodeSpec, error_row, run_episode
 from benchmarks.engine.mpc_agent import AgentCaches
 from common.errors import InputError
 
 MAX_ATTEMPTS = 2  # one retry
 HASH_SEED = "0"
+RUNNERS = {"episode": run_episode, "branches": run_branch_task}  # task kind -> what runs it
+
+
+def _run(kind: str, spec_dict: dict, caches: AgentCaches) -> list[dict]:
+    out = RUNNERS[kind](spec_dict, caches)
+    return out if isinstance(out, list) else [out]
+
+
+def _error(spec, message: str, attempts: int) -> dict:
+    own = getattr(spec, "error_row", None)
+    return own(message, attempts) if callable(own) else error_row(spec, message, attempts)
+
+
+def _emit(rows: list[dict], attempts, on_row) -> None:
+    for row in rows:
+        row["attempts"] = attempts
+        on_row(row)
 
 
 @dataclass
 class _Task:
-    spec: EpisodeSpec
+    spec: EpisodeSpec  # or a BranchTask: anything with key, kind and to_dict()
     attempts: int = 0
 
 
@@ -51,7 +72,7 @@ def _worker_main(conn) -> None:
         if msg is None:
             break
         try:
-            conn.send(("ok", run_episode(msg, caches)))
+            conn.send(("ok", _run(*msg, caches)))
         except BaseException:  # noqa: BLE001 - report everything, the parent decides
             conn.send(("error", traceback.format_exc()))
 
@@ -69,7 +90,7 @@ class _Slot:
 
     def give(self, task: _Task) -> None:
         self.task, self.started = task, time.monotonic()
-        self.conn.send(task.spec.to_dict())
+        self.conn.send((task.spec.kind, task.spec.to_dict()))
 
     def stop(self, kill: bool = False) -> None:
         if kill:
@@ -92,7 +113,7 @@ def _fail(task: _Task, message: str, queue: deque, on_row: Callable[[dict], None
     if task.attempts < MAX_ATTEMPTS:
         queue.appendleft(task)
         return False
-    on_row(error_row(task.spec, message, task.attempts))
+    on_row(_error(task.spec, message, task.attempts))
     return True
 
 
@@ -101,13 +122,12 @@ def _run_inline(specs: Sequence[EpisodeSpec], on_row, bar) -> None:
     for spec in specs:
         for attempt in range(1, MAX_ATTEMPTS + 1):
             try:
-                row = run_episode(spec.to_dict(), caches)
+                rows = _run(spec.kind, spec.to_dict(), caches)
             except Exception:  # noqa: BLE001
                 if attempt == MAX_ATTEMPTS:
-                    on_row(error_row(spec, traceback.format_exc(), attempt))
+                    on_row(_error(spec, traceback.format_exc(), attempt))
                 continue
-            row["attempts"] = attempt
-            on_row(row)
+            _emit(rows, attempt, on_row)
             break
         bar.update(1)
 
@@ -143,8 +163,7 @@ def _run_pool(specs: Sequence[EpisodeSpec], workers: int, on_row, bar, timeout_s
                     continue
                 task, s.task = s.task, None
                 if msg is not None and msg[0] == "ok":
-                    msg[1]["attempts"] = task.attempts + 1
-                    on_row(msg[1])
+                    _emit(msg[1], task.attempts + 1, on_row)
                     bar.update(1)
                     continue
                 if _fail(task, msg[1] if msg is not None else reason, queue, on_row):
@@ -169,7 +188,7 @@ def node_checkpoint(path: str | None) -> str | None:
     return str(local) if local.is_file() else path
 
 
-def _ray_episode(spec_dict: dict) -> dict:
+def _ray_task(kind: str, spec_dict: dict) -> list[dict]:
     global _RAY_CACHES
     if _RAY_CACHES is None:
         import torch
@@ -178,7 +197,9 @@ def _ray_episode(spec_dict: dict) -> dict:
         _RAY_CACHES = AgentCaches()
     # a node with its checkout elsewhere than the driver's finds the checkpoint in its own install
     spec_dict = {**spec_dict, "checkpoint": node_checkpoint(spec_dict.get("checkpoint"))}
-    return run_episode(spec_dict, _RAY_CACHES)  # Ray reuses its worker processes: so do the caches
+    if kind == "branches":
+        spec_dict["arms"] = [{**a, "checkpoint": node_checkpoint(a.get("checkpoint"))} for a in spec_dict["arms"]]
+    return _run(kind, spec_dict, _RAY_CACHES)  # Ray reuses its worker processes: so do the caches
 
 
 def _run_ray(specs: Sequence[EpisodeSpec], address: str, on_row, bar) -> None:
@@ -200,25 +221,25 @@ def _run_ray(specs: Sequence[EpisodeSpec], address: str, on_row, bar) -> None:
 
 def _collect_ray(ray, specs: Sequence[EpisodeSpec], on_row, bar) -> None:
     # Ray retries a crashed worker (max_retries) and a raised exception (retry_exceptions) once
-    remote = ray.remote(num_cpus=1, max_retries=MAX_ATTEMPTS - 1, retry_exceptions=True)(_ray_episode)
-    refs = {remote.remote(s.to_dict()): s for s in specs}
+    remote = ray.remote(num_cpus=1, max_retries=MAX_ATTEMPTS - 1, retry_exceptions=True)(_ray_task)
+    refs = {remote.remote(s.kind, s.to_dict()): s for s in specs}
     while refs:
         done, _ = ray.wait(list(refs), num_returns=1)
         for ref in done:
             spec = refs.pop(ref)
             try:
-                row = ray.get(ref)
-                row["attempts"] = None  # Ray does not tell which attempt succeeded
+                rows = ray.get(ref)  # Ray does not tell which attempt succeeded: attempts None
             except Exception:  # noqa: BLE001
-                row = error_row(spec, traceback.format_exc(), MAX_ATTEMPTS)
-            on_row(row)
+                rows = [_error(spec, traceback.format_exc(), MAX_ATTEMPTS)]
+            _emit(rows, rows[0].get("attempts") if rows[0].get("status") == "error" else None, on_row)
             bar.update(1)
 
 
 def run_all(specs: Sequence[EpisodeSpec], on_row: Callable[[dict], None], workers: int = 0,
             ray_address: str | None = None, timeout_s: float = 900.0, progress: bool = True) -> None:
-    """Run every spec; ``on_row`` gets each episode's row (or error row) as soon as it is done."""
-    with tqdm(total=len(specs), desc="episodes", unit="ep", disable=not progress, smoothing=0.1) as bar:
+    """Run every task; ``on_row`` gets each of its rows (or its error row) as soon as it is done."""
+    kind = specs[0].kind if specs else "episode"
+    with tqdm(total=len(specs), desc="episodes" if kind == "episode" else "episode seeds", unit="task", disable=not progress, smoothing=0.1) as bar:
         if not specs:
             return
         if ray_address:

@@ -1,0 +1,174 @@
+"""Run a protocol's event-branched study: pilot, qualification and sizing, then the main run in chunks.
+
+Everything lives in ``OUT``:
+
+* ``branches.jsonl``: the episode store (:mod:`benchmarks.engine.store`): every branch row and
+  every task's own row, appended as each episode seed finishes; a resumed study skips the
+  finished tasks (same key, same fingerprint) and runs again any task cut short (kill -9 loses
+  at most the seeds in flight);
+* ``plan.json``: what the pilot fixed, once, before the main run: the qualified scenarios (the
+  protocol's rule on the pilot's branches), the branch count that the stopping rule implies and
+  its looks; it is never rewritten, and a folder holding another protocol's plan is refused;
+* ``results.json`` / ``results.md`` and the figures, rewritten after every chunk
+  (:mod:`benchmarks.study.analysis`, :mod:`benchmarks.study.figures`).
+
+The pilot runs ``scenarios.pilot_episodes`` episode seeds of every candidate scenario (its own
+seeds: its branches are not in the main analysis). The main run takes ``stopping.chunk_episodes``
+seeds of every qualified scenario per chunk, and after each chunk checks the stopping rule
+(:func:`benchmarks.study.analysis.stopping`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+from benchmarks.engine.branches import BranchTask
+from benchmarks.engine.episode import episode_seed
+from benchmarks.engine.runs import CHECKPOINT_DIR, branch_hash
+from benchmarks.engine.store import open_store, read_jsonl
+from benchmarks.engine.workers import run_all
+from benchmarks.study import analysis
+from benchmarks.study.protocol import Protocol
+from benchmarks.study.stats import paired_binary
+from common import atomic
+from common.errors import InputError
+
+Z95 = 1.959963984540054
+
+
+def tasks(proto: Protocol, phase: str, scenarios: list[str], episodes: range) -> list[BranchTask]:
+    """The branch tasks of these episode indices of these scenarios (episode-major: pairs stay balanced);
+    the pilot's drive only the arms its rule reads (``scenarios.pilot_arms``)."""
+    d = proto.design
+    base = d["pilot_seed"] if phase == "pilot" else d["seed"]
+
+    def resolved(arm: dict) -> dict:
+        out = {k: arm[k] for k in ("name", "mode", "k")}
+        out["speed_factor"] = float(arm.get("speed_factor", 1.0))
+        from common.modes import Mode
+
+        out["checkpoint"] = (str(CHECKPOINT_DIR / arm.get("checkpoint", d["checkpoint"]))
+                             if Mode(arm["mode"]).needs_model else None)
+        return out
+
+    pilot = set(proto.scenarios.get("pilot_arms") or proto.arm_names)
+    arms = [resolved(a) for a in proto.arms if phase != "pilot" or a["name"] in pilot]
+    ref = resolved({"name": "reference", **d["reference"]})
+    return [BranchTask(scenario=s, episode=e, seed=episode_seed(base, f"{phase}:{s}", e), arms=arms, reference=ref,
+                       lead_s=float(d["lead_s"]), horizon_s=float(d["horizon_s"]), prefix_s=float(d["prefix_s"]),
+                       phase=phase)
+            for e in episodes for s in scenarios]
+
+
+def _branches(rows: list[dict], phase: str) -> list[dict]:
+    return [r for r in rows if r.get("kind") == "branch" and r.get("phase", "main") == phase]
+
+
+def make_plan(proto: Protocol, pilot_rows: list[dict]) -> dict:
+    """Qualify the candidates on the pilot's branches and size the main run from them (see the protocol)."""
+    sc, stop = proto.scenarios, proto.stopping
+    rows = _branches(pilot_rows, "pilot")
+    per = {}
+    for s in sc["candidates"]:
+        rates = {}
+        for role in ("random_arm", "oracle_arm"):
+            mine = [r for r in rows if r["scenario"] == s and r["arm"] == sc[role] and r["status"] == "ok"]
+            rates[role] = (sum(bool(r["at_fault"]) for r in mine) / len(mine)) if mine else None
+        n = len({(r["episode"], r["event"]) for r in rows if r["scenario"] == s})
+        ok = (rates["random_arm"] is not None and rates["random_arm"] >= sc["random_min_rate"]
+              and rates["oracle_arm"] < sc["oracle_max_rate"])
+        per[s] = {"branches": n, "random_rate": rates["random_arm"], "oracle_rate": rates["oracle_arm"],
+                  "qualified": bool(ok)}
+    qualified = [s for s in sc["candidates"] if per[s]["qualified"]]
+    sizing = []
+    for h in proto.hypotheses:
+        a, b = analysis.pairs(rows, h.a, h.b, qualified, proto.endpoints["primary"])
+        t = paired_binary(a, b)
+        n_needed = None
+        if t["n_pairs"]:
+            psi, d = t["discordance"], t["difference"]
+            # Newcombe's interval is close to the Wald one here: half-width z sqrt((psi - d^2) / n)
+            n_needed = max(1, math.ceil(Z95**2 * max(psi - d**2, 1e-9) / stop["ci_half_width"] ** 2))
+        sizing.append({"hypothesis": h.name, "pilot_pairs": t["n_pairs"], "discordance": t["discordance"],
+                       "difference": t["difference"], "branches_needed": n_needed})
+    needed = [s["branches_needed"] for s in sizing if s["branches_needed"]]
+    target = max(needed) if needed else None
+    looks = int(stop["looks"])
+    return {"protocol_sha256": proto.sha256, "candidates": per, "qualified": qualified, "sizing": sizing,
+            "target_branches": target,
+            "looks": [math.ceil(target * (j + 1) / looks) for j in range(looks)] if target else [],
+            "made": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+
+
+def _run_tasks(todo: list[BranchTask], out: Path, hashes: dict, workers: int, ray_address: str | None,
+               progress: bool) -> list[dict]:
+    store, done = open_store(out / "branches.jsonl", hashes, resume=True)
+    try:
+        pending = [t for t in todo if t.key not in done]
+        if pending:
+            run_all(pending, store, workers=workers, ray_address=ray_address, timeout_s=3600.0, progress=progress)
+    finally:
+        store.close()
+    return read_jsonl(out / "branches.jsonl")
+
+
+def _say(text: str) -> None:
+    print(f"prefcvae study: {text}", file=sys.stderr)
+
+
+def run(proto: Protocol, out: Path, workers: int = 2, ray_address: str | None = None, max_branches: int | None = None,
+        budget_min: float | None = None, pilot_only: bool = False, progress: bool = True) -> dict | None:
+    """Run (or resume) the study of ``proto`` in ``out`` to its stopping rule (or the caps); its results."""
+    t0 = time.perf_counter()
+    out.mkdir(parents=True, exist_ok=True)
+    plan_path = out / "plan.json"
+    plan = json.loads(plan_path.read_text()) if plan_path.is_file() else None
+    if plan is not None and plan.get("protocol_sha256") != proto.sha256:
+        raise InputError(f"{out}: holds the study of another protocol (plan.json sha256 {plan['protocol_sha256'][:12]}, "
+                         f"{proto.path} is {proto.sha256[:12]}): use another --out")
+    hashes: dict[str, str] = {}
+
+    def chunk(phase: str, scenarios: list[str], episodes: range) -> list[dict]:
+        todo = tasks(proto, phase, scenarios, episodes)
+        hashes.update({t.key: branch_hash(t) for t in todo})
+        return _run_tasks(todo, out, hashes, workers, ray_address, progress)
+
+    if plan is None:
+        n_pilot = 1 if max_branches is not None else int(proto.scenarios["pilot_episodes"])
+        _say(f"pilot: {n_pilot} episode seeds x {len(proto.scenarios['candidates'])} candidate scenarios x "
+             f"{len(proto.arms)} arms")
+        rows = chunk("pilot", proto.scenarios["candidates"], range(n_pilot))
+        plan = make_plan(proto, rows)
+        atomic.write_text(plan_path, json.dumps(plan, indent=2))
+        _say(f"pilot done: qualified {', '.join(plan['qualified']) or 'none'}; the stopping rule implies "
+             f"{plan['target_branches']} branches, looks at {plan['looks']}")
+    if pilot_only:
+        return None
+    if not plan["qualified"]:
+        _say("no candidate scenario qualified: nothing to run (see plan.json)")
+        return analysis.write(proto, plan, read_jsonl(out / "branches.jsonl"), out, "no scenario qualified")
+    per_chunk = int(proto.stopping["chunk_episodes"])
+    rows = read_jsonl(out / "branches.jsonl")
+    reason = None
+    episode = 0
+    while reason is None:
+        if budget_min is not None and time.perf_counter() - t0 > 60 * budget_min:
+            reason = "budget (resume with the same command)"
+            break
+        rows = chunk("main", plan["qualified"], range(episode, episode + per_chunk))
+        episode += per_chunk
+        results = analysis.write(proto, plan, rows, out, None)
+        n = results["branches"]
+        _say(f"{n} main branches; " + "; ".join(
+            f"K {p['k']}: {p['difference']:+.3f} [{p['ci_low']:+.3f}, {p['ci_high']:+.3f}]"
+            for p in results["primary"] if p["difference"] is not None))
+        reason = results["stopped_because"]
+        if reason is None and max_branches is not None and n >= max_branches:
+            reason = f"--max-branches {max_branches}"
+    results = analysis.write(proto, plan, rows, out, reason)
+    _say(f"stopped: {reason}; {results['branches']} main branches in {time.perf_counter() - t0:.0f} s -> {out}/results.md")
+    return results
