@@ -62,7 +62,8 @@ def _point_edge_distance(px, py, cx, cy) -> np.ndarray:
 def _separating_axes(a: np.ndarray, b: np.ndarray):
     """Per pair and per edge normal k of the two boxes (states [..., 6], broadcast): the projected
     centre offset s [..., 4] (of b from a), its rate w [..., 4] under the relative velocity, and the
-    sum of the two boxes' half extents h [..., 4]. The boxes overlap where |s| <= h on all four axes."""
+    sum of the two boxes' half extents h [..., 4]. The boxes overlap where |s| <= h on all four axes.
+    s is NaN where either row holds a NaN (absent), so every comparison with it is False."""
     ca, sa, cb, sb = np.cos(a[..., 2]), np.sin(a[..., 2]), np.cos(b[..., 2]), np.sin(b[..., 2])
     # the axes (unit x, y): a's heading and normal, b's heading and normal
     ux = np.stack(np.broadcast_arrays(ca, -sa, cb, -sb), -1)
@@ -75,7 +76,8 @@ def _separating_axes(a: np.ndarray, b: np.ndarray):
     dx, dy = (b[..., 0] - a[..., 0])[..., None], (b[..., 1] - a[..., 1])[..., None]
     vx = (b[..., 3] * cb - a[..., 3] * ca)[..., None]
     vy = (b[..., 3] * sb - a[..., 3] * sa)[..., None]
-    return ux * dx + uy * dy, ux * vx + uy * vy, half(a, ca, sa) + half(b, cb, sb)
+    absent = (np.isnan(a).any(-1) | np.isnan(b).any(-1))[..., None]  # any NaN field: absent
+    return np.where(absent, np.nan, ux * dx + uy * dy), ux * vx + uy * vy, half(a, ca, sa) + half(b, cb, sb)
 
 
 def _gap(a: np.ndarray, b: np.ndarray, overlap: np.ndarray) -> np.ndarray:
@@ -192,7 +194,7 @@ def _min_gap(ego: np.ndarray, others: np.ndarray, s: np.ndarray, h: np.ndarray) 
         return None
     first = np.unravel_index(np.nanargmin(bound), bound.shape)
     best = float(box_gap(ego[first[0]], others[first]))
-    t, j = np.nonzero(bound <= best)
+    t, j = np.nonzero(bound <= best + 1e-9)  # (the two are computed apart: rounding)
     return float(box_gap(ego[t], others[t, j]).min())
 
 
