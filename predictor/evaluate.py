@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import os
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -50,6 +49,7 @@ from tqdm import tqdm
 
 from common import atomic
 from common.errors import InputError
+from predictor.checkpoint import load_checkpoint
 from predictor.coverage import coverage_latents, score_coverage, summarize_coverage
 from predictor.data.batch import eval_mask
 from predictor.metrics import (
@@ -195,16 +195,6 @@ def data_options(info: dict) -> dict:
     return {k: data[k] for k in keys if k in data}
 
 
-def load_model(path: str | os.PathLike):
-    """(model in eval mode, info) from a checkpoint; InputError when it is missing or unreadable."""
-    from predictor.checkpoint import load_checkpoint
-
-    if not Path(path).is_file():
-        raise InputError(f"{path}: checkpoint not found")
-    model, info = load_checkpoint(path, device="cpu")
-    return model.eval(), info
-
-
 def window_subset(n_total: int, max_windows: int | None) -> list[int]:
     """Indices of at most ``max_windows`` windows spread evenly over the split (all when None/0)."""
     if not max_windows or max_windows >= n_total:
@@ -222,8 +212,8 @@ def evaluate_checkpoint(checkpoint, data_root, split: str = "val", *, encoder_ch
     from predictor.data import collate_windows
 
     t0 = time.perf_counter()
-    model, info = load_model(checkpoint)
-    encoder, enc_info = (model, info) if encoder_checkpoint is None else load_model(encoder_checkpoint)
+    model, info = load_checkpoint(checkpoint)
+    encoder = model if encoder_checkpoint is None else load_checkpoint(encoder_checkpoint)[0]
     semantic = semantic_of(info)
     if semantic.dim >= model.nz or semantic.dim >= encoder.nz:
         raise InputError(f"{encoder_checkpoint}: latent size {encoder.nz} has no semantic dim {semantic.dim}")

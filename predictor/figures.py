@@ -41,11 +41,7 @@ def _pick_window(ds) -> tuple[dict, int]:
 def plot_traversal(model, semantic: Semantic, data_root, split: str, scene: str, options: dict,
                    out: Path, seed: int = 0) -> Path:
     """Figure (a): one window of ``scene`` traversed on its map, with metric- and ADE/FDE-vs-level panels."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     from predictor.data.maps import has_map, read_map
 
     ds = open_split(data_root, split, options, scenes=[scene])
@@ -109,10 +105,7 @@ def plot_traversal(model, semantic: Semantic, data_root, split: str, scene: str,
 
 def plot_beta_fits(report: dict, res: dict, out: Path) -> Path:
     """Figure (b): the 9 Betas fitted to the encoded semantic latents, one colour per level."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
     from scipy import stats
 
     x = np.linspace(0.0, 1.0, 2001)[1:-1]
@@ -135,11 +128,7 @@ def plot_beta_fits(report: dict, res: dict, out: Path) -> Path:
 
 def plot_coverage(report: dict, out: Path) -> Path:
     """minADE_K and miss rate against K, one line per sampler (report["coverage"])."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     fig, (ax_ade, ax_miss) = plt.subplots(1, 2, figsize=(10, 4))
     for mode, by_k in report["coverage"].items():
         ks = [int(k) for k in by_k]
@@ -163,11 +152,7 @@ def plot_coverage(report: dict, out: Path) -> Path:
 def plot_style_calibration(style: dict, out: Path) -> Path:
     """Inferred level against each vehicle's true aggressiveness, per backend (report["style"]): the default
     (own-past) reading and, where the report has it, the reference reading."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     pts = style["points"]
     readings = [(1, "own past (inferred mode)", "tab:blue", style["by_backend"])]
     if pts and len(pts[0]) > 4:
@@ -194,10 +179,19 @@ def plot_style_calibration(style: dict, out: Path) -> Path:
     return _save(fig, out / "style_calibration.png")
 
 
-def _save(fig, path: Path) -> Path:
-    """Save a figure as PNG atomically (the temp file keeps the .png suffix) and close it."""
+def _pyplot():
+    """matplotlib's pyplot on the Agg backend: figures go to files, never to a display."""
+    import matplotlib
+
+    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    return plt
+
+
+def _save(fig, path: Path) -> Path:
+    """Save a figure as PNG atomically (the temp file keeps the .png suffix) and close it."""
+    plt = _pyplot()
     try:
         atomic.write_with(path, lambda tmp: fig.savefig(tmp, dpi=120))
     finally:

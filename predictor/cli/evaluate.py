@@ -14,10 +14,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from common.errors import InputError
+from predictor.checkpoint import load_checkpoint
 from predictor.evaluate import (
     data_options,
     evaluate_checkpoint,
-    load_model,
     semantic_of,
     semantics_of,
     write_json,
@@ -55,7 +55,7 @@ def run(args) -> int:
         from predictor.figures import plot_beta_fits, plot_coverage, plot_style_calibration, plot_traversal
 
         out = Path(args.plots)
-        model, info = load_model(args.checkpoint)
+        model, info = load_checkpoint(args.checkpoint)
         scene = args.scene or str(res["scene"][0])
         figs = [plot_traversal(model, sd, args.data, args.split, scene, data_options(info), out, seed=args.seed)
                 for sd in sorted(semantics_of(info), key=lambda d: d != semantic_of(info))]  # one per semantic dim

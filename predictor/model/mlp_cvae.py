@@ -14,6 +14,7 @@ from torch import nn
 
 from predictor.data.batch import CATEGORIES, FUTURE_FRAMES, PAST_FRAMES
 from predictor.model.beta import concentrations
+from predictor.model.frames import heading_rotation, to_local, to_scene
 from predictor.model.interface import TrajectoryCVAE
 
 ARCH = "mlp_cvae"
@@ -29,25 +30,24 @@ def _mlp(n_in: int, hidden: int, n_out: int, depth: int) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+def _broadcast(xy: torch.Tensor, origin: torch.Tensor, heading: torch.Tensor):
+    """The origin [B, N, 2] and the heading's rotation [B, N, 2], shaped to broadcast against xy [B, N, ..., 2]."""
+    rot = heading_rotation(heading)
+    for _ in range(xy.dim() - origin.dim()):
+        origin, rot = origin.unsqueeze(-2), rot.unsqueeze(-2)
+    return origin, rot
+
+
 def to_agent_frame(xy: torch.Tensor, origin: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
     """World points [B, N, ..., 2] into each agent's frame (origin [B, N, 2], heading [B, N])."""
-    c, s = torch.cos(heading), torch.sin(heading)
-    extra = xy.dim() - origin.dim()
-    for _ in range(extra):
-        origin, c, s = origin.unsqueeze(-2), c.unsqueeze(-1), s.unsqueeze(-1)
-    d = xy - origin
-    return torch.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], dim=-1)
+    origin, rot = _broadcast(xy, origin, heading)
+    return to_local(xy - origin, rot)
 
 
 def to_world_frame(xy: torch.Tensor, origin: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
     """Inverse of ``to_agent_frame``."""
-    c, s = torch.cos(heading), torch.sin(heading)
-    extra = xy.dim() - origin.dim()
-    for _ in range(extra):
-        origin, c, s = origin.unsqueeze(-2), c.unsqueeze(-1), s.unsqueeze(-1)
-    x = c * xy[..., 0] - s * xy[..., 1]
-    y = s * xy[..., 0] + c * xy[..., 1]
-    return torch.stack([x, y], dim=-1) + origin
+    origin, rot = _broadcast(xy, origin, heading)
+    return to_scene(xy, rot) + origin
 
 
 class MLPCVAE(TrajectoryCVAE):
