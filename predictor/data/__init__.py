@@ -1,4 +1,8 @@
-"""Trajectory data: label files (``common.labels``, re-exported), map rasters, windows, the Dataset, batches."""
+"""Trajectory data: label files (``common.labels``, re-exported), map rasters, windows, the Dataset, batches.
+
+Also the nuScenes converter (``nuscenes_convert``) and the split statistics (``stats``). Imported
+by the rest of ``predictor`` and by ``benchmarks``; it imports only ``common`` and itself.
+"""
 
 from common.labels import LabelTable, make_table, read_label_file, write_label_file
 from predictor.data.batch import CATEGORIES, FRAME_DT, FUTURE_FRAMES, PAST_FRAMES, TENSOR_KEYS, eval_mask

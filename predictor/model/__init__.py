@@ -3,7 +3,9 @@
 ``build_model(arch, **cfg)`` is how training and checkpoint loading make a model:
 "beta_agentformer" (``agentformer.BetaAgentFormer``, keywords = ``AgentFormerConfig`` fields)
 or "mlp_cvae" (``mlp_cvae.MLPCVAE``, the per-agent reference model). ``MODEL_VERSION`` is
-stored in checkpoints; bump it when a change makes old weights unloadable.
+stored in checkpoints; bump it when a change makes old weights unloadable. Imported by the rest
+of ``predictor`` (training, checkpoints, the Predictor) and by ``benchmarks``; it imports only
+``common``, ``predictor.data.batch`` and itself.
 """
 
 from __future__ import annotations
