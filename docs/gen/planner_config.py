@@ -18,6 +18,7 @@ import tokenize
 from collections.abc import Mapping
 
 COLUMNS = ("group", "name", "type", "default", "unit", "meaning")
+OPTIONAL = ("allowed",)  # shown when the planner's rows carry it
 _UNIT = re.compile(r"^(m/s\^[23]|m/s|rad/s|rad|ms|m|s)(?=[\s,;:.)]|$)")
 
 
@@ -71,10 +72,10 @@ def _rows_from_fields(cls: type, group: str = "") -> list[dict]:
 
 def _normalise(row) -> dict:
     if isinstance(row, Mapping):
-        return {c: row.get(c, "") for c in COLUMNS}
+        return {c: row.get(c, "") for c in COLUMNS + OPTIONAL}
     if all(hasattr(row, c) for c in COLUMNS):
-        return {c: getattr(row, c) for c in COLUMNS}
-    return dict(zip(COLUMNS, row))
+        return {c: getattr(row, c, "") for c in COLUMNS + OPTIONAL}
+    return dict(zip(COLUMNS + OPTIONAL, row))
 
 
 def rows() -> list[dict]:
@@ -111,16 +112,19 @@ def _code(value) -> str:
 def markdown() -> str:
     """One table per group, fields in the dataclass's order."""
     groups: dict[str, list[dict]] = {}
-    for row in rows():
+    table = rows()
+    for row in table:
         groups.setdefault(str(row["group"]) or "planner", []).append(row)
+    allowed = any(r.get("allowed") for r in table)
     parts = []
     for group, members in groups.items():
         if len(groups) > 1:
             parts.append(f"### {group}\n")
-        parts.append("| field | type | default | unit | meaning |")
-        parts.append("|---|---|---|---|---|")
+        parts.append("| field | type | default | unit | " + ("allowed | " if allowed else "") + "meaning |")
+        parts.append("|---|---|---|---|" + ("---|" if allowed else "") + "---|")
         for r in members:
+            extra = f"{_cell(r.get('allowed') or '–')} | " if allowed else ""
             parts.append(f"| `{r['name']}` | `{_cell(r['type'])}` | {_code(r['default'])} | {_cell(r['unit']) or '–'} "
-                         f"| {_cell(r['meaning'])} |")
+                         f"| {extra}{_cell(r['meaning'])} |")
         parts.append("")
     return "\n".join(parts)

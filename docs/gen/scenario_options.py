@@ -33,6 +33,9 @@ OPTIONS: dict[str, tuple[str, str]] = {
     "render_span": ("m", "road length shown across the rendered image's width"),
     "lateral_resolution": ("m", "SUMO's sublane width (0: sublane model off); with it, SUMO's drivers see "
                                 "the ego's true lateral position"),
+    "ssm_output": ("path", "a file for SUMO's own surrogate safety measures device (`device.ssm`: TTC and DRAC "
+                           "of the ego's encounters, measured along SUMO's lanes); `None`: off. Not for runs "
+                           "that fork the world (the oracle)"),
 }
 
 
