@@ -301,21 +301,21 @@ def naive_on_recorded(episodes: list[mpc_problems.Episode], n: int, m: int = 8, 
     return round(float(np.median(times)), 2)
 
 
-# the recorded table's planner variants (--variants): the defaults, the defaults before planner revisions 3 to 8,
-# and options not on by default
+# the recorded table's planner variants (--variants): the defaults, the defaults with one of their options
+# switched off or set otherwise (the comparisons of docs/design-notes.md), and options not on by default
 RECORDED_VARIANTS = {
     "planner": ("planner", {}),
     "uncompiled": ("planner, uncompiled", {"jit": False}),
     "exact-hessian": ("planner, exact Hessian", {"hessian": "exact", "qpsol": "hpipm"}),
-    "standing-hits": ("planner, standing hits kept (revision 2)", {"ignore_standing_hits": False}),
+    "standing-hits": ("planner, standing hits kept", {"ignore_standing_hits": False}),
     "retry1": ("planner, one retry iteration", {"sqp_retry_iter": 1}),
     "rescue4": ("planner, 4-iteration rescue", {"sqp_rescue_iter": 4}),
-    "full-recheck": ("planner, lean recheck off (revision 3)", {"lean_recheck": False}),
-    "no-early-stops": ("planner, no early stops (revision 4)", {"accept_early": False}),
-    "road-slack-1e4": ("planner, corridor slack weight 1e4 (revision 5)", {"w_road_slack_sq": None}),
+    "full-recheck": ("planner, lean recheck off", {"lean_recheck": False}),
+    "no-early-stops": ("planner, no early stops", {"accept_early": False}),
+    "road-slack-1e4": ("planner, corridor slack weight 1e4", {"w_road_slack_sq": None}),
     "slack-sq-300": ("planner, quadratic slack weight 300", {"w_slack_sq": 300.0}),
-    "hpipm": ("planner, HPIPM in sqpmethod (revision 6)", {"qpsol": "hpipm"}),
-    "no-blameless-stop": ("planner, no blameless stops (revision 7)", {"blameless_stop": False}),
+    "hpipm": ("planner, HPIPM in sqpmethod", {"qpsol": "hpipm"}),
+    "no-blameless-stop": ("planner, no blameless stops", {"blameless_stop": False}),
 }
 
 
