@@ -1,13 +1,14 @@
-"""The figures of `prefcvae evaluate --plots`: a traversal on its map and the Beta fits.
+"""The predictor's figures: those of `prefcvae evaluate --plots` and of `prefcvae data stats --plot`.
 
 * :func:`plot_traversal` — figure (a): one window of a scene (its window with the most
   evaluated agents) traversed on the map raster, with metric- and ADE/FDE-vs-level panels;
 * :func:`plot_beta_fits` — figure (b): the Betas fitted to the encoded semantic latents,
   one per traversal level;
 * :func:`plot_coverage` — minADE_K and miss rate against K per sampler;
-* :func:`plot_style_calibration` — the inferred level against the true driver style.
+* :func:`plot_style_calibration` — the inferred level against the true driver style;
+* :func:`plot_speeds` — the speed histogram per split of `prefcvae data stats --plot`.
 
-Each writes a PNG atomically (``common.atomic``) and return its path.
+Each writes a PNG atomically (``common.atomic``) and returns its path.
 """
 
 from __future__ import annotations
@@ -177,6 +178,21 @@ def plot_style_calibration(style: dict, out: Path) -> Path:
     axes[0].set_ylabel("inferred semantic level (belief mean)")
     fig.tight_layout()
     return _save(fig, out / "style_calibration.png")
+
+
+def plot_speeds(rows, path: Path) -> Path:
+    """Speed histogram per split (density, step outlines) of ``predictor.data.stats.SplitStats`` rows."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    top = max((np.percentile(r.speeds, 99.5) for r in rows if len(r.speeds)), default=1.0)
+    bins = np.linspace(0, max(top, 1.0), 60)
+    for r in rows:
+        ax.hist(r.speeds, bins=bins, density=True, histtype="step", linewidth=1.5,
+                label=f"{r.split} ({len(r.speeds):,} steps)")
+    ax.set(xlabel="speed between 2 Hz frames (m/s)", ylabel="density", title="Agent speeds per split")
+    ax.legend()
+    fig.tight_layout()
+    return _save(fig, path)
 
 
 def _pyplot():

@@ -144,7 +144,9 @@ def fit_beta(x: np.ndarray, iters: int = 100, tol: float = 1e-10) -> tuple[float
 
     Newton's method on the score equations psi(a) - psi(a + b) = mean log x and
     psi(b) - psi(a + b) = mean log(1 - x), in log-parameters (which keeps a, b > 0),
-    started from the method of moments.
+    started from the method of moments. Written here rather than ``scipy.stats.beta.fit(x,
+    floc=0, fscale=1)``: scipy solves the same equations (agreeing to ~1e-9) but fails to
+    converge on near-Dirac samples, which an ideal encoder produces.
     """
     x = np.clip(np.asarray(x, dtype=np.float64).ravel(), BETA_CLIP, 1.0 - BETA_CLIP)
     if x.size < 2 or np.ptp(x) < 1e-12:

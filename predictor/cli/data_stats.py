@@ -6,7 +6,7 @@ from pathlib import Path
 
 from common.errors import InputError
 from predictor.data.dataset import splits
-from predictor.data.stats import format_table, plot_speeds, split_stats
+from predictor.data.stats import format_table, split_stats
 
 
 def add_arguments(parser) -> None:
@@ -25,6 +25,8 @@ def run(args) -> int:
     rows = [split_stats(args.data, s) for s in names]
     print(format_table(rows))
     if args.plot is not None:
+        from predictor.figures import plot_speeds  # matplotlib only when asked for
+
         plot_speeds(rows, args.plot)
         print(f"speed histogram written to {args.plot}")
     return 0

@@ -9,11 +9,9 @@ Speeds are the finite-difference speeds between consecutive 2 Hz frames of each 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
-from common import atomic
 from predictor.data.dataset import TrajectoryDataset
 
 PERCENTILES = (10, 50, 90, 99)
@@ -55,27 +53,3 @@ def format_table(rows: list[SplitStats]) -> str:
     line = lambda cells: "  ".join(c.ljust(w) if i == 0 else c.rjust(w)  # noqa: E731
                                     for i, (c, w) in enumerate(zip(cells, widths)))
     return "\n".join([line(head), line(["-" * w for w in widths])] + [line(b) for b in body])
-
-
-def plot_speeds(rows: list[SplitStats], path: Path) -> None:
-    """Speed histogram per split (density, step outlines) as a PNG, written atomically."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
-    top = max((np.percentile(r.speeds, 99.5) for r in rows if len(r.speeds)), default=1.0)
-    bins = np.linspace(0, max(top, 1.0), 60)
-    for r in rows:
-        ax.hist(r.speeds, bins=bins, density=True, histtype="step", linewidth=1.5,
-                label=f"{r.split} ({len(r.speeds):,} steps)")
-    ax.set_xlabel("speed between 2 Hz frames (m/s)")
-    ax.set_ylabel("density")
-    ax.set_title("Agent speeds per split")
-    ax.legend()
-    fig.tight_layout()
-    try:
-        atomic.write_with(path, lambda tmp: fig.savefig(tmp, format="png", dpi=120))
-    finally:
-        plt.close(fig)
