@@ -104,5 +104,9 @@ nav:
           - predictor.prefcvae: reference/api/prefcvae.md
           - planner: reference/api/planner.md
           - sim: reference/api/sim.md
+          - benchmarks.engine.agents: reference/api/agents.md
+          - benchmarks.engine.episode: reference/api/episode.md
+          - benchmarks.metrics: reference/api/metrics.md
+          - benchmarks.study.stats: reference/api/stats.md
   - Results: results/index.md
   - Design notes: design-notes.md
