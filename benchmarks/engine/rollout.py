@@ -19,6 +19,7 @@ from collections.abc import Callable, Iterable
 
 import numpy as np
 
+from common.errors import InputError
 from common.timegrid import SIM_DT
 
 Observer = Callable[[int, dict, dict, np.ndarray, object], None]
@@ -66,6 +67,48 @@ class EpisodeLog:
         if info.get("simulator_collision_with") is not None and not info.get("collision", False):
             self.unconfirmed_reports += 1
         self._record(obs, info)
+
+    @classmethod
+    def from_arrays(cls, ego, ids, others, speed_limits, last_info: dict, first_info: dict | None = None, *,
+                    styles: dict | None = None, labels: dict | None = None, agent_stats: dict | None = None,
+                    agent=None, terminated: bool = False, event_duration: float | None = None,
+                    unconfirmed_reports: int = 0) -> EpisodeLog:
+        """A log of a trajectory given as arrays (no simulator): ``ego`` [T, 6], ``ids`` [N], ``others``
+        [T, N, 6] (a row holding a NaN: that vehicle is absent at that step), ``speed_limits`` [T] (m/s).
+
+        Row 0 is the start, so the log holds T - 1 steps; ``last_info`` is the info of the last step and
+        ``first_info`` (default ``{}``) that of the start (its ``time`` is the start time). Styles and
+        labels come from the infos' ``styles`` / ``style_labels`` and from ``styles`` / ``labels``.
+        Raises :class:`common.errors.InputError` naming the field on a wrong shape.
+        """
+        ego, others = np.asarray(ego, np.float64), np.asarray(others, np.float64)
+        ids, limits = np.asarray(ids, np.int64).reshape(-1), np.asarray(speed_limits, np.float64)
+        if ego.ndim != 2 or ego.shape[1] != 6 or len(ego) == 0:
+            raise InputError(f"EpisodeLog.from_arrays: ego must be [T >= 1, 6], got {ego.shape}")
+        t = len(ego)
+        if others.shape != (t, len(ids), 6):
+            raise InputError(f"EpisodeLog.from_arrays: others must be [T, N, 6] = {(t, len(ids), 6)}, "
+                             f"got {others.shape}")
+        if limits.shape != (t,):
+            raise InputError(f"EpisodeLog.from_arrays: speed_limits must be [T] = ({t},), got {limits.shape}")
+        first = dict(first_info or {})
+        log = cls.__new__(cls)
+        log._env = None
+        log.first_info, log.last, log.steps, log.terminated = first, dict(last_info), t - 1, bool(terminated)
+        log.agent_stats, log.agent = dict(agent_stats or {}), agent
+        log.unconfirmed_reports, log.sim_s, log.agent_s = int(unconfirmed_reports), 0.0, 0.0
+        log.start_time = float(first.get("time", 0.0))
+        log.event_duration = None if event_duration is None else float(event_duration)
+        log.styles, log.labels = {}, {}
+        for info in (first, log.last):
+            log.styles.update({int(k): float(v) for k, v in (info.get("styles") or {}).items()})
+            log.labels.update({int(k): str(v) for k, v in (info.get("style_labels") or {}).items()})
+        log.styles.update({int(k): float(v) for k, v in (styles or {}).items()})
+        log.labels.update({int(k): str(v) for k, v in (labels or {}).items()})
+        log._ego, log._speed_limit = list(ego), limits.tolist()
+        present = ~np.isnan(others).any(-1)  # [T, N]
+        log._traffic = [(ids[present[i]], others[i, present[i]]) for i in range(t)]
+        return log
 
     # --- the trajectory as arrays -----------------------------------------------------
     @property
