@@ -97,7 +97,9 @@ def paired_difference_interval(only_a: float, only_b: float, n: float, both: flo
 
     ``only_a`` / ``only_b``: the discordant pairs, ``both``: pairs with the event under both.
     Each marginal rate gets its Wilson interval; their correlation over the pairs narrows the
-    difference's interval. (nan, nan) for n = 0.
+    difference's interval. The correlation phi = (AD - BC) / sqrt(margins) is continuity-corrected
+    as in the paper, AD - BC -> max(AD - BC - n/2, 0) when positive, which reproduces its table.
+    (nan, nan) for n = 0.
 
     Written here by hand: statsmodels gives Newcombe's interval for independent samples
     (``confint_proportions_2indep(method="newcomb")``) but not the paired one; the Wilson
@@ -113,7 +115,10 @@ def paired_difference_interval(only_a: float, only_b: float, n: float, both: flo
     l1, u1 = wilson_interval(a_events, n, z)
     l2, u2 = wilson_interval(b_events, n, z)
     margins = a_events * (n - a_events) * b_events * (n - b_events)
-    phi = (both * neither - only_a * only_b) / math.sqrt(margins) if margins > 0 else 0.0
+    cross = both * neither - only_a * only_b
+    if cross > 0:  # Newcombe's continuity correction of a positive correlation
+        cross = max(cross - n / 2, 0.0)
+    phi = cross / math.sqrt(margins) if margins > 0 else 0.0
     d = p1 - p2
     low = d - math.sqrt(max((p1 - l1) ** 2 - 2 * phi * (p1 - l1) * (u2 - p2) + (u2 - p2) ** 2, 0.0))
     high = d + math.sqrt(max((u1 - p1) ** 2 - 2 * phi * (u1 - p1) * (p2 - l2) + (p2 - l2) ** 2, 0.0))
