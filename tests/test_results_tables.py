@@ -5,13 +5,12 @@ from __future__ import annotations
 
 import json
 import re
-import subprocess
 from pathlib import Path
 
 import pytest
 
 from docs.gen.tables import BLOCK, PAGES, REPO, main, render
-from docs.gen.tables_answer import PRIMARY_COMMAND, answer
+from docs.gen.tables_answer import PRIMARY_COMMAND, answer, committed_files
 from docs.gen.tables_closed_loop import bench_planner, calibration, matrix
 from docs.gen.tables_speed import mpc_options
 
@@ -154,13 +153,9 @@ def _manifest() -> list[dict]:
 
 
 def _result_files() -> list[Path]:
-    """The files under results/ that git tracks or would track (an ignored local output is not a result)."""
-    try:
-        out = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard", "-z", "results"],
-                             cwd=REPO, capture_output=True, text=True, check=True).stdout
-    except (OSError, subprocess.CalledProcessError):
-        return sorted(p for p in RESULTS.rglob("*") if p.is_file())
-    return sorted(REPO / name for name in out.split("\0") if name and (REPO / name).is_file())
+    """The files under results/ that git tracks: a run still writing there, or an ignored local output, is not
+    a result."""
+    return committed_files(RESULTS)
 
 
 def test_every_file_under_results_has_exactly_one_manifest_entry():
@@ -173,11 +168,12 @@ def test_every_file_under_results_has_exactly_one_manifest_entry():
 
 
 def test_every_manifest_entry_has_its_fields_and_files():
+    files = _result_files()
     for e in _manifest():
         assert e["holds"] and e["command"], e["path"]
         assert e.get("commit") or e.get("pending"), f"{e['path']}: no commit"
         path = RESULTS / e["path"]
-        has_files = path.is_dir() and any(path.rglob("*")) if e["path"].endswith("/") else path.is_file()
+        has_files = bool(committed_files(path)) if e["path"].endswith("/") and path.is_dir() else path in files
         if e.get("pending"):
             assert not has_files, f"results/MANIFEST.json: {e['path']} has files now; drop its \"pending\""
         else:

@@ -11,6 +11,7 @@ has one, and which command makes the file while there is none.
 from __future__ import annotations
 
 import json
+import subprocess
 from pathlib import Path
 
 PRIMARY_COMMAND = "prefcvae study --protocol benchmarks/protocols/primary.toml --out results/study-primary"
@@ -107,12 +108,23 @@ def _p_is(p: float | None) -> str:
 # ---------------------------------------------------------------------------------------------- the manifest
 
 
+def committed_files(folder: Path) -> list[Path]:
+    """The files under ``folder`` that git tracks (a run still writing there is not a result yet); every file
+    under it outside a git checkout."""
+    try:
+        out = subprocess.run(["git", "ls-files", "--cached", "-z", "--", "."], cwd=folder, capture_output=True,
+                             text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return sorted(p for p in folder.rglob("*") if p.is_file())
+    return sorted(folder / name for name in out.split("\0") if name and (folder / name).is_file())
+
+
 def _files(root: Path, entry: dict) -> list[Path]:
-    """The files an entry covers: itself, or every file under its folder (``path`` ending in ``/``)."""
+    """The committed files an entry covers: itself, or every file under its folder (``path`` ending in ``/``)."""
     path = root / entry["path"]
     if entry["path"].endswith("/"):
-        return sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else []
-    return [path] if path.is_file() else []
+        return committed_files(path) if path.is_dir() else []
+    return [path] if path in committed_files(path.parent) else []
 
 
 def _recorded_commit(folder: Path) -> str | None:
