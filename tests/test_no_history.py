@@ -50,7 +50,8 @@ def _commit_prefixes() -> set[str]:
 
 
 def _text(path: Path) -> str | None:
-    if path.is_symlink() or not path.is_file():
+    """A file's text; None for a binary file, a link, or a run's output still growing past 5 MB."""
+    if path.is_symlink() or not path.is_file() or path.stat().st_size > 5e6:
         return None
     data = path.read_bytes()
     if b"\0" in data[:8192]:
