@@ -122,8 +122,11 @@ def test_metrics_and_results_references_cover_the_registry_and_the_columns():
     from benchmarks.study import report
 
     page = metrics.markdown()
-    assert all(f"`{fn.__name__}`" in page for fn in METRICS)
-    assert all(metrics.returned_keys(fn) for fn in METRICS), "a metric whose fields cannot be read"
+    entries = metrics.entries()
+    assert len(entries) == len(METRICS)
+    assert all(f"`{name}`" in page for name, _, _ in entries)
+    assert all(fields for _, _, fields in entries), "a metric whose fields cannot be read"
+    assert all(f"`{f}`" in page for _, _, fields in entries for f in fields)
     columns = results_fields.results_markdown()
     assert all(f"`{name}`" in columns for name in report.ROW_FIELDS)
     results_fields.comparison_markdown(), results_fields.paired_markdown(), results_fields.episode_markdown()

@@ -52,12 +52,23 @@ def _summary(fn) -> str:
     return first.replace("``", "`").replace("|", "\\|")
 
 
-def markdown() -> str:
-    """One row per registered metric, in row order."""
+def entries() -> list[tuple[str, object, list[str]]]:
+    """(name, function, episode fields) of every registered metric, in row order: from the registry's
+    declarations where a metric declares its ``fields``, else read from the function's source."""
     from benchmarks.metrics import METRICS
 
+    out = []
+    for metric in METRICS:
+        fn = getattr(metric, "fn", metric)
+        fields = list(getattr(metric, "fields", None) or returned_keys(fn))
+        out.append((getattr(metric, "name", fn.__name__), fn, fields))
+    return out
+
+
+def markdown() -> str:
+    """One row per registered metric, in row order."""
     lines = ["| metric | what it measures | row fields |", "|---|---|---|"]
-    for fn in METRICS:
-        fields = ", ".join(f"`{k}`" for k in returned_keys(fn)) or "–"
-        lines.append(f"| `{fn.__name__}` | {_summary(fn)} | {fields} |")
+    for name, fn, fields in entries():
+        text = ", ".join(f"`{k}`" for k in fields) or "–"
+        lines.append(f"| `{name}` | {_summary(fn)} | {text} |")
     return "\n".join(lines) + "\n"

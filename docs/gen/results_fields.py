@@ -79,19 +79,58 @@ PAIRED: dict[str, str] = {
 
 
 def _episode_fields() -> set[str]:
+    from .metrics import entries
+
+    return {k for _, _, fields in entries() for k in fields}
+
+
+def _aggregates() -> dict[str, object]:
+    """results column -> the registry's aggregate that writes it (empty where metrics declare none)."""
     from benchmarks.metrics import METRICS
 
-    from .metrics import returned_keys
-
-    return {k for fn in METRICS for k in returned_keys(fn)}
+    return {c: a for m in METRICS for a in getattr(m, "aggregates", ()) for c in a.columns}
 
 
-def describe_result(name: str, episode_fields: set[str]) -> str | None:
+def _from_aggregate(name: str, agg) -> str | None:
+    """A column's meaning from its declaration in the metric registry (``benchmarks.metrics.registry``)."""
+    kind = type(agg).__name__
+    reads = [f"`{r}`" for r in getattr(agg, "reads", ())]
+    if name.endswith("_ci_low") or name.endswith("_ci_high"):
+        end = "lower" if name.endswith("_ci_low") else "upper"
+        base = name.rsplit("_ci_", 1)[0]
+        how = "Wilson" if kind == "Rate" else "Student-t"
+        target = getattr(agg, "rate", None) or base if kind == "Rate" else base
+        return f"{end} end of the {how} 95 % interval of `{target}`"
+    if kind == "Rate":
+        what = f"episodes whose {reads[0]} is true"
+        return what if name == getattr(agg, "count", None) else f"share of {what}"
+    if kind == "Mean":
+        return f"mean over the episodes of {reads[0]}"
+    if kind == "Percentiles":
+        q = dict(agg.at)[name[len(agg.field) + 1:]]
+        where = "over every value the episodes hold" if agg.pooled else "over the episodes"
+        return f"{'median' if q == 50 else f'{q:g}th percentile'} of {reads[0]} {where}"
+    if kind == "Ratio":
+        return f"sum of {reads[0]} over the sum of {reads[1]}"
+    if kind == "Shares":
+        key = getattr(agg, "key", None)
+        return (f"share of `{key}` in {reads[0]}, of the sum of {reads[1]}" if key
+                else f"each count of {reads[0]} as a share of the sum of {reads[1]}")
+    if kind == "Tally":
+        return "episodes per label" + (f", from {', '.join(reads)}" if reads else "")
+    return None
+
+
+def describe_result(name: str, episode_fields: set[str], aggregates: dict | None = None) -> str | None:
     """What results column ``name`` holds, or None if nothing here describes it."""
     if name in RESULT:
         return RESULT[name]
     if name in COLLISION_INTERVALS:
         return COLLISION_INTERVALS[name]
+    if aggregates and name in aggregates:
+        text = _from_aggregate(name, aggregates[name])
+        if text:
+            return text
     for suffix, text in SUFFIXES:
         base = name[: -len(suffix)] if name.endswith(suffix) else None
         if base and base in episode_fields:
@@ -122,10 +161,10 @@ def results_markdown() -> str:
     """The columns of a results row (``results.json`` rows, ``results.csv``)."""
     from benchmarks.study import report
 
-    fields = _episode_fields()
+    fields, aggregates = _episode_fields(), _aggregates()
     rows, missing = [], []
     for name in report.ROW_FIELDS:
-        text = describe_result(name, fields)
+        text = describe_result(name, fields, aggregates)
         (rows if text else missing).append((name, text))
     if missing:
         raise ValueError(f"docs/gen/results_fields.py: undocumented results columns {[m[0] for m in missing]}")
