@@ -2,7 +2,9 @@
 
 Each function takes the log (the ego's and every other vehicle's boxes at every 0.1 s step, the
 events, the collision facts of the last info, the agent's stats) and returns a dict of row
-fields; :data:`METRICS` lists them in row order. Non-finite values become None (JSON).
+fields; :data:`REGISTRY` declares each one's fields and their aggregation into the results row
+(:mod:`benchmarks.metrics.registry`), and :data:`METRICS` lists the functions in row order.
+Non-finite values become None (JSON).
 """
 
 from __future__ import annotations
@@ -13,7 +15,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from benchmarks.metrics import ssm
+from benchmarks.metrics.registry import Mean, Metric, Percentiles, Rate, Ratio, Shares, Tally
 from common.timegrid import FRAME_DT, FUTURE_FRAMES, SIM_DT
+from planner.types import PLAN_STATUSES
 
 if TYPE_CHECKING:
     from benchmarks.engine.rollout import EpisodeLog
@@ -165,7 +169,58 @@ def in_loop_coverage(log: EpisodeLog) -> dict:
     return {"in_loop_min_ade_m": finite(float(np.mean(ades))) if ades else None, "in_loop_predictions": len(ades)}
 
 
-METRICS = (outcome, speed, surrogate_safety, comfort, planning, styles_met, in_loop_coverage)
+def collision_kind_label(row: dict) -> str | None:
+    """A collided episode's kind, ``" (not at fault)"`` appended when the ego was not at fault."""
+    if not row.get("collision"):
+        return None
+    return f"{row.get('collision_kind') or 'unknown'}{'' if row.get('at_fault') else ' (not at fault)'}"
+
+
+def partner_style_label(row: dict) -> str | None:
+    """A collided episode's partner's style label (``unknown`` without one)."""
+    return (row.get("collision_with_style") or "unknown") if row.get("collision") else None
+
+
+_QUANTILES = (("median", 50.0), ("p95", 95.0))
+
+# each metric, the episode-row fields it returns and how they aggregate into a results row
+REGISTRY = (
+    Metric(outcome, ("steps", "sim_time_s", "terminated", "collision", "collision_time_s", "collision_with",
+                     "collision_with_style", "collision_kind", "at_fault", "offroad", "progress_m",
+                     "unconfirmed_collision_reports"),
+           (Rate("collision", rate="collision_rate", count="collisions", interval="collision"),
+            Rate("at_fault", rate="at_fault_rate", count="at_fault_collisions", interval="at_fault"),
+            Tally("collision_kinds", collision_kind_label, ("collision", "collision_kind", "at_fault")),
+            Tally("collision_partner_styles", partner_style_label, ("collision", "collision_with_style")),
+            Rate("offroad", rate="offroad_rate"),
+            Mean("progress_m"),
+            # episodes in which the simulator claimed a collision that no box overlap confirmed
+            Rate("unconfirmed_collision_reports", count="unconfirmed_collision_claims"))),
+    Metric(speed, ("mean_speed", "slow_time_s"), (Mean("mean_speed"), Mean("slow_time_s"))),
+    Metric(surrogate_safety, ("min_ttc_s", "tet_s", "tit_s2", "max_drac_mps2", "min_gap_m", "impact_speed_mps",
+                              "min_distance_m", "near_miss", "near_miss_events", "near_miss_steps"),
+           (Percentiles("min_ttc_s", (("p5", 5.0), ("median", 50.0)), missing=math.inf),  # None: never on course
+            Mean("tet_s"), Mean("tit_s2"), Mean("max_drac_mps2"), Mean("min_gap_m"),
+            Mean("impact_speed_mps"),  # over the collided episodes (None without a collision)
+            Mean("min_distance_m"),
+            Rate("near_miss", rate="near_miss_rate"),
+            Mean("near_miss_events", column="near_miss_events_mean", interval=False))),
+    Metric(comfort, ("jerk_rms", "max_abs_jerk_mps3"), (Mean("jerk_rms"), Mean("max_abs_jerk_mps3"))),
+    Metric(planning, ("plans", "solve_ms_median", "solve_ms_p95", "fallbacks", "plan_statuses", "predictions",
+                      "predict_ms_median", "predict_non_finite", "agent_errors", "solve_ms", "predict_ms"),
+           # solve and predict times pooled over every plan / prediction of the cell
+           (Percentiles("solve_ms", _QUANTILES, pooled=True, digits=2),
+            Ratio("fallbacks", per="plans", column="fallback_rate"),
+            # per cause (a status that is not the planner's own plan), the share of all plans
+            Shares("plan_statuses", per="plans", column="fallback_causes", exclude=PLAN_STATUSES),
+            Shares("plan_statuses", per="plans", column="soft_rate", key="soft"),
+            Shares("plan_statuses", per="plans", column="stop_rate", key="stop"),
+            Percentiles("predict_ms", _QUANTILES, pooled=True, digits=2))),
+    Metric(styles_met, ("styles_met", "style_exposure_steps", "aggressiveness_met", "dominant_style"),
+           (Mean("aggressiveness_met", interval=False),)),
+    Metric(in_loop_coverage, ("in_loop_min_ade_m", "in_loop_predictions"), (Mean("in_loop_min_ade_m"),)),
+)
+METRICS = tuple(m.fn for m in REGISTRY)  # the metric functions, in row order
 
 
 def episode_metrics(log: EpisodeLog) -> dict:

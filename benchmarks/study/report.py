@@ -1,12 +1,13 @@
 """Aggregate episode rows into the benchmark tables and plots.
 
 ``results.json`` = ``{"config", "rows", "comparisons", "paired", "by_style"}``; ``rows`` has one
-entry per (scenario, mode, K) with the fields of :data:`ROW_FIELDS`; ``comparisons`` one per
-(scenario, K) and pair of modes in :data:`COMPARISONS` (:func:`compare`: the paired difference
-with its interval, the exact McNemar p and the minimum detectable effect); ``paired`` the
-controlled − random ones under :data:`PAIRED_FIELDS` names. ``results.csv`` holds ``rows``; ``results.md``
-the headline table (K = the primary K), the paired table, the K sweep and the
-by-driver-style table. Plots (PNG, Agg): ``collision_rate.png``,
+entry per (scenario, mode, K) with the fields of :data:`ROW_FIELDS`, which come from the metric
+registry (:mod:`benchmarks.study.aggregate`); ``comparisons`` one per (scenario, K) and pair of
+modes in :data:`COMPARISONS` (:func:`compare`: the paired difference with its interval, the exact
+McNemar p and the minimum detectable effect); ``paired`` the controlled − random ones under
+:data:`PAIRED_FIELDS` names. ``results.csv`` holds ``rows``; ``results.md`` the headline table
+(K = the primary K), the table of the registry's other means (:func:`means_table`), the paired
+table, the K sweep and the by-driver-style table. Plots (PNG, Agg): ``collision_rate.png``,
 ``safety_vs_progress.png``, ``collision_vs_k.png``.
 """
 
@@ -20,115 +21,25 @@ from collections import defaultdict
 from collections.abc import Iterable
 from pathlib import Path
 
+from benchmarks.metrics import REGISTRY
+from benchmarks.metrics.registry import Mean
+from benchmarks.study.aggregate import ROW_FIELDS, cell_row, rate_fields
+from benchmarks.study.aggregate import rounded as _num
 from benchmarks.study.cells import mode_rank, present_modes, primary_rows
 from benchmarks.study.stats import (
     holm,
     mcnemar_detectable,
     mcnemar_exact,
     mcnemar_pairs_needed,
-    mean_interval,
     paired_counts,
     paired_difference_interval,
-    percentile,
-    wilson_interval,
 )
 from common import atomic
 from common.modes import SAMPLED_MODES, Mode
-from planner.types import PLAN_STATUSES
 
-ROW_FIELDS = [
-    "scenario", "mode", "k", "episodes", "errors", "scenario_errors", "discarded_starts", "collisions",
-    "collision_rate",
-    "collision_ci_low", "collision_ci_high", "at_fault_collisions", "at_fault_rate", "at_fault_ci_low",
-    "at_fault_ci_high", "collision_kinds", "mean_speed", "mean_speed_ci_low", "mean_speed_ci_high",
-    "progress_m", "progress_m_ci_low", "progress_m_ci_high", "min_ttc_s_p5", "min_ttc_s_median",
-    "min_distance_m", "min_distance_m_ci_low", "min_distance_m_ci_high", "near_miss_rate",
-    "near_miss_events_mean", "offroad_rate", "jerk_rms", "jerk_rms_ci_low", "jerk_rms_ci_high",
-    "solve_ms_median", "solve_ms_p95", "fallback_rate", "fallback_causes", "soft_rate", "predict_ms_median", "predict_ms_p95",
-    "aggressiveness_met", "collision_partner_styles", "unconfirmed_collision_claims", "checkpoint",
-]
 PAIRED_FIELDS = ["scenario", "k", "pairs", "controlled_collisions", "random_collisions", "controlled_at_fault",
                  "random_at_fault", "controlled_only", "random_only", "controlled_minus_random", "ci_low", "ci_high",
                  "mcnemar_p", "mde"]
-
-
-def _num(x: float | None, nd: int = 4) -> float | None:
-    """Round for JSON; None for NaN / inf (JSON has neither)."""
-    if x is None or not math.isfinite(x):
-        return None
-    return round(float(x), nd)
-
-
-def _with_interval(out: dict, name: str, values: list) -> None:
-    m, lo, hi = mean_interval(values)
-    out[name], out[f"{name}_ci_low"], out[f"{name}_ci_high"] = _num(m), _num(lo), _num(hi)
-
-
-def _rate_fields(ok: list[dict]) -> dict:
-    """Collisions and the ego's at-fault collisions, each with its rate and Wilson 95 % interval."""
-    n = len(ok)
-    c = sum(1 for r in ok if r["collision"])
-    f = sum(1 for r in ok if r.get("at_fault"))
-    lo, hi = wilson_interval(c, n)
-    flo, fhi = wilson_interval(f, n)
-    return {"episodes": n, "collisions": c, "collision_rate": _num(c / n) if n else None,
-            "collision_ci_low": _num(lo), "collision_ci_high": _num(hi),
-            "at_fault_collisions": f, "at_fault_rate": _num(f / n) if n else None,
-            "at_fault_ci_low": _num(flo), "at_fault_ci_high": _num(fhi)}
-
-
-def _ttc(r: dict) -> float:
-    return math.inf if r.get("min_ttc_s") is None else r["min_ttc_s"]
-
-
-def cell_row(scenario: str, mode: str, k: int, rows: list[dict]) -> dict:
-    """One results row from the episode rows of one (scenario, mode, K)."""
-    ok = [r for r in rows if r["status"] == "ok"]
-    out: dict = {"scenario": scenario, "mode": mode, "k": k}
-    out.update(_rate_fields(ok))
-    out["errors"] = len(rows) - len(ok)
-    out["scenario_errors"] = sum(1 for r in rows if r["status"] == "scenario_error")
-    out["discarded_starts"] = sum(len(r.get("discarded_seeds") or []) for r in ok)
-    _with_interval(out, "mean_speed", [r["mean_speed"] for r in ok])
-    _with_interval(out, "progress_m", [r["progress_m"] for r in ok])
-    out["min_ttc_s_p5"] = _num(percentile([_ttc(r) for r in ok], 5))
-    out["min_ttc_s_median"] = _num(percentile([_ttc(r) for r in ok], 50))
-    _with_interval(out, "min_distance_m", [r["min_distance_m"] for r in ok])
-    n = max(len(ok), 1)
-    out["near_miss_rate"] = _num(sum(r["near_miss"] for r in ok) / n) if ok else None
-    out["near_miss_events_mean"] = _num(mean_interval([r["near_miss_events"] for r in ok])[0])
-    out["offroad_rate"] = _num(sum(r["offroad"] for r in ok) / n) if ok else None
-    _with_interval(out, "jerk_rms", [r["jerk_rms"] for r in ok])
-    solves = [x for r in ok for x in r.get("solve_ms", [])]
-    preds = [x for r in ok for x in r.get("predict_ms", [])]
-    out["solve_ms_median"], out["solve_ms_p95"] = _num(percentile(solves, 50), 2), _num(percentile(solves, 95), 2)
-    plans = sum(r["plans"] for r in ok)
-    out["fallback_rate"] = _num(sum(r["fallbacks"] for r in ok) / plans) if plans else None
-    statuses: dict[str, int] = defaultdict(int)
-    for r in ok:
-        for status, count in (r.get("plan_statuses") or {}).items():
-            statuses[status] += count
-    # per cause, the share of all plans (the planner's statuses: planner.types.Plan.status)
-    out["fallback_causes"] = {c: _num(n / plans) for c, n in sorted(statuses.items())
-                              if c not in PLAN_STATUSES} if plans else {}
-    out["soft_rate"] = _num(statuses.get("soft", 0) / plans) if plans and statuses else None
-    out["stop_rate"] = _num(statuses.get("stop", 0) / plans) if plans and statuses else None
-    out["predict_ms_median"], out["predict_ms_p95"] = _num(percentile(preds, 50), 2), _num(percentile(preds, 95), 2)
-    out["aggressiveness_met"] = _num(mean_interval([r.get("aggressiveness_met") for r in ok])[0])
-    partners: dict[str, int] = defaultdict(int)
-    for r in ok:
-        if r["collision"]:
-            partners[r.get("collision_with_style") or "unknown"] += 1
-    out["collision_partner_styles"] = dict(sorted(partners.items()))
-    kinds: dict[str, int] = defaultdict(int)
-    for r in ok:
-        if r["collision"]:
-            kinds[f"{r.get('collision_kind') or 'unknown'}{'' if r.get('at_fault') else ' (not at fault)'}"] += 1
-    out["collision_kinds"] = dict(sorted(kinds.items()))
-    # episodes in which the simulator claimed a collision that no box overlap confirmed (not counted)
-    out["unconfirmed_collision_claims"] = sum(1 for r in ok if r.get("unconfirmed_collision_reports", 0) > 0)
-    out["checkpoint"] = next((r.get("checkpoint") for r in rows if r.get("checkpoint")), None)
-    return out
 
 
 def group(rows: Iterable[dict]) -> dict[tuple, list[dict]]:
@@ -235,7 +146,7 @@ def style_rows(cells: dict[tuple, list[dict]]) -> list[dict]:
     for (s, m, k, style), rows in sorted(groups.items(), key=lambda kv: (kv[0][0] != "all", kv[0][0],
                                                                           mode_rank(kv[0][1]), kv[0][2], kv[0][3])):
         row = {"scenario": s, "mode": m, "k": k, "dominant_style": style}
-        row.update(_rate_fields(rows))
+        row.update(rate_fields(rows))
         out.append(row)
     return out
 
@@ -285,6 +196,7 @@ def markdown(results: dict) -> str:
                   f"{fmt_number(r['progress_m'], 0)} | {fmt_number(r['min_ttc_s_p5'])} | {fmt_number(r['jerk_rms'], 1)} | "
                   f"{fmt_number(r['solve_ms_median'], 1)}/{fmt_number(r['solve_ms_p95'], 1)} | {fallback_text(r)} | "
                   f"{fmt_number(r['predict_ms_median'], 1)} |\n")
+    buf.write(means_table(primary_rows(results), k0))
     if results.get("comparisons"):
         buf.write("\n## Paired comparisons, at-fault collisions (same seeds)\n\n" + COMPARISON_NOTE + "\n\n")
         buf.write(comparison_table(results["comparisons"]))
@@ -308,6 +220,35 @@ def markdown(results: dict) -> str:
             buf.write(f"| {r['mode']} | {r['k']} | {r['dominant_style']} | {r['episodes']} | {rate_text(r, 'at_fault')} | "
                       f"{rate_text(r)} |\n")
     return buf.getvalue()
+
+
+HEADLINE_MEANS = ("mean_speed", "progress_m", "jerk_rms")  # means that the headline table shows already
+
+
+def registry_means() -> list[str]:
+    """The registry's means with an interval that the headline table does not show, in registry order."""
+    return [a.column or a.field for m in REGISTRY for a in m.aggregates
+            if isinstance(a, Mean) and a.interval and (a.column or a.field) not in HEADLINE_MEANS]
+
+
+def mean_text(r: dict, name: str) -> str:
+    """``mean [low, high]`` of one results column (``–`` without a mean; the interval left out without one)."""
+    if r.get(name) is None:
+        return "–"
+    lo, hi = r.get(f"{name}_ci_low"), r.get(f"{name}_ci_high")
+    return fmt_number(r[name]) + ("" if lo is None or hi is None else f" [{fmt_number(lo)}, {fmt_number(hi)}]")
+
+
+def means_table(rows: list[dict], k0: int) -> str:
+    """results.md's table of every other registered mean (surrogate safety, comfort, cost, coverage)."""
+    names = registry_means()
+    if not rows or not names:
+        return ""
+    lines = [f"\n## Surrogate safety, comfort and cost (K = {k0}, mean over the episodes [95 % CI])\n",
+             "| scenario | mode | K | " + " | ".join(f"`{n}`" for n in names) + " |", "|" + "---|" * (3 + len(names))]
+    lines += [f"| {r['scenario']} | {r['mode']} | {r['k']} | " + " | ".join(mean_text(r, n) for n in names) + " |"
+              for r in rows]
+    return "\n".join(lines) + "\n"
 
 
 COMPARISON_NOTE = ("A − B < 0: A collides less. Interval: Newcombe's 95 % score interval of the paired difference; "
