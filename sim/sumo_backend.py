@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from common.errors import InputError
 from common.kinematics import euler_step
 from common.timegrid import SIM_DT
 from sim.base import DrivingEnv
@@ -138,7 +139,9 @@ class SumoScenario(DrivingEnv):
     prerun = 30.0  # s of traffic before the ego enters
     # SUMO's sublane model (m per sublane; 0 = off): other drivers see the ego's true lateral
     # position instead of the lane it is snapped to
-    backend_config = {"lateral_resolution": 0.8}
+    backend_config = {"lateral_resolution": 0.8,
+                      # a path: SUMO's own SSM device rides on the ego and writes there (_ssm_args)
+                      "ssm_output": None}
     revision = 2  # 2: the drivers' speed factors take effect (before, SUMO reset them to 1 on styling)
 
     def flows(self, density: float) -> list[tuple[str, str, float]]:
@@ -168,7 +171,24 @@ class SumoScenario(DrivingEnv):
                 "--collision.mingap-factor", "0", "--time-to-teleport", "-1",
                 *(["--lateral-resolution", str(self.config["lateral_resolution"])]
                   if self.config["lateral_resolution"] > 0 else []),
-                "--no-step-log", "true", "--no-warnings", "true", "--duration-log.disable", "true"]
+                "--no-step-log", "true", "--no-warnings", "true", "--duration-log.disable", "true",
+                *self._ssm_args()]
+
+    def _ssm_args(self) -> list[str]:
+        """SUMO's surrogate safety measures device (``device.ssm``) on the ego alone, when the option
+        ``ssm_output`` names a file: TTC and DRAC of every encounter within 100 m whose TTC falls below
+        100 s or whose DRAC exceeds 0, at every step (``trajectories``), written when SUMO closes or reloads
+        (each reset starts the file anew). SUMO measures along its lanes (centre-line gaps, its own
+        encounter types); :mod:`benchmarks.metrics.ssm` measures the same quantities on boxes. Forks of
+        the world (the oracle's look-ahead) share the file's descriptor: use it on runs without forks."""
+        path = self.config["ssm_output"]
+        if path is None:
+            return []
+        if not isinstance(path, (str, os.PathLike)) or not str(path):
+            raise InputError(f"{self.name}: option ssm_output must be a file path, got {path!r}")
+        return ["--device.ssm.explicit", "ego", "--device.ssm.file", str(Path(path).resolve()),
+                "--device.ssm.measures", "TTC DRAC", "--device.ssm.thresholds", "100 0",
+                "--device.ssm.trajectories", "true", "--device.ssm.range", "100"]
 
     def _load(self, seed: int) -> None:
         """(Re)start the simulation; a dead or failing worker is replaced once."""
