@@ -37,21 +37,38 @@ def others(*tracks) -> np.ndarray:
 
 def test_follower_closing_on_its_leader():
     ego = track(0.0, 0.0, 0.0, 20.0, EGO)
-    lead = track(30.0, 0.0, 0.0, 15.0)
-    gap = 30.0 - 2.5 - 2.25 - 0.5 * np.arange(10)  # bumper to bumper, closing 5 m/s x 0.1 s per step
+    lead = track(20.0, 0.0, 0.0, 15.0)
+    gap = 20.0 - 2.5 - 2.25 - 0.5 * np.arange(10)  # bumper to bumper, closing 5 m/s x 0.1 s per step
     ttc = pair_ttc(ego, others(lead))[:, 0]
-    np.testing.assert_allclose(ttc, gap / 5.0, rtol=1e-12)
+    np.testing.assert_allclose(ttc, gap / 5.0, rtol=1e-12)  # 3.05 .. 2.15 s
     np.testing.assert_allclose(pair_drac(ego, others(lead))[:, 0], 5.0**2 / (2 * gap), rtol=1e-12)
     np.testing.assert_allclose(box_gap(ego[:, None], others(lead))[:, 0], gap, rtol=1e-12)
     m = ssm_metrics(ego, others(lead), dt=DT)
-    assert m["min_ttc_s"] == pytest.approx(20.75 / 5.0)  # the last step; centre distance would give 5.7
-    assert m["max_drac_mps2"] == pytest.approx(25.0 / (2 * 20.75))
-    assert m["min_gap_m"] == pytest.approx(20.75)
+    assert m["min_ttc_s"] == pytest.approx(10.75 / 5.0)  # the last step; centre distance would give 3.1
+    assert m["max_drac_mps2"] == pytest.approx(25.0 / (2 * 10.75))
+    assert m["min_gap_m"] == pytest.approx(10.75)
     assert m["tet_s"] == 0.0 and m["tit_s2"] == 0.0 and m["impact_speed_mps"] is None
-    # at a 5 s threshold steps 1..9 are exposed (TTC 4.95 .. 4.15 s)
-    m5 = ssm_metrics(ego, others(lead), dt=DT, ttc_threshold=5.0)
-    assert m5["tet_s"] == pytest.approx(0.9)
-    assert m5["tit_s2"] == pytest.approx(DT * sum(5.0 - g / 5.0 for g in gap[1:]))
+    # at a 2.5 s threshold steps 6..9 are exposed (TTC 2.45 .. 2.15 s)
+    m25 = ssm_metrics(ego, others(lead), dt=DT, ttc_threshold=2.5)
+    assert m25["tet_s"] == pytest.approx(0.4)
+    assert m25["tit_s2"] == pytest.approx(DT * sum(2.5 - g / 5.0 for g in gap[6:]))
+
+
+def test_max_drac_is_taken_over_conflicts_only():
+    # a fast car 120 m behind in the next lane drifting toward the ego's lane at 0.45 m/s: extrapolated, a
+    # collision course 4 s out with a high DRAC (30 m/s closing); the real conflict is the leader's
+    ego = track(0.0, 0.0, 0.0, 5.0, EGO, steps=1)
+    drift = math.asin(0.45 / 35.0)
+    far = track(-120.0, 3.7, -drift, 35.0, steps=1)
+    lead = track(12.0, 0.0, 0.0, 2.0, steps=1)  # gap 7.25 m, closing 3 m/s: TTC 2.42 s
+    traffic = others(far, lead)
+    ttc, drac = pair_ttc(ego, traffic)[0], pair_drac(ego, traffic)[0]
+    corner_y = 3.7 - 2.25 * math.sin(drift) - 0.9 * math.cos(drift)  # its front-right corner meets y = 1
+    assert ttc[0] == pytest.approx((corner_y - 1.0) / 0.45, rel=1e-9) and drac[0] > drac[1]
+    m = ssm_metrics(ego, traffic)
+    assert m["min_ttc_s"] == pytest.approx(7.25 / 3.0)
+    assert m["max_drac_mps2"] == pytest.approx(9.0 / (2 * 7.25))
+    assert ssm_metrics(ego, others(far))["max_drac_mps2"] is None
 
 
 def test_diverging_parallel_and_passing_vehicles_have_no_ttc():

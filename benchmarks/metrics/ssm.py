@@ -30,6 +30,11 @@ import numpy as np
 from common.errors import InputError
 
 TTC_THRESHOLD = 1.5  # s: TET and TIT count the time below this TTC (SSAM's default)
+# s: max DRAC is taken over the conflicts, the pair-steps with a TTC below this (or below the TTC threshold,
+# if higher; SUMO's SSM device logs a conflict below 3 s by default). Beyond it a slight drift of a car
+# in the next lane, extrapolated, is a collision course at any distance, and the DRAC of a fast car far
+# behind (v_c / (2 TTC)) would outweigh the real conflicts.
+CONFLICT_TTC = 3.0
 _PARALLEL = 1e-12  # m/s: a relative speed along an axis below this is no motion along it
 
 
@@ -219,7 +224,8 @@ def ssm_metrics(ego: np.ndarray, others: np.ndarray, dt: float = 0.1, ttc_thresh
     - ``min_ttc_s``: the smallest :func:`pair_ttc` over steps and vehicles; None if no pair was ever on
       a collision course (0 if the boxes overlapped);
     - ``tet_s``, ``tit_s2``: :func:`time_exposed` and :func:`time_integrated` of the per-step minimum TTC;
-    - ``max_drac_mps2``: the largest :func:`pair_drac`; None if never defined;
+    - ``max_drac_mps2``: the largest :func:`pair_drac` over the conflicts (TTC below ``CONFLICT_TTC`` or
+      ``ttc_threshold``, the larger); None without one;
     - ``min_gap_m``: the smallest :func:`box_gap`; None if no other vehicle was ever present;
     - ``impact_speed_mps``: with ``collided``, :func:`impact_speed`; if no vehicle box overlaps in the
       record (a collision with a road object, which stands still), the ego's speed at the last step;
@@ -230,6 +236,7 @@ def ssm_metrics(ego: np.ndarray, others: np.ndarray, dt: float = 0.1, ttc_thresh
     ttc = _ttc(s, w, h)  # [T, N]
     step_ttc = ttc.min(-1) if ttc.shape[1] else np.full(len(ego), np.inf)
     drac = pair_drac(ego, others, ttc)
+    drac = np.where(ttc < max(CONFLICT_TTC, ttc_threshold), drac, np.nan)
     impact = None
     if collided:
         impact = _impact(ego, others, _overlap(s, h))
