@@ -1,0 +1,135 @@
+"""The branched study's figures (PNG, Agg), from its results object; every mode named in text, no empty figure.
+
+* ``forest.png``: the paired differences (controlled minus random, and the secondary cells) per
+  scenario and pooled, for the primary endpoint and the key secondary one, with 95 % intervals;
+* ``at_fault_by_criticality.png``: each arm's at-fault rate per criticality band at the fork;
+* ``coverage_vs_safety.png``: each arm's in-loop minADE of the event vehicle against its at-fault rate;
+* ``safety_vs_speed.png``: each arm's at-fault rate against its mean speed (random at several speed
+  factors traces random's frontier; the oracle is the ideal corner).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _forest(results: dict, out: Path) -> Path | None:
+    plt = _plt()
+    scen = results["plan"]["qualified"]
+    rows = []  # (label, at-fault (d, lo, hi), TIT (d, lo, hi), pooled?)
+    for name, cell in results["paired"].items():
+        bin_, tit = cell["at_fault"], cell["tit_s2"]
+        by_b = {s["stratum"]: s for s in bin_.get("strata", [])}
+        by_t = {s["stratum"]: s for s in tit.get("strata", [])}
+        for s in scen:
+            b, t = by_b.get(s, {}), by_t.get(s, {})
+            rows.append((f"{name}  {s}", (b.get("difference"), b.get("ci_low"), b.get("ci_high")),
+                         (t.get("difference"), t.get("ci_low"), t.get("ci_high")), False))
+        rows.append((f"{name}  pooled", (bin_["difference"], bin_["ci_low"], bin_["ci_high"]),
+                     (tit["difference"], tit["ci_low"], tit["ci_high"]), True))
+    rows = [r for r in rows if r[1][0] is not None or r[2][0] is not None]
+    if not rows:
+        return None
+    fig, axes = plt.subplots(1, 2, figsize=(12, 0.32 * len(rows) + 1.6), sharey=True)
+    y = np.arange(len(rows))[::-1]
+    for ax, idx, title in ((axes[0], 1, "at-fault collision rate, A - B"), (axes[1], 2, "TIT (s^2), A - B")):
+        for yi, row in zip(y, rows):
+            d, lo, hi = row[idx]
+            if d is None:
+                continue
+            color = "black" if row[3] else "tab:blue"
+            ax.errorbar(d, yi, xerr=[[d - (lo if lo is not None else d)], [(hi if hi is not None else d) - d]],
+                        fmt="D" if row[3] else "o", color=color, ms=5 if row[3] else 4, capsize=2)
+        ax.axvline(0.0, color="grey", lw=0.8)
+        ax.set_title(title, fontsize=10)
+        ax.grid(axis="x", alpha=0.3)
+    axes[0].set_yticks(y)
+    axes[0].set_yticklabels([r[0] for r in rows], fontsize=8)
+    fig.suptitle(f"Paired differences per branch (A - B), 95 % intervals; n = {results['branches']} branches",
+                 fontsize=10)
+    fig.tight_layout()
+    path = out / "forest.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _criticality(results: dict, out: Path) -> Path | None:
+    plt = _plt()
+    rows = [r for r in results["by_criticality"] if r["band"] != "unknown"]
+    if not rows:
+        return None
+    bands = sorted({r["band"] for r in rows}, key=lambda b: float(b.split("-")[0].lstrip(">=")))
+    arms = sorted({r["arm"] for r in rows})
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    x = np.arange(len(bands))
+    for arm in arms:
+        pts = {r["band"]: r for r in rows if r["arm"] == arm}
+        xs = [i for i, b in enumerate(bands) if b in pts]
+        ys = [pts[bands[i]]["at_fault_rate"] for i in xs]
+        (line,) = ax.plot(xs, ys, "o-", lw=1.2, ms=4)
+        ax.annotate(arm, (xs[-1], ys[-1]), xytext=(4, 0), textcoords="offset points", fontsize=7,
+                    color=line.get_color(), va="center")
+    ax.set_xticks(x)
+    ax.set_xticklabels([f"{b} m/s^2\n(n {sum(r['branches'] for r in rows if r['band'] == b) // max(len(arms), 1)})"
+                        for b in bands], fontsize=8)
+    ax.set_xlabel("criticality at the fork: deceleration needed to stay behind the event's vehicle")
+    ax.set_ylabel("at-fault collision rate")
+    ax.set_xlim(-0.3, len(bands) - 0.2)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    path = out / "at_fault_by_criticality.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _scatter(results: dict, out: Path, xkey: str, name: str, xlabel: str) -> Path | None:
+    plt = _plt()
+    pts = []
+    for arm, a in results["arms"].items():
+        x = a.get(xkey) if xkey != "min_ade" else results["coverage"]["arms"].get(arm, {}).get("mean_min_ade_m")
+        if x is not None and a["at_fault_rate"] is not None:
+            pts.append((arm, x, a["at_fault_rate"], a["ci_low"], a["ci_high"]))
+    if not pts:
+        return None
+    fig, ax = plt.subplots(figsize=(7.5, 5))
+    span = max(p[1] for p in pts) - min(p[1] for p in pts) or 1.0
+    seen: dict[tuple, int] = {}
+    for arm, x, yv, lo, hi in pts:
+        key = (round(x / span, 2), round(yv, 3))
+        shift = seen.get(key, 0)
+        seen[key] = shift + 1
+        xd = x + 0.012 * span * shift  # coinciding points side by side
+        color = "tab:green" if arm == "oracle" else "tab:red" if arm.startswith("random") else \
+            "tab:blue" if arm.startswith("controlled") else "tab:gray"
+        ax.errorbar(xd, yv, yerr=[[yv - lo], [hi - yv]], fmt="o", color=color, capsize=2, ms=5)
+        ax.annotate(arm, (xd, yv), xytext=(5, 4 + 8 * shift), textcoords="offset points", fontsize=8, color=color)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("at-fault collision rate (95 % Wilson interval)")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    path = out / name
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_all(results: dict, out: Path) -> list[Path]:
+    """Write every figure the results can fill; returns their paths (a figure without data is not written)."""
+    made = [_forest(results, out), _criticality(results, out),
+            _scatter(results, out, "min_ade", "coverage_vs_safety.png",
+                     "in-loop minADE of the event's vehicle (m): the K futures the planner used vs its path"),
+            _scatter(results, out, "mean_speed_mean", "safety_vs_speed.png", "mean speed in the branch (m/s)")]
+    return [p for p in made if p is not None]
