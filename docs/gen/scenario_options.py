@@ -160,6 +160,12 @@ def scenarios_markdown() -> str:
         if doc.startswith(f"`{name}`: "):
             doc = doc[len(name) + 4:]
             doc = doc[:1].upper() + doc[1:]
+        plan, parent = getattr(cls, "event_plan", None), cls.__mro__[1]
+        if plan is not None and getattr(parent, "event_plan", None) is None and hasattr(parent, "defaults"):
+            own, base = cls.defaults(), parent.defaults()
+            extra = [f"{own['density']:g} × traffic"] if own["density"] != base["density"] else []
+            extra += [f"every driver {own['mix']}"] if own["mix"] != base["mix"] and isinstance(own["mix"], str) else []
+            doc = f"`{parent.name}`" + (f", {', '.join(extra)}" if extra else "") + f", with scripted {plan.kind} events"
         kind = "hard" if name in hard else "default"
         lines.append(f"| `{name}` | {backend(cls)} | {kind} | {cls.defaults()['duration']:g} | {doc} |")
     return "\n".join(lines) + "\n"
