@@ -41,8 +41,9 @@ def test_every_backend_and_mode_writes_all_outputs(tmp_path):
                 "--workers", "2", "--no-k-sweep", "--record")
     assert rc == 0
     for name in ("results.json", "results.csv", "results.md", "episodes.jsonl", "collision_rate.png",
-                 "safety_vs_progress.png", "collision_vs_k.png"):
+                 "safety_vs_progress.png"):
         assert (out / name).stat().st_size > 0, name
+    assert not (out / "collision_vs_k.png").exists()  # no K sweep: no figure (not an empty one)
     res = json.loads((out / "results.json").read_text())
     assert set(res) >= {"config", "rows", "paired", "by_style"}
     assert res["config"]["checkpoints"]["highway"] and res["config"]["versions"]["casadi"]
