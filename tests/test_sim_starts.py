@@ -45,12 +45,17 @@ def test_unsafe_vehicles_are_named():
     assert unsafe_at_start(ego, ids[2:4], states[2:4], {}) == []
 
 
+def _ended(steps: int, last: dict) -> EpisodeLog:
+    """The log of an ego that drove ``steps`` steps at 20 m/s and ended with the info ``last``."""
+    ego = np.array([_car(2.0 * i, 0.0, 20.0) for i in range(steps + 1)])
+    return EpisodeLog.from_arrays(ego, [], np.zeros((steps + 1, 0, 6)), np.full(steps + 1, 30.0), last)
+
+
 def test_an_early_collision_is_a_scenario_error():
-    log = EpisodeLog({})
-    log.steps, log.last = 9, {"collision": True, "at_fault": False}
-    assert scenario_error(log)
-    log.steps = 11
-    assert not scenario_error(log)
-    log.steps, log.last = 6, {"collision": True, "at_fault": True}  # the ego swerved into someone: its own
-    assert not scenario_error(log)
+    rear_ended = {"collision": True, "at_fault": False, "collision_kind": "rear"}
+    assert scenario_error(_ended(9, rear_ended))  # 0.9 s: before the agent could act
+    assert scenario_error(_ended(10, rear_ended))  # exactly EARLY_COLLISION_S
+    assert not scenario_error(_ended(11, rear_ended))
+    assert not scenario_error(_ended(6, {"collision": True, "at_fault": True}))  # the ego swerved into someone: its own
+    assert not scenario_error(_ended(3, {"collision": False}))
     assert retry_seed(5, 1) != retry_seed(5, 2) != 5 and retry_seed(5, 1) == retry_seed(5, 1)
