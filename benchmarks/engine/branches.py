@@ -178,6 +178,9 @@ def _drive_arm(base, task: BranchTask, arm: Arm, index: int, obs: dict, info: di
         agent.reset(agent.seed, info)
         log = drive_from(twin, agent, obs, info, int(round(task.horizon_s / SIM_DT)))
         row = _branch_row(task, arm, index, log, time.perf_counter() - t0, fork)
+        # a study holds many thousand branch rows: the per-call lists become their totals
+        row["predict_s"] = round(sum(row.pop("predict_ms")) / 1e3, 3)
+        row["plan_s"] = round(sum(row.pop("solve_ms")) / 1e3, 3)
         row["cpu_s"] = round(time.process_time() - c0, 2)  # this process's CPU time (a SUMO twin's is its own)
         return row
     except Exception:  # noqa: BLE001 - an arm's failure is its own row, never the pair's loss unseen

@@ -13,14 +13,13 @@ mean difference). The primary p values are Holm-adjusted over the protocol's hyp
 from __future__ import annotations
 
 import json
-import math
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 from scipy import stats as sps
 
-from benchmarks.study import stats
+from benchmarks.study import sequential, stats
 from benchmarks.study.protocol import Protocol
 from common import atomic
 
@@ -89,23 +88,22 @@ def errored_pairs(rows: list[dict], proto: Protocol, scenarios: list[str]) -> di
 def primary(proto: Protocol, plan: dict, rows: list[dict]) -> list[dict]:
     """One row per hypothesis (K): the pooled paired difference of the primary endpoint, its interval, p,
     the Holm-adjusted p, and where it stands against the group-sequential boundary."""
-    from benchmarks.study.sequential import obrien_fleming_boundary
-
     scen, ep = plan["qualified"], proto.endpoints["primary"]
+    looks = plan.get("looks") or []
+    fractions = [lk / looks[-1] for lk in looks]
     out = []
     for h in proto.hypotheses:
         t = binary(rows, h.a, h.b, scen, ep)
         n = t["n_pairs"]
-        z = None
-        if n and (t.get("only_a", 0) + t.get("only_b", 0)):
-            z = (t["only_a"] - t["only_b"]) / math.sqrt(t["only_a"] + t["only_b"])
-        frac = min(n / plan["target_branches"], 1.0) if plan.get("target_branches") else None
-        bound = obrien_fleming_boundary(frac, float(proto.stopping["alpha"])) if frac else None
+        z = sequential.mcnemar_z(t["only_a"], t["only_b"]) if n else None
+        frac = min(n / looks[-1], 1.0) if looks else None
+        look = sum(1 for lk in looks if n >= lk)  # the looks passed (1-based index of the latest)
+        bound = sequential.boundary_at_look(look, fractions, float(proto.stopping["alpha"])) if look else None
         out.append({"hypothesis": h.name, "k": h.k, "a": h.a, "b": h.b, "n_pairs": n,
                     "controlled_rate": t.get("a_rate"), "random_rate": t.get("b_rate"),
                     "difference": t["difference"], "ci_low": t["ci_low"], "ci_high": t["ci_high"], "p": t["p"],
                     "only_controlled": t.get("only_a"), "only_random": t.get("only_b"), "z": z,
-                    "information_fraction": frac, "boundary_z": bound, "strata": t["strata"],
+                    "information_fraction": frac, "look": look or None, "boundary_z": bound, "strata": t["strata"],
                     "stopped_because": None})
     for row, p in zip(out, stats.holm([r["p"] for r in out])):
         row["p_holm"] = p
@@ -219,10 +217,12 @@ def throughput(rows: list[dict]) -> dict:
     branches = {(r.get("phase"), r["scenario"], r["episode"], r["event"]) for r in br}
     wall = sum(r.get("wall_s") or 0.0 for r in tasks)
     sim_s = sum(r.get("sim_s") or 0.0 for r in br)
-    pred = sum(sum(r.get("predict_ms") or []) for r in br) / 1e3
-    plan = sum(sum(r.get("solve_ms") or []) for r in br) / 1e3
+    pred = sum(r["predict_s"] if "predict_s" in r else sum(r.get("predict_ms") or []) / 1e3 for r in br)
+    plan = sum(r["plan_s"] if "plan_s" in r else sum(r.get("solve_ms") or []) / 1e3 for r in br)
     arms_s = sum(r.get("wall_s") or 0.0 for r in br)
-    share = (lambda x: round(x / arms_s, 3) if arms_s else None)
+
+    def share(x: float) -> float | None:
+        return round(x / arms_s, 3) if arms_s else None
     return {"branches": len(branches), "tasks": len(tasks), "core_hours": round(wall / 3600, 3),
             "branches_per_core_hour": round(len(branches) / (wall / 3600), 1) if wall else None,
             "share_simulator": share(sim_s), "share_predictor": share(pred), "share_planner": share(plan),

@@ -20,6 +20,7 @@ seeds of every qualified scenario per chunk, and after each chunk checks the sto
 
 from __future__ import annotations
 
+import gzip
 import json
 import math
 import sys
@@ -31,13 +32,11 @@ from benchmarks.engine.episode import episode_seed
 from benchmarks.engine.runs import CHECKPOINT_DIR, branch_hash
 from benchmarks.engine.store import open_store, read_jsonl
 from benchmarks.engine.workers import run_all
-from benchmarks.study import analysis
+from benchmarks.study import analysis, sequential
 from benchmarks.study.protocol import Protocol
 from benchmarks.study.stats import paired_binary
 from common import atomic
 from common.errors import InputError
-
-Z95 = 1.959963984540054
 
 
 def tasks(proto: Protocol, phase: str, scenarios: list[str], episodes: range) -> list[BranchTask]:
@@ -89,10 +88,10 @@ def make_plan(proto: Protocol, pilot_rows: list[dict]) -> dict:
         a, b = analysis.pairs(rows, h.a, h.b, qualified, proto.endpoints["primary"])
         t = paired_binary(a, b)
         n_needed = None
-        if t["n_pairs"]:
-            psi, d = t["discordance"], t["difference"]
-            # Newcombe's interval is close to the Wald one here: half-width z sqrt((psi - d^2) / n)
-            n_needed = max(1, math.ceil(Z95**2 * max(psi - d**2, 1e-9) / stop["ci_half_width"] ** 2))
+        if t["n_pairs"] and t["only_a"] + t["only_b"]:
+            n = t["n_pairs"]
+            n_needed = sequential.pairs_for_half_width(t["only_a"] / n, t["only_b"] / n, stop["ci_half_width"],
+                                                       both=t["both"] / n)["pairs"]
         sizing.append({"hypothesis": h.name, "pilot_pairs": t["n_pairs"], "discordance": t["discordance"],
                        "difference": t["difference"], "branches_needed": n_needed})
     needed = [s["branches_needed"] for s in sizing if s["branches_needed"]]
@@ -104,16 +103,33 @@ def make_plan(proto: Protocol, pilot_rows: list[dict]) -> dict:
             "made": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
 
 
+STORE = "branches.jsonl"
+
+
+def _unpack(out: Path) -> None:
+    """A folder that holds only the compressed store (as committed) resumes from it."""
+    packed = out / (STORE + ".gz")
+    if not (out / STORE).exists() and packed.is_file():
+        atomic.write_text(out / STORE, gzip.decompress(packed.read_bytes()).decode())
+
+
+def _pack(out: Path) -> None:
+    """The store, compressed, next to it (what is committed; atomic, so a kill never leaves it torn)."""
+    atomic.write_bytes(out / (STORE + ".gz"), gzip.compress((out / STORE).read_bytes(), mtime=0))
+
+
 def _run_tasks(todo: list[BranchTask], out: Path, hashes: dict, workers: int, ray_address: str | None,
                progress: bool) -> list[dict]:
-    store, done = open_store(out / "branches.jsonl", hashes, resume=True)
+    store, done = open_store(out / STORE, hashes, resume=True)
     try:
         pending = [t for t in todo if t.key not in done]
         if pending:
             run_all(pending, store, workers=workers, ray_address=ray_address, timeout_s=3600.0, progress=progress)
     finally:
         store.close()
-    return read_jsonl(out / "branches.jsonl")
+    if pending:
+        _pack(out)
+    return read_jsonl(out / STORE)
 
 
 def _say(text: str) -> None:
@@ -125,6 +141,7 @@ def run(proto: Protocol, out: Path, workers: int = 2, ray_address: str | None = 
     """Run (or resume) the study of ``proto`` in ``out`` to its stopping rule (or the caps); its results."""
     t0 = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
+    _unpack(out)
     plan_path = out / "plan.json"
     plan = json.loads(plan_path.read_text()) if plan_path.is_file() else None
     if plan is not None and plan.get("protocol_sha256") != proto.sha256:
@@ -140,7 +157,7 @@ def run(proto: Protocol, out: Path, workers: int = 2, ray_address: str | None = 
     if plan is None:
         n_pilot = 1 if max_branches is not None else int(proto.scenarios["pilot_episodes"])
         _say(f"pilot: {n_pilot} episode seeds x {len(proto.scenarios['candidates'])} candidate scenarios x "
-             f"{len(proto.arms)} arms")
+             f"{len(proto.scenarios.get('pilot_arms') or proto.arms)} arms")
         rows = chunk("pilot", proto.scenarios["candidates"], range(n_pilot))
         plan = make_plan(proto, rows)
         atomic.write_text(plan_path, json.dumps(plan, indent=2))
@@ -150,9 +167,9 @@ def run(proto: Protocol, out: Path, workers: int = 2, ray_address: str | None = 
         return None
     if not plan["qualified"]:
         _say("no candidate scenario qualified: nothing to run (see plan.json)")
-        return analysis.write(proto, plan, read_jsonl(out / "branches.jsonl"), out, "no scenario qualified")
+        return analysis.write(proto, plan, read_jsonl(out / STORE), out, "no scenario qualified")
     per_chunk = int(proto.stopping["chunk_episodes"])
-    rows = read_jsonl(out / "branches.jsonl")
+    rows = read_jsonl(out / STORE)
     reason = None
     episode = 0
     while reason is None:
