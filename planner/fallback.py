@@ -1,5 +1,9 @@
 """Fallback plans when the MPC cannot be trusted: the previous plan shifted, or braking along the lane (as gently
-as the situation allows; ``MPCPlanner._fallback`` picks the level)."""
+as the situation allows), or the least harmful plan when nothing is clear (:func:`fallback_plan` picks).
+
+The braking plans (:class:`BrakePlans`) and pure pursuit are also the blameless stop's and the roll-out
+guess's. Imported by :mod:`planner.mpc`, :mod:`planner.policy` and :mod:`planner.problem`.
+"""
 
 from __future__ import annotations
 
@@ -7,9 +11,13 @@ import math
 
 import numpy as np
 
-from common.kinematics import hold_controls, pure_pursuit_steer
+from common.kinematics import hold_controls, pure_pursuit_steer, simulate
 
+from .config import PlannerConfig
+from .obstacles import clearance
 from .reference import Polyline
+from .solve import Candidate, Scene
+from .types import Plan
 
 
 def shifted_controls(prev_controls: np.ndarray) -> np.ndarray:
@@ -86,3 +94,49 @@ def brake_plan(state: np.ndarray, line: Polyline | None, n: int, dt: float, whee
         if line is not None:
             s_line = advance_arc(line, s_line, s, states[-1])
     return np.array(controls), np.array(states)
+
+
+def harm(states: np.ndarray, scene: Scene, offsets: np.ndarray) -> tuple[int, float]:
+    """How a plan's states [N+1, 4] meet the selected samples, smaller is better: (-(steps before the
+    first overlap), that overlap's depth in the ellipse measure); (-N, 0) when clear of every sample.
+    A later first contact leaves the next plans more time; contact is never a pass-through, so the
+    depth counts only where it begins."""
+    h = clearance(states[1:], scene.centers, scene.trig, scene.axes, offsets)
+    hit = np.flatnonzero(h < 0.0)
+    return (-len(h), 0.0) if hit.size == 0 else (-int(hit[0]), float(-h[hit[0]]))
+
+
+def fallback_plan(cfg: PlannerConfig, status: str, ego: np.ndarray, scene: Scene, offsets: np.ndarray,
+                  last: Plan | None, target: int, slack: float, soft: list[Candidate], brakes: BrakePlans) -> Plan:
+    """No candidate clears every sample (``status`` says why; ``brakes``: the braking plans along the ego's
+    lane; ``target``: the lane a braking plan tracks; ``solve_ms`` is left 0 for the caller). In this order:
+
+    1. the ``last`` plan shifted, when it is still clear of every sample (``previous``);
+    2. the gentlest of the braking plans along the lane (:func:`brake_levels`: from holding the speed
+       to ``brake_decel``) that is clear of every sample, the followers' included (``brake``): it brakes
+       no harder than the situation needs, and not into the traffic behind when a gentler stop is clear;
+    3. nothing is clear: the least harmful (:func:`harm`: the latest first overlap, then the shallowest)
+       of the braking plans and the MPC's own dynamically exact ``soft`` candidates. An MPC plan wins
+       ties and is returned as a plan, not a fallback: status ``soft``.
+    """
+    clear = (-cfg.horizon, 0.0)
+    if last is not None:
+        controls = shifted_controls(last.controls)
+        states = simulate(ego, controls, cfg.dt, cfg.wheelbase)
+        if harm(states, scene, offsets) == clear:
+            return Plan(controls=controls, states=states, status=status, solve_ms=0.0, slack=slack, fallback=True,
+                        target_lane=last.target_lane, fallback_mode="previous")
+    harms = []
+    for _, states in brakes:  # gentlest first: the first clear one is the pick
+        harms.append(harm(states, scene, offsets))
+        if harms[-1] == clear:
+            break
+    pick = harms.index(clear) if clear in harms else min(range(len(harms)), key=harms.__getitem__)
+    if harms[pick] != clear and soft:
+        h, _, c = min((harm(c.z[:, :4], scene, offsets), i, c) for i, c in enumerate(soft))
+        if h <= harms[pick]:
+            return Plan(controls=c.z[1:, 4:6].copy(), states=c.z[:, :4].copy(), status="soft", solve_ms=0.0,
+                        slack=c.slack, fallback=False, target_lane=c.lane, cost=c.cost)
+    controls, states = brakes[pick]
+    return Plan(controls=controls, states=states, status=status, solve_ms=0.0, slack=slack, fallback=True,
+                target_lane=target, fallback_mode="brake")

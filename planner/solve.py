@@ -16,9 +16,10 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from .nlp import NZ, Layout, Solvers
+from .backends import Solvers
+from .config import PlannerConfig
+from .nlp import NZ, Layout
 from .obstacles import heading_trig
-from .types import PlannerConfig
 
 
 @dataclass
@@ -164,7 +165,7 @@ class NLPRunner:
         lane that is no emergency, ``lean_recheck``): no retry, and from scratch ``cfg.sqp_retry_iter`` iterations.
         ``judge(candidate) -> candidate`` rules on every result before it is kept or retried
         (the planner judges an unconverged iterate by its controls rolled out,
-        :meth:`planner.mpc.MPCPlanner._rolled_out`). With ``accept_early`` the retry and the solve from
+        :meth:`planner.strategy.LaneSolver.rolled_out`). With ``accept_early`` the retry and the solve from
         scratch stop at the first iterate whose controls, rolled out, clear every row (:meth:`clear`,
         :class:`planner.nlp.EarlyStop`); ``max_iter``: the solve from scratch stops after that many iterations.
         """
@@ -215,7 +216,7 @@ class NLPRunner:
 
     def clear(self, x: np.ndarray, p: np.ndarray) -> bool:
         """Whether the iterate x's controls, rolled out, clear every row of p (:func:`planner.nlp.rolled_out_violation`
-        at most ``slack_tol``): :meth:`planner.mpc.MPCPlanner._rolled_out` would make it an ``ok`` plan."""
+        at most ``slack_tol``): :meth:`planner.strategy.LaneSolver.rolled_out` would make it an ``ok`` plan."""
         if not np.isfinite(x).all():
             return False
         f = self.solvers.clear

@@ -84,11 +84,10 @@ class OCPQP:
 
     def __init__(self, lay: Layout):
         # the C code wants the rows per stage in fours: the padding rows are zero with infinite bounds (no rows)
-        self.n, self.ng = lay.n, -(-lay.n_path // 4) * 4
+        self.n, self.ng = lay.n, _padded_rows(lay)
         key = (self.n, self.ng)
         if key not in OCPQP._libraries:
-            flags = (*QP_FLAGS, f"-DNX={NZ}", f"-DNU={NW}", f"-DNG={self.ng}", f"-DNN={self.n}")
-            path = compiled.library(QP_SOURCE.read_text(), "ocp_qp", flags, "the riccati QP solver",
+            path = compiled.library(QP_SOURCE.read_text(), "ocp_qp", _qp_flags(lay), "the riccati QP solver",
                                     "qpsol falls back to hpipm (sqpmethod)")
             OCPQP._libraries[key] = None if path is None else ctypes.CDLL(str(path))
         lib = OCPQP._libraries[key]
@@ -131,6 +130,26 @@ class OCPQP:
                 self.c, self.G, self.lg, self.ug, self.lb, self.ub, self.x0, self.opts, self.v, self.pi,
                 self.lam_g, self.lam_v, self.info))]
         return int(self.solve_c(*ptrs))
+
+
+def _padded_rows(lay: Layout) -> int:
+    """The path rows per stage, padded to a multiple of 4 (the C code's vector width)."""
+    return -(-lay.n_path // 4) * 4
+
+
+def _qp_flags(lay: Layout) -> tuple[str, ...]:
+    """The compiler flags of the QP solver of ``lay``'s stage structure."""
+    return (*QP_FLAGS, f"-DNX={NZ}", f"-DNU={NW}", f"-DNG={_padded_rows(lay)}", f"-DNN={lay.n}")
+
+
+def qp_available(lay: Layout) -> bool:
+    """Whether the QP solver of ``lay``'s structure serves, without compiling it: loaded in this process,
+    cached on disk, or a C compiler is found to compile it (a compile that fails is the exception)."""
+    lib = OCPQP._libraries.get((lay.n, _padded_rows(lay)), False)
+    if lib is not False:
+        return lib is not None
+    path = compiled.library_path(QP_SOURCE.read_text(), "ocp_qp", _qp_flags(lay))
+    return path.is_file() or compiled.compiler_found()
 
 
 def qp_functions(cfg: PlannerConfig, nlp: dict, lay: Layout) -> tuple[ca.Function, ca.Function]:

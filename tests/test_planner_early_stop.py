@@ -74,7 +74,7 @@ def test_a_solve_from_scratch_stops_at_its_first_clear_iterate():
             assert planner.nlp.clear(cand.x, p)  # the iterate it stopped at is clear when rolled out
             np.testing.assert_allclose(plan.states, simulate(plan.states[0], plan.controls, 0.2, 5.0, substeps=1),
                                        atol=1e-9)
-            assert planner._warm  # kept as the next call's warm start
+            assert planner.lanes.warm  # kept as the next call's warm start
     assert runs[False]["return_status"] == "Solve_Succeeded"
     assert 1 <= runs[True]["iter_count"] < runs[False]["iter_count"]
 

@@ -8,8 +8,10 @@ import pytest
 
 from common.kinematics import simulate
 from planner import EgoState, MPCPlanner, Obstacles, PlannerConfig
-from planner.fallback import brake_levels, brake_plan
+from planner.fallback import brake_levels, brake_plan, fallback_plan, harm
 from planner.nlp import NZ
+from planner.policy import blameless_stop, hits_while_standing
+from planner.problem import without_standing_hits
 from planner.solve import Candidate
 from planner.testing import closed_loop, reference, straight_road
 
@@ -40,7 +42,7 @@ def test_time_budget_brakes_no_harder_than_needed_with_a_follower_close_behind()
     # the hard stop of the old fallback is what the follower's prediction runs into
     _, hard = brake_plan(ego, planner._lines[0], 20, 0.2, planner.cfg.wheelbase, planner.cfg.brake_decel, 0.4)
     scene = planner.prepare_obstacles(follower, ego, planner._lines, hard[1:, :2])
-    assert planner._harm(hard, scene) != (-planner.cfg.horizon, 0.0)  # not clear
+    assert harm(hard, scene, planner.disc_offsets) != (-planner.cfg.horizon, 0.0)  # not clear
 
 
 def test_braking_fallback_picks_the_gentlest_level_that_stops_clear_of_a_car_ahead():
@@ -92,28 +94,27 @@ def test_an_mpc_plan_that_meets_the_samples_later_than_every_brake_is_kept_as_a_
                      usable=True)
     brakes = [brake_plan(ego, planner._lines[0], cfg.horizon, cfg.dt, cfg.wheelbase, d, cfg.steer_bound)[1]
               for d in brake_levels(cfg.brake_decel)]
-    assert all(planner._harm(z[:, :4], scene) < planner._harm(b, scene) for b in brakes)
+    offsets = planner.disc_offsets
+    assert all(harm(z[:, :4], scene, offsets) < harm(b, scene, offsets) for b in brakes)
     lines = planner._lines
-    planner.reset()  # no previous plan to reuse
-    plan = planner._fallback("slack_violation", ego, scene, lines, 0, 0.0, 1.0, [away],
-                             planner._brake_plans(ego, lines, 0))
+    # no previous plan to reuse
+    plan = fallback_plan(cfg, "slack_violation", ego, scene, offsets, None, 0, 1.0, [away],
+                         planner._brake_plans(ego, lines, 0))
     assert plan.status == "soft" and not plan.fallback
     np.testing.assert_array_equal(plan.controls, controls)
     # without that plan, the least harmful brake is the one that meets the car latest: holding the speed
-    planner.reset()
-    plan = planner._fallback("slack_violation", ego, scene, lines, 0, 0.0, 1.0, [],
-                             planner._brake_plans(ego, lines, 0))
+    plan = fallback_plan(cfg, "slack_violation", ego, scene, offsets, None, 0, 1.0, [], planner._brake_plans(ego, lines, 0))
     assert plan.fallback and plan.fallback_mode == "brake" and plan.controls[0, 0] == 0.0
 
 
 @pytest.mark.parametrize("ignore", [False, True])
 def test_a_car_queued_right_behind_does_not_freeze_the_ego(ignore):
     """Standing, a car standing 6.5 m behind (1.5 m bumper gap): its conservative ellipse already covers the
-    ego's rear, so no plan clears it. Kept (``ignore_standing_hits`` off, the default before planner
-    revision 3), driving off is no deeper in it than braking in place, and the MPC's plan wins a tie: the
+    ego's rear, so no plan clears it. Kept (``ignore_standing_hits`` off), driving off is no deeper in it
+    than braking in place, and the MPC's plan wins a tie: the
     ego drives off (a 'soft' plan) instead of being held there for good. Ignored (the default), the steps
     at which it covers the standing ego are dropped and driving off is an ordinary plan."""
-    planner = one_lane_planner(ignore_standing_hits=ignore, blameless_stop=ignore)  # revision 2 had neither
+    planner = one_lane_planner(ignore_standing_hits=ignore, blameless_stop=ignore)
     plan = planner.plan(EgoState(0.0, 0.0, 0.0, 0.0), reference(straight_road(1), 0, 15.0, 30.0),
                         cars((-6.5, 0.0, 0.0)))
     assert not plan.fallback and plan.status == ("ok" if ignore else "soft")
@@ -149,14 +150,15 @@ def test_a_car_predicted_into_a_standing_ego_is_not_the_ego_to_avoid(ignore):
     assert (plan.status == "ok") is ignore, plan.status
     if ignore:
         assert not plan.fallback and abs(plan.states[-1, 0]) < 1.0  # it stays (desired speed 0)
-    moving = p._without_standing_hits(np.array([0.0, 0.0, 0.0, 3.0]), p.prepare_obstacles(
-        rear_ender, np.array([0.0, 0.0, 0.0, 3.0]), p._lane_lines(ref), np.zeros((20, 2))))
+    moving = without_standing_hits(p.cfg, np.array([0.0, 0.0, 0.0, 3.0]), p.prepare_obstacles(
+        rear_ender, np.array([0.0, 0.0, 0.0, 3.0]), p._lane_lines(ref), np.zeros((20, 2))), p.disc_offsets)
     assert (moving.centers < 100).all()  # a moving ego keeps every sample
 
 
 def scene_of(planner: MPCPlanner, ego: np.ndarray, obstacles: Obstacles):
     path = ego[:2] + np.outer(np.arange(1, planner.cfg.horizon + 1) * planner.cfg.dt * ego[3], [1.0, 0.0])
-    return planner._without_standing_hits(ego, planner.prepare_obstacles(obstacles, ego, planner._lines, path))
+    scene = planner.prepare_obstacles(obstacles, ego, planner._lines, path)
+    return without_standing_hits(planner.cfg, ego, scene, planner.disc_offsets)
 
 
 @pytest.mark.parametrize("on", [False, True])
@@ -176,7 +178,7 @@ def test_a_car_coming_head_on_in_the_only_lane_is_met_standing(on):
         return
     assert plan.status == "stop" and not plan.fallback and plan.target_lane == 0
     assert plan.states[-1, 3] < 0.5 and np.all(np.diff(plan.states[:, 0]) >= -1e-6)  # stopped, never backing up
-    touched = planner._hits_while_standing(plan.states, scene)
+    touched = hits_while_standing(plan.states, scene, planner.disc_offsets)
     assert touched is not None and touched.any()  # reached, but only while it stands
     assert np.all(plan.controls[:, 0] >= planner.cfg.accel_bounds[0] - 1e-6)
     # the next plan goes on from it (its warm start), still stopping
@@ -192,6 +194,6 @@ def test_no_stop_where_a_sample_reaches_the_ego_while_it_still_moves():
     rear = cars((-9.0, 0.0, 25.0), (40.0, 0.0, -8.0))
     plan = planner.plan(EgoState(*ego), reference(straight_road(1), 0, 15.0, 30.0), rear)
     assert plan.status != "stop"
-    assert planner._blameless_stop(ego, reference(straight_road(1), 0, 15.0, 30.0), planner._lines,
-                                   np.ones(1, bool), scene_of(planner, ego, rear),
-                                   planner._brake_plans(ego, planner._lines, 0)) is None
+    assert blameless_stop(planner.lanes, planner._initial_state(ego), ego, reference(straight_road(1), 0, 15.0, 30.0),
+                          planner._lines, np.ones(1, bool), scene_of(planner, ego, rear),
+                          planner._brake_plans(ego, planner._lines, 0)) is None

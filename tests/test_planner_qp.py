@@ -107,8 +107,8 @@ def test_hpipm_solves_the_loops_qps_with_exact_multipliers():
 
 def test_the_corridor_slack_has_its_own_quadratic_weight():
     """An ego 9 m beside the only lane: its guess needs nearly 8 m of corridor slack. At the slacks' shared
-    quadratic weight (1e4, revision 5: ``w_road_slack_sq = None``) the QPs are ill-conditioned and the solve
-    from scratch fails; with the corridor's own weight lighter (300, the default since revision 6) it
+    quadratic weight (1e4: ``w_road_slack_sq = None``) the QPs are ill-conditioned and the solve
+    from scratch fails; with the corridor's own weight lighter (300, the default) it
     converges to the slack the corridor forces. A bad weight is one clear error."""
     lanes = straight_road(1)
     ego = EgoState(0.0, 9.0, 0.0, 15.0)

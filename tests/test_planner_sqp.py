@@ -7,6 +7,7 @@ import pytest
 
 from common.kinematics import simulate
 from planner import EgoState, MPCPlanner, PlannerConfig
+from planner.problem import gap_ahead
 from planner.reference import Polyline, lane_polylines, road_lanes, stage_reference
 from planner.solve import Scene
 from planner.testing import car_ahead, closed_loop, no_obstacles, reference, straight_road
@@ -174,7 +175,7 @@ def test_the_cold_roll_outs_gap_ahead_is_the_nearest_blocking_sample():
     """The plain-float gap to the leader: the nearest sample ahead within its half-width + 0.5 m of the
     heading line, bumper to bumper, at least 0.5 m; None when nothing blocks (checked against arrays)."""
     rng = np.random.default_rng(4)
-    planner = MPCPlanner(PlannerConfig(samples=3))
+    ego_length = PlannerConfig().ego_length
     for _ in range(200):
         m = int(rng.integers(1, 5))
         centers = rng.uniform(-40, 40, (m, 3, 20, 2))
@@ -186,7 +187,7 @@ def test_the_cold_roll_outs_gap_ahead_is_the_nearest_blocking_sample():
         side = -rel[..., 0] * np.sin(state[2]) + rel[..., 1] * np.cos(state[2])
         blocking = (ahead > 0) & (np.abs(side) < axes[:, None, 1] + 0.5)
         want = None if not blocking.any() else max(float((ahead - axes[:, None, 0] - 2.5)[blocking].min()), 0.5)
-        assert planner._gap_ahead(state, scene, k) == want
+        assert gap_ahead(state, scene, k, ego_length) == want
 
 
 def test_a_new_road_between_calls_is_not_planned_on_stale_lanes():
