@@ -14,6 +14,7 @@ import pytest
 
 from benchmarks.cli import main
 from benchmarks.engine.store import read_jsonl
+from benchmarks.study import report
 from common.modes import NAMES as MODES
 
 pytestmark = pytest.mark.slow
@@ -21,10 +22,13 @@ pytestmark = pytest.mark.slow
 ROW_FIELDS = ["scenario", "mode", "k", "episodes", "collisions", "collision_rate", "collision_ci_low",
               "collision_ci_high", "mean_speed", "progress_m", "min_ttc_s_p5", "near_miss_rate",
               "offroad_rate", "jerk_rms", "solve_ms_median", "solve_ms_p95", "fallback_rate",
-              "predict_ms_median"]
+              "predict_ms_median", "stop_rate", "min_ttc_s_median", "tet_s", "tit_s2", "max_drac_mps2", "min_gap_m",
+              "impact_speed_mps", "in_loop_min_ade_m", "max_abs_jerk_mps3", "slow_time_s"]
 EPISODE_FIELDS = ["collision", "collision_time_s", "collision_with", "offroad", "progress_m", "mean_speed",
                   "min_ttc_s", "min_distance_m", "near_miss_events", "jerk_rms", "solve_ms_median", "solve_ms_p95",
-                  "fallbacks", "predict_ms_median", "styles_met", "dominant_style"]
+                  "fallbacks", "predict_ms_median", "styles_met", "dominant_style", "tet_s", "tit_s2",
+                  "max_drac_mps2", "min_gap_m", "impact_speed_mps", "max_abs_jerk_mps3", "slow_time_s",
+                  "in_loop_min_ade_m"]
 # what the simulator + planner decide (timings excluded: they are measurements of the machine)
 OUTCOME_FIELDS = ["steps", "collision", "collision_with", "offroad", "progress_m", "mean_speed", "min_ttc_s",
                   "min_distance_m", "near_miss_events", "jerk_rms", "fallbacks", "styles_met"]
@@ -61,6 +65,7 @@ def test_every_backend_and_mode_writes_all_outputs(tmp_path):
         assert set(EPISODE_FIELDS) <= set(r)
     header = (out / "results.csv").read_text().splitlines()[0].split(",")
     assert set(ROW_FIELDS) <= set(header)
+    assert header == report.ROW_FIELDS and all(list(r) == header for r in res["rows"])  # one registry: no drift
     assert "| highway | controlled | 3 | 1 |" in (out / "results.md").read_text()
     assert sorted(p.name for p in (out / "gifs").iterdir()) == sorted(f"highway_{m}_k3.gif" for m in MODES)
 
