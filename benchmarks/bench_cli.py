@@ -22,6 +22,7 @@ from pathlib import Path
 
 from benchmarks.engine import runs
 from benchmarks.engine.agents import save_tracebacks
+from benchmarks.engine.mpc_agent import planner_options
 from benchmarks.engine.runs import K_SWEEP
 from benchmarks.engine.store import open_store
 from benchmarks.engine.workers import run_all
@@ -81,7 +82,8 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     todo = runs.specs(cfg, out)
     hashes = {s.key: runs.spec_hash(s) for s in todo}
-    store, done = open_store(out / "episodes.jsonl", hashes, args.resume)
+    store, done = open_store(out / "episodes.jsonl", hashes, args.resume,
+                             solvers={s.key: runs.spec_solver(s) for s in todo if s.agent is None})
     pending = [s for s in todo if s.key not in done]
     print(f"prefcvae bench: {len(todo)} episodes ({len(done)} already done), "
           f"{len(runs.cells(cfg))} cells, workers={cfg['workers']}", file=sys.stderr)
@@ -89,6 +91,11 @@ def run(args: argparse.Namespace) -> int:
         warnings.warn("--workers 0 without PYTHONHASHSEED=0: numbers may differ (slightly) from worker runs",
                       stacklevel=2)
     t0 = time.perf_counter()
+    print("prefcvae bench: preparing the planners (the first run on a machine compiles their C code once)",
+          file=sys.stderr)
+    spent = runs.compile_planners([planner_options(s) for s in pending if s.agent is None])
+    if spent:
+        print(f"prefcvae bench: compiled the planner's C code in {spent:.0f} s (cached for the next runs)", file=sys.stderr)
     try:
         run_all(pending, store, workers=cfg["workers"], ray_address=cfg["ray_address"],
                 timeout_s=args.episode_timeout, progress=not args.no_progress)

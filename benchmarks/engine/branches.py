@@ -156,7 +156,8 @@ def _branch_row(task: BranchTask, arm: Arm, index: int, log, wall_s: float, fork
     return {"key": task.row_key(arm.name, index), "task": task.key, "status": "ok", "kind": "branch",
             "phase": task.phase, "scenario": task.scenario, "arm": arm.name, "mode": arm.mode, "k": arm.k,
             "speed_factor": arm.speed_factor, "episode": task.episode, "event": index, "seed": task.seed,
-            "checkpoint": arm.checkpoint, **fork, **episode_metrics(log), "wall_s": round(wall_s, 2),
+            "checkpoint": arm.checkpoint, **fork, **episode_metrics(log), "solver": log.agent_stats.get("solver"),
+            "wall_s": round(wall_s, 2),
             "sim_s": round(log.sim_s, 3), "agent_s": round(log.agent_s, 3)}
 
 

@@ -76,8 +76,8 @@ def _identity(spec: EpisodeSpec) -> dict:
 def episode_row(spec: EpisodeSpec, log: EpisodeLog, wall_s: float) -> dict:
     """The episodes.jsonl row of a finished episode: its identity, every metric, the wall time (and the
     seconds of it spent in the simulator, ``sim_s``, and in the agent, ``agent_s``)."""
-    return {**_identity(spec), **episode_metrics(log), "wall_s": round(wall_s, 2), "sim_s": round(log.sim_s, 3),
-            "agent_s": round(log.agent_s, 3)}
+    return {**_identity(spec), **episode_metrics(log), "solver": log.agent_stats.get("solver"),
+            "wall_s": round(wall_s, 2), "sim_s": round(log.sim_s, 3), "agent_s": round(log.agent_s, 3)}
 
 
 def retry_seed(seed: int, attempt: int) -> int:

@@ -247,7 +247,7 @@ class PredictionMPCAgent:
     def episode_stats(self) -> dict:
         return {"solve_ms": self.solve_ms, "fallbacks": self.fallbacks, "predict_ms": self.predict_ms,
                 "predict_non_finite": self.non_finite, "plan_statuses": dict(self.plan_statuses),
-                "agent_errors": dict(self.agent_errors)}
+                "agent_errors": dict(self.agent_errors), "solver": self.planner.solver_identity()}
 
 
 class EmergencyStop:

@@ -18,7 +18,7 @@ from pathlib import Path
 import sim
 from benchmarks.engine.agents import load_factory
 from benchmarks.engine.episode import EpisodeSpec, episode_seed
-from benchmarks.engine.mpc_agent import AgentCaches
+from benchmarks.engine.mpc_agent import AgentCaches, planner_options
 from common.errors import InputError
 from common.modes import NAMES, Mode
 from planner.types import REVISION as PLANNER_REVISION
@@ -33,7 +33,7 @@ K_SWEEP = (1, 3, 5, 9)
 PRESETS = {
     # the default: the question (controlled vs random) where it can show, on two hard scenarios with
     # enough pairs for a pooled interval of about +-0.1, in about 3 min
-    "hard": {"scenarios": ("cut-in", "braking"), "modes": ("controlled", "random"), "episodes": 18,
+    "hard": {"scenarios": ("cut-in", "braking"), "modes": (Mode.CONTROLLED, Mode.RANDOM), "episodes": 18,
              "duration": 10.0, "k_sweep": False, "sweep_scenarios": ()},
     # every mode on the six default scenarios, a K sweep on highway: about 8 min
     "full": {"scenarios": sim.DEFAULT_SCENARIOS, "modes": NAMES, "episodes": 4, "duration": 10.0,
@@ -217,9 +217,52 @@ def checkpoint_id(path: str | None) -> str | None:
     return _weights_id(str(path), st.st_size, st.st_mtime_ns)
 
 
+# what serves the planner on a machine with a C compiler; runs of it keep the hashes they had before the
+# solver was fingerprinted, any other (HPIPM where Riccati cannot compile, uncompiled functions) gets its own
+DEFAULT_SOLVER = {"solver": "sqp", "qpsol": "riccati", "compiled": True}
+
+
+@functools.lru_cache(maxsize=64)
+def _solver(options_json: str, jit: bool) -> tuple:
+    from planner import make_config, solver_identity
+
+    return tuple(sorted(solver_identity(make_config(**json.loads(options_json))).items()))
+
+
+def solver_of(mode: str, k: int, predict_agents: int, options: dict) -> dict:
+    """The QP solver and whether the compiled functions serve, for an MPC agent of this mode, K and options
+    here (:func:`planner.solver_identity`)."""
+    spec = EpisodeSpec(scenario="", mode=mode, k=k, episode=0, seed=0, predict_agents=predict_agents,
+                       planner_options=options)
+    from planner.compiled import jit_enabled
+
+    return dict(_solver(json.dumps(planner_options(spec), sort_keys=True, default=str), jit_enabled()))
+
+
+def spec_solver(spec: EpisodeSpec) -> dict | None:
+    """The solver identity of an episode's built-in agent (None for a user's agent)."""
+    return None if spec.agent is not None else solver_of(spec.mode, spec.k, spec.predict_agents, spec.planner_options)
+
+
+def compile_planners(option_sets: list[dict]) -> float:
+    """Build one planner per distinct configuration here, before any worker starts, so that the planner's
+    C code is compiled once per machine (the workers then load it from the cache); the seconds spent
+    compiling (0 when everything was cached)."""
+    from planner import MPCPlanner, compiled, make_config
+
+    seen = {json.dumps(o, sort_keys=True, default=str): o for o in option_sets}
+    with compiled.watch() as log:
+        for options in seen.values():
+            MPCPlanner(make_config(**options))
+    return sum(r.seconds for r in log if r.compiled)
+
+
 def spec_hash(spec: EpisodeSpec) -> str:
     """Fingerprint of what determines an episode's outcome (not where or whether it is recorded)."""
     d = spec.to_dict()
+    solver = spec_solver(spec)
+    if solver is not None and solver != DEFAULT_SOLVER:
+        d["solver"] = solver
     d.pop("record")
     d["checkpoint"] = checkpoint_id(d["checkpoint"])
     if spec.agent is None and spec.mode in NAMES and not Mode(spec.mode).needs_model:
@@ -234,6 +277,12 @@ def spec_hash(spec: EpisodeSpec) -> str:
 
 
 
+def task_solvers(task) -> dict[str, dict]:
+    """Arm name -> its solver identity, for a branch task (the reference's under "reference")."""
+    return {a["name"]: solver_of(a["mode"], a["k"], task.predict_agents, task.planner_options)
+            for a in [*task.arms, task.reference]}
+
+
 def branch_hash(task) -> str:
     """Fingerprint of what determines a branch task's rows: the task (checkpoints by content), the planner
     revision and the scenario's revision."""
@@ -242,4 +291,7 @@ def branch_hash(task) -> str:
         arm["checkpoint"] = checkpoint_id(arm.get("checkpoint"))
     d["planner_revision"] = PLANNER_REVISION
     d["scenario_revision"] = sim.env_class(task.scenario).revision
+    solvers = task_solvers(task)
+    if any(s != DEFAULT_SOLVER for s in solvers.values()):
+        d["solvers"] = solvers
     return hashlib.sha1(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]

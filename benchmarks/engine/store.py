@@ -14,6 +14,7 @@ import warnings
 from pathlib import Path
 
 from common import atomic
+from common.errors import InputError
 
 
 def read_jsonl(path: Path) -> list[dict]:
@@ -65,13 +66,33 @@ class EpisodeStore:
         self.fh.close()
 
 
-def open_store(path: Path, hashes: dict[str, str], resume: bool) -> tuple[EpisodeStore, dict[str, dict]]:
-    """(the store to append to, the rows already finished); the file is repaired first (see module doc)."""
+def _solver_text(s: dict) -> str:
+    return f"{s.get('solver')} with {s.get('qpsol') or 'its own QP'}, {'compiled' if s.get('compiled') else 'uncompiled'}"
+
+
+def check_solvers(rows: list[dict], solvers: dict, path: Path) -> None:
+    """InputError (one line) if a row of this run's tasks ran with another solver than this run would use:
+    ``solvers`` maps a task key to its identity, or to {arm: identity} for a branch task."""
+    for n, r in enumerate(rows, 1):
+        want = solvers.get(task_of(r))
+        if isinstance(want, dict) and "arm" in r and r.get("arm") in want:
+            want = want[r["arm"]]
+        if want is not None and r.get("solver") is not None and r["solver"] != want:
+            raise InputError(f"{path}: row {n} ({r['key']}) ran {_solver_text(r['solver'])}, this run would use "
+                             f"{_solver_text(want)}: resume where the same solver serves, or use another --out")
+
+
+def open_store(path: Path, hashes: dict[str, str], resume: bool,
+               solvers: dict | None = None) -> tuple[EpisodeStore, dict[str, dict]]:
+    """(the store to append to, the rows already finished); the file is repaired first (see module doc).
+    With ``solvers`` (task key -> solver identity) a resume refuses rows that another solver produced."""
     if not resume:
         if path.exists():
             os.replace(path, path.with_name(path.name + ".prev"))  # a fresh run; the old rows are kept aside
         return EpisodeStore(path, hashes), {}
     previous = read_jsonl(path)
+    if solvers:
+        check_solvers(previous, solvers, path)
     done = finished(previous, hashes)
     # rows that stay: whatever belongs to other runs, and this run's finished rows; not the errors it retries
     kept = [r for r in previous if task_of(r) not in hashes or r.get("key") in done and r is done[r["key"]]]

@@ -141,7 +141,7 @@ def speed_matched(proto: Protocol, plan: dict, rows: list[dict]) -> list[dict]:
         arms = [m.controlled, *m.random]
         by = [_by_branch(rows, a, plan["qualified"]) for a in arms]
         keys = sorted(set.intersection(*(set(b) for b in by)))
-        row = {"k": m.k, "controlled": m.controlled, "random": list(m.random), "n_branches": len(keys)}
+        row = {"k": m.k, "controlled_arm": m.controlled, "random_arms": list(m.random), "n_branches": len(keys)}
         if len(keys) >= 2:
             for ep, name in (("at_fault", "rate"), ("tit_s2", "tit")):
                 cells = [[(b[key]["mean_speed"], float(b[key][ep] or 0.0)) for key in keys] for b in by]
@@ -248,7 +248,7 @@ def analyse(proto: Protocol, plan: dict, rows: list[dict], reason: str | None) -
         rs = [r for r in main if r.get("arm") == arm and r.get("status") == "ok" and r["scenario"] in scen]
         f = sum(bool(r["at_fault"]) for r in rs)
         lo, hi = stats.wilson_interval(f, len(rs)) if rs else (None, None)
-        arms[arm] = {"branches": len(rs), "at_fault": f, "at_fault_rate": f / len(rs) if rs else None,
+        arms[arm] = {"mode": proto.arm(arm)["mode"], "branches": len(rs), "at_fault": f, "at_fault_rate": f / len(rs) if rs else None,
                      "ci_low": lo, "ci_high": hi,
                      **{f"{e}_mean": float(np.mean([r[e] for r in rs if r.get(e) is not None]))
                         if any(r.get(e) is not None for r in rs) else None

@@ -14,6 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
+from common.modes import Mode
+
+COLORS = {Mode.ORACLE: "tab:green", Mode.RANDOM: "tab:red", Mode.CONTROLLED: "tab:blue"}
+
 
 def _plt():
     import matplotlib
@@ -112,8 +116,7 @@ def _scatter(results: dict, out: Path, xkey: str, name: str, xlabel: str) -> Pat
         shift = seen.get(key, 0)
         seen[key] = shift + 1
         xd = x + 0.012 * span * shift  # coinciding points side by side
-        color = "tab:green" if arm == "oracle" else "tab:red" if arm.startswith("random") else \
-            "tab:blue" if arm.startswith("controlled") else "tab:gray"
+        color = COLORS.get(results["arms"][arm].get("mode"), "tab:gray")
         ax.errorbar(xd, yv, yerr=[[yv - lo], [hi - yv]], fmt="o", color=color, capsize=2, ms=5)
         ax.annotate(arm, (xd, yv), xytext=(5, 4 + 8 * shift), textcoords="offset points", fontsize=8, color=color)
     ax.set_xlabel(xlabel)

@@ -125,6 +125,7 @@ def _check_serves(arms: list[dict], design: dict, src: str) -> None:
 def load(path: Path, check_model: bool = True) -> Protocol:
     """Read and check a protocol file (see the module docstring); ``check_model`` also asks the checkpoints."""
     import sim
+    from common.modes import Mode
 
     src = str(path)
     try:
@@ -162,10 +163,12 @@ def load(path: Path, check_model: bool = True) -> Protocol:
     matched = []
     for i, m in enumerate(doc.get("speed_matched", [])):
         where = f"{src}: speed_matched[{i}]"
-        for arm in [_need(m, "controlled", where, str), *_need(m, "random", where, list)]:
-            if arm not in names:
-                raise InputError(f"{where}: unknown arm {arm!r}")
-        matched.append(SpeedMatch(_need(m, "k", where, int), m["controlled"], tuple(m["random"])))
+        # the fields are named after the two modes they compare
+        arm, against = _need(m, Mode.CONTROLLED, where, str), _need(m, Mode.RANDOM, where, list)
+        for name in [arm, *against]:
+            if name not in names:
+                raise InputError(f"{where}: unknown arm {name!r}")
+        matched.append(SpeedMatch(_need(m, "k", where, int), arm, tuple(against)))
     scenarios = _need(doc, "scenarios", src, dict)
     for i, s in enumerate(_need(scenarios, "candidates", f"{src}: scenarios", list)):
         if s not in sim.SCENARIOS:

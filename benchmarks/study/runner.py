@@ -29,7 +29,7 @@ from pathlib import Path
 
 from benchmarks.engine.branches import BranchTask
 from benchmarks.engine.episode import episode_seed
-from benchmarks.engine.runs import CHECKPOINT_DIR, branch_hash
+from benchmarks.engine.runs import CHECKPOINT_DIR, branch_hash, task_solvers
 from benchmarks.engine.store import open_store, read_jsonl
 from benchmarks.engine.workers import run_all
 from benchmarks.study import analysis, sequential
@@ -120,7 +120,7 @@ def _pack(out: Path) -> None:
 
 def _run_tasks(todo: list[BranchTask], out: Path, hashes: dict, workers: int, ray_address: str | None,
                progress: bool) -> list[dict]:
-    store, done = open_store(out / STORE, hashes, resume=True)
+    store, done = open_store(out / STORE, hashes, resume=True, solvers={t.key: task_solvers(t) for t in todo})
     try:
         pending = [t for t in todo if t.key not in done]
         if pending:
