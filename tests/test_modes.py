@@ -224,7 +224,7 @@ def test_every_scenario_class_declares_its_backend():
         sim.backend_of("carla")
 
 
-@pytest.mark.parametrize("package", ["common", "predictor", "planner", "sim"])
+@pytest.mark.parametrize("package", ["benchmarks", "common", "predictor", "planner", "sim"])
 def test_no_backend_is_guessed_from_a_scenario_name(package):
     found = [f"{p.relative_to(REPO)}:{i}" for p in (REPO / package).rglob("*.py")
              for i, line in enumerate(p.read_text().splitlines(), 1)

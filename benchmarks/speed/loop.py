@@ -54,10 +54,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--k", type=int, default=5)
 
 
-def _backend(scenario: str) -> str:
-    return "sumo" if scenario.startswith("sumo") else "highway"
-
-
 def run(args: argparse.Namespace) -> list[dict]:
     from benchmarks.engine.runs import resolve_checkpoint
 
@@ -90,7 +86,7 @@ def run(args: argparse.Namespace) -> list[dict]:
 
         rtf = statistics.median(x["simulated"] / x["wall"] for x in eps)
         sim_only = statistics.median(base)
-        target = TARGET_RTF[_backend(name)]
+        target = TARGET_RTF[sim.backend_of(name)]
         rows.append({"scenario": name, "mode": args.mode, "k": args.k, "episodes": args.episodes,
                      "simulated_s": round(med("simulated"), 1), "wall_s": round(med("wall"), 2),
                      "rtf": round(rtf, 2), "episodes_per_s": round(1 / med("wall"), 3),
