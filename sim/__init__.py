@@ -13,8 +13,8 @@ sumo-merge          SUMO, 2 lanes + on-ramp with a 250 m acceleration lane, 30 s
 sumo-intersection   SUMO priority junction at 50 km/h, ego straight S -> N, 25 s
 cut-in, braking,    the hard scenarios (``HARD_SCENARIOS``, :mod:`sim.scenarios.hard`): scripted
 merge-dense,        cut-ins and braking leaders from the seed, a dense merge with forced cut-ins;
-sumo-cut-in,        ``prefcvae bench`` runs ``DEFAULT_SCENARIOS`` (the six above) unless told
-sumo-braking        otherwise
+sumo-cut-in,        ``prefcvae bench --preset full`` runs ``DEFAULT_SCENARIOS`` (the six above),
+sumo-braking        its default preset two hard ones
 ==================  ==============================================================
 
 Common options (see ``sim.base.BASE_CONFIG``): ``mix`` (population mix {label: weight},
@@ -50,7 +50,7 @@ _REGISTRY = {
 }
 SCENARIOS: tuple[str, ...] = tuple(_REGISTRY)
 HARD_SCENARIOS: tuple[str, ...] = ("cut-in", "braking", "merge-dense", "sumo-cut-in", "sumo-braking")
-DEFAULT_SCENARIOS: tuple[str, ...] = tuple(s for s in SCENARIOS if s not in HARD_SCENARIOS)  # what bench runs
+DEFAULT_SCENARIOS: tuple[str, ...] = tuple(s for s in SCENARIOS if s not in HARD_SCENARIOS)  # bench's full grid
 GYM_IDS: dict[str, str] = {name: gym_id for name, (gym_id, _) in _REGISTRY.items()}
 
 
