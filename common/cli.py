@@ -1,6 +1,6 @@
 """The command-line conventions every entry point shares: a one-line error and exit code 2 on bad input.
 
-``prefcvae`` (``benchmarks.cli``) and a module's own ``python -m`` entry (``predictor.train``,
+``prefcvae`` (``benchmarks.cli``) and a module's own ``python -m`` entry (``predictor.cli.train``,
 which torchrun launches) both go through :func:`run_command`, so bad input reads the same
 everywhere: ``prefcvae train: error: <what is wrong and where>``.
 """

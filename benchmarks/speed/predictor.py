@@ -10,7 +10,7 @@
   ``cpu_median_ms`` / ``baseline_cpu_median_ms`` are the process CPU times of the same calls
   (closer to an idle machine's latency when the machine is shared) and ``load_avg_1m`` the load.
 - training: forward + backward + Adam step on batches of 32 windows of A agents, decoding
-  S = 1 posterior + 5 variety + 2 preference samples in one call (what ``predictor.train``
+  S = 1 posterior + 5 variety + 2 preference samples in one call (what ``predictor.training``
   does). Rows: ``what="train"``, ``agents``, ``k`` (= S), ``windows_per_s``, ``median_ms``
   (per batch), ``baseline_windows_per_s`` (uncached decoder).
 

@@ -1,8 +1,9 @@
 """The paper's hyperparameter study: `python -m benchmarks.study.hyperparameters`.
 
 Each cell (use rate nu, weight lambda, latent size nz, seed) trains a model with
-``predictor.train`` and evaluates its last-epoch checkpoint with ``predictor.evaluate``,
-both in subprocesses. The grids are the paper's (Sec. Hyperparameter Analysis):
+``predictor.training`` (through its CLI, ``python -m predictor.cli.train``) and evaluates its
+last-epoch checkpoint with ``predictor.evaluate`` (``prefcvae evaluate``), both in subprocesses.
+The grids are the paper's (Sec. Hyperparameter Analysis):
 
 * ``use_rate`` — nu in {0, .05, .1, .15, .2, .25, .5, 1}, lambda 16, nz 2 (Tables 1, 2, figure);
 * ``weight``   — nu in {.05, .1, .15, .2, .25}, lambda in {8, 32}, nz 2 (Table 3);
@@ -37,10 +38,10 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from common.atomic import write_json
 from common.errors import InputError
-from predictor.evaluate import write_json
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 DEFAULT_DATA = Path(os.environ.get("PREFCVAE_DATA", REPO.parent / "shared" / "data" / "nuscenes_pred"))
 
 USE_RATES = (0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.5, 1.0)
@@ -122,7 +123,7 @@ def run_cell(cell: Cell, folder: str, data: str, split: str, threads: int = 1) -
     folder = Path(folder)
     run = folder / "run"
     folder.mkdir(parents=True, exist_ok=True)
-    train = [sys.executable, "-m", "predictor.train", "--data", str(data), "--out", str(run),
+    train = [sys.executable, "-m", "predictor.cli.train", "--data", str(data), "--out", str(run),
              "--preset", cell.preset, "--use-rate", str(cell.use_rate), "--pref-weight", str(cell.weight),
              "--nz", str(cell.nz), "--seed", str(cell.seed), "--threads", str(threads),
              "--val-windows", str(TRAIN_VAL_WINDOWS)]
@@ -156,7 +157,7 @@ def _check_spec(folder: Path, spec: dict) -> None:
             diff = sorted(k for k in spec if old.get(k) != spec[k])
             raise InputError(f"{path}: made with other settings ({', '.join(diff)}); use another --out")
     else:
-        write_json(path, spec)
+        write_json(path, spec, indent=2)
 
 
 # ------------------------------------------------------------------------------- running
@@ -196,7 +197,7 @@ def run_cells(cells: list[Cell], out: Path, data: str, split: str, workers: int 
             c = futures[fut]
             try:
                 reports[c.name] = fut.result()
-                write_json(out / "cells" / c.name / "report.json", reports[c.name])
+                write_json(out / "cells" / c.name / "report.json", reports[c.name], indent=2)
             except Exception as exc:  # noqa: BLE001 - one failed cell must not stop the grid
                 errors[c.name] = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
                 tqdm.write(f"cell {c.name} failed: {exc}")
