@@ -25,7 +25,7 @@ bench-quick: $(STAMP)
 	$(BIN)/prefcvae bench --preset quick --out runs/bench-quick
 
 study: $(STAMP)
-	$(BIN)/prefcvae study --out results/study
+	$(BIN)/prefcvae study --out runs/study
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

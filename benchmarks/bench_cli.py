@@ -32,7 +32,7 @@ from common.modes import NAMES, Mode
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", type=Path, default=Path("results/bench"), help="output folder (default results/bench)")
+    p.add_argument("--out", type=Path, default=Path("runs/bench"), help="output folder (default runs/bench)")
     p.add_argument("--scenarios", default=None, help="comma list (default: the preset's; sim.SCENARIOS lists them, "
                    "sim.HARD_SCENARIOS the hard ones)")
     p.add_argument("--modes", default=None, help=f"comma list of {', '.join(NAMES)} (default: the preset's; none with --agent)")

@@ -15,7 +15,8 @@ interval over the vehicles:
   ``road_speed``: ``StyleEstimator(reading="reference", reference_speed=...)``).
 
 Recordings go to ``--runs`` (resumable: ``prefcvae data`` skips episodes on disk); the table
-is written atomically to ``--json`` with a plot next to it (``--plot``).
+is written atomically to ``--json`` and its plot to ``--plot`` (by default the committed
+``results/predictor/style-by-traffic-density.json`` and ``results/figures/style-by-traffic-density.png``).
 """
 
 from __future__ import annotations
@@ -116,8 +117,8 @@ def main(argv=None) -> int:
     p.add_argument("--backends", default=",".join(BACKENDS))
     p.add_argument("--seed", type=int, default=700, help="seed of each cell's first episode")
     p.add_argument("--runs", type=Path, default=Path("runs/style-traffic"))
-    p.add_argument("--json", type=Path, default=Path("docs/benchmarks/style/style_traffic.json"))
-    p.add_argument("--plot", type=Path, default=Path("docs/figures/style_traffic.png"))
+    p.add_argument("--json", type=Path, default=Path("results/predictor/style-by-traffic-density.json"))
+    p.add_argument("--plot", type=Path, default=Path("results/figures/style-by-traffic-density.png"))
     args = p.parse_args(argv)
     try:
         densities = [float(x) for x in args.densities.split(",")]

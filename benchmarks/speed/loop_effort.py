@@ -26,7 +26,7 @@ from common.cli import command_line
 from common.errors import InputError
 from common.modes import Mode
 
-DEFAULT_OUT = Path("results") / "loop_effort.json"
+DEFAULT_OUT = Path("runs") / "loop_effort.json"
 THRESHOLDS = (6, 9, 15)  # iterations per call
 
 
@@ -50,6 +50,9 @@ class CountingPlanner:
 
     def reset(self) -> None:
         self.planner.reset()
+
+    def solver_identity(self) -> dict:
+        return self.planner.solver_identity()
 
     def plan(self, ego, reference, obstacles, sanitize: bool = False):
         self.planner.nlp.effort_log = solves = []

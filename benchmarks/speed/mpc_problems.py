@@ -8,7 +8,7 @@ problems in order through one planner (:func:`replay`) rebuilds it as the loop d
 the planner's own previous solution, so a changed planner is timed with its own warm
 starts. The status the recording planner returned is kept (``recorded_status``).
 
-The file (``results/mpc_problems.npz``, written atomically) holds flat arrays;
+The file (``runs/mpc_problems.npz`` by default, written atomically) holds flat arrays;
 :func:`load` turns them back into :class:`Episode` objects. The same command on the same
 machine regenerates it bit for bit; another CPU or library build may flip a plan and so
 the rest of that episode (the loop is chaotic), which changes the problems but not what
@@ -31,7 +31,7 @@ from common import atomic
 from common.errors import InputError
 from common.modes import Mode
 
-DEFAULT_PATH = Path("results") / "mpc_problems.npz"  # regenerated, not committed (about 26 MB)
+DEFAULT_PATH = Path("runs") / "mpc_problems.npz"  # regenerated, not committed (about 26 MB)
 SCENARIOS = sim.SCENARIOS  # the default and the hard scenarios
 MODES = (Mode.CONTROLLED.value, Mode.RANDOM.value)
 KS = (5, 9)
@@ -73,6 +73,9 @@ class RecordingPlanner:
 
     def reset(self) -> None:
         self.planner.reset()
+
+    def solver_identity(self) -> dict:
+        return self.planner.solver_identity()
 
     def plan(self, ego, reference, obstacles, sanitize: bool = False):
         plan = self.planner.plan(ego, reference, obstacles, sanitize)

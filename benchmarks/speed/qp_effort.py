@@ -25,7 +25,7 @@ from common import atomic
 from common.cli import command_line
 from common.errors import InputError
 
-DEFAULT_OUT = Path("results") / "qp_effort.json"
+DEFAULT_OUT = Path("runs") / "qp_effort.json"
 
 
 class QPCounter:

@@ -384,7 +384,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--eval-windows", type=int, help="evaluate on at most N windows spread over the split")
     p.add_argument("--data", default=str(DEFAULT_DATA), help=f"data root (default {DEFAULT_DATA})")
     p.add_argument("--split", default="val", help="evaluation split (default val)")
-    p.add_argument("--out", default="results/controllability", help="output folder (cells are kept here)")
+    p.add_argument("--out", default="runs/hyperparameters",
+                   help="output folder (default runs/hyperparameters; cells are kept here)")
     p.add_argument("--workers", type=int, default=1, help="cells run in parallel (local processes)")
     p.add_argument("--ray-address", help="run the cells on this Ray cluster (e.g. auto, ray://host:10001)")
 
