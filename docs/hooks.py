@@ -3,9 +3,12 @@
 A line ``<!-- gen: NAME -->`` in a page is replaced by ``gen.generate(NAME)``. Each section is
 generated once per build. A generator that fails, or an unknown name, fails the build.
 
-The committed figures live in ``results/figures/`` beside the results that made them; they are
-added to the site as ``figures/<name>``, so a page links them as ``figures/NAME.png`` relative to
-the docs root (``../figures/NAME.png`` from a page one folder down).
+The figures live under ``results/`` beside the results that made them, and are added to the site
+under ``figures/`` (``gen.figures``): the files of ``results/figures/`` as ``figures/<name>``, and every
+PNG of another result folder with its folder, ``results/<folder>/<name>.png`` as
+``figures/<folder>/<name>.png``. A page links them relative to the docs root (``../figures/NAME.png``
+from a page one folder down). A generated section that shows a result's figure links it only when its
+file exists (``gen.study``), so the strict build passes before a run has written it.
 """
 
 from __future__ import annotations
@@ -23,9 +26,8 @@ sys.path.insert(0, str(DOCS.parent))
 os.environ.setdefault("PREFCVAE_JIT", "0")  # nothing here plans; never start a compiler
 
 from gen import generate  # noqa: E402
+from gen.figures import figure_uris  # noqa: E402
 from mkdocs.structure.files import File, Files  # noqa: E402
-
-FIGURES = DOCS.parent / "results" / "figures"
 
 MARKER = re.compile(r"^<!-- gen: ([\w-]+) -->$", re.M)
 log = logging.getLogger("mkdocs.hooks.gen")
@@ -37,11 +39,9 @@ def on_pre_build(config, **kwargs) -> None:
 
 
 def on_files(files: Files, config, **kwargs) -> Files:
-    if FIGURES.is_dir():
-        for path in sorted(FIGURES.iterdir()):
-            uri = f"figures/{path.name}"
-            if path.is_file() and files.get_file_from_path(uri) is None:
-                files.append(File(uri, str(FIGURES.parent), config["site_dir"], config["use_directory_urls"]))
+    for uri, path in figure_uris().items():
+        if files.get_file_from_path(uri) is None:
+            files.append(File.generated(config, uri, abs_src_path=str(path)))
     return files
 
 

@@ -131,15 +131,16 @@ def test_an_interim_answer_says_so_and_how_far_it_is(tmp_path):
     assert "-1.5 [-4.0, +1.0] points; no difference shown" in k3
     assert "no difference shown; the interval rules out differences beyond 3.0 points" in k5
     assert "At equal caution" not in k5  # no speed-matched row for K = 5 yet
-    assert "| 3 | 900 | 4.0 % | 7.0 % | -3.0 [-5.0, -1.0] | < 0.001 | -1.5 [-4.0, +1.0] | not yet |" in text
+    assert "| 3 | 900 | 4.0 % | 7.0 % | -3.0 [-5.0, -1.0] | < 0.001 | – | -1.5 [-4.0, +1.0] | not yet |" in text
     assert "SHA-256 `ffffffffffffffff…`" in text
 
 
 def test_a_final_answer_gives_the_stopping_reasons():
-    results = {"primary": [_primary(3, 4000, 0.06, 0.05, 0.004, 0.016, "ci_width"),
-                           _primary(5, 4000, 0.05, 0.05, -0.008, 0.008, "ci_width")]}
+    rule = "interval half-width <= 0.01 at every K"
+    results = {"primary": [_primary(3, 4000, 0.06, 0.05, 0.004, 0.016, rule),
+                           _primary(5, 4000, 0.05, 0.05, -0.008, 0.008, rule)]}
     text = answer(results)
-    assert text.startswith("**Final**: the study reached its stopping rule (K = 3: ci width; K = 5: ci width)")
+    assert text.startswith(f"**Final**: the study reached its stopping rule (K = 3: {rule}; K = 5: {rule})")
     assert "more at-fault collisions with controlled futures" in text
     assert "Interim" not in text and PRIMARY_COMMAND not in text
     assert answer({"primary": []}).startswith("`results/study-primary/results.json` holds no primary comparison")

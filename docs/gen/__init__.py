@@ -13,7 +13,7 @@ from collections.abc import Callable
 
 
 def _generators() -> dict[str, Callable[[], str]]:
-    from . import cli, envs, metrics, modes, planner_config, results_fields, scenario_options
+    from . import cli, envs, metrics, modes, planner_config, results_fields, scenario_options, study
 
     return {
         "cli": cli.markdown,
@@ -35,6 +35,8 @@ def _generators() -> dict[str, Callable[[], str]]:
         "gym-observation": envs.observation_markdown,
         "gym-action": envs.action_markdown,
         "gym-info": envs.info_markdown,
+        "study-primary": study.study_markdown,
+        "discordance": study.discordance_markdown,
     }
 
 

@@ -2,10 +2,12 @@
 
 ``answer`` reads ``results/study-primary/results.json``: a ``primary`` row per K (``k``, ``n_pairs``,
 ``controlled_rate``, ``random_rate``, ``difference`` = controlled − random, ``ci_low``, ``ci_high``, ``p``,
-``stopped_because``; rates and differences as fractions) and a ``speed_matched`` row per K (``k``,
-``controlled_speed``, ``random_rate_at_controlled_speed``, ``difference``, ``ci_low``, ``ci_high``). It says
-what the file holds: an interim state while any K has no ``stopped_because``, the final answer once every K
-has one, and which command makes the file while there is none.
+``p_holm``, ``stopped_because``; rates and differences as fractions) and a ``speed_matched`` row per K (``k``,
+``controlled_speed``, ``random_rate_at_controlled_speed``, ``difference``, ``ci_low``, ``ci_high``,
+``bracketed``). It says what the file holds: the final answer once every K's ``stopped_because`` is one of
+the stopping rule's reasons (``RULE_REASONS``, those of ``benchmarks.study.analysis.stopping``), an interim
+state otherwise (a study paused by its time budget or a ``--max-branches`` cap has not reached its rule), and
+which command makes the file while there is none.
 """
 
 from __future__ import annotations
@@ -15,6 +17,8 @@ import subprocess
 from pathlib import Path
 
 PRIMARY_COMMAND = "prefcvae study --protocol benchmarks/protocols/primary.toml --out results/study-primary"
+# how the reasons of benchmarks.study.analysis.stopping begin: the study's own stopping rule
+RULE_REASONS = ("interval half-width", "group-sequential boundary", "last look reached", "errored pairs")
 
 
 def _pts(x: float | None) -> str:
@@ -44,17 +48,23 @@ def _verdict(row: dict) -> str:
     return f"no difference shown; the interval rules out differences beyond {100 * max(-lo, hi):.1f} points"
 
 
+def _final(row: dict) -> bool:
+    """Whether the study stopped by its own rule (not paused by a budget, a cap or a report-only rewrite)."""
+    return str(row.get("stopped_because") or "").startswith(RULE_REASONS)
+
+
 def _stopped(row: dict) -> str:
-    reason = row.get("stopped_because")
-    return str(reason).replace("_", " ") if reason else "not yet"
+    return str(row["stopped_because"]) if _final(row) else "not yet"
 
 
 def _status(rows: list[dict]) -> str:
     pairs = " and ".join(f"{r.get('n_pairs', 0):,} pairs at K = {r['k']}" for r in rows)
-    if all(r.get("stopped_because") for r in rows):
+    if all(_final(r) for r in rows):
         reasons = "; ".join(f"K = {r['k']}: {_stopped(r)}" for r in rows)
         return f"**Final**: the study reached its stopping rule ({reasons}), with {pairs}."
-    return (f"**Interim**: {pairs} so far; the study has not reached its stopping rule, so these "
+    paused = {str(r["stopped_because"]) for r in rows if r.get("stopped_because") and not _final(r)}
+    why = f" (paused: {'; '.join(sorted(paused))})" if paused else ""
+    return (f"**Interim**: {pairs} so far; the study has not reached its stopping rule{why}, so these "
             f"intervals will narrow. `{PRIMARY_COMMAND}` resumes it.")
 
 
@@ -73,21 +83,23 @@ def answer(results: dict | None) -> str:
         k = r["k"]
         line = (f"- **K = {k}**: planning against {k} controlled futures, the ego collided at fault in "
                 f"{_pct(r.get('controlled_rate'))} of branches, against {_pct(r.get('random_rate'))} with {k} random "
-                f"futures: {_interval(r)} points (95 % CI), {_p_is(r.get('p'))}, {r.get('n_pairs', 0):,} pairs; "
-                f"{_verdict(r)}.")
+                f"futures: {_interval(r)} points (95 % CI), {_p_is(r.get('p'))}{_holm(r)}, "
+                f"{r.get('n_pairs', 0):,} pairs; {_verdict(r)}.")
         m = matched.get(k)
         if m is not None and m.get("difference") is not None:
+            extrapolated = ", extrapolated beyond random's speeds" if m.get("bracketed") is False else ""
             line += (f" At equal caution (random's rate at controlled's mean speed, "
-                     f"{m['controlled_speed']:.1f} m/s: {_pct(m.get('random_rate_at_controlled_speed'))}) the "
+                     f"{m['controlled_speed']:.1f} m/s{extrapolated}: "
+                     f"{_pct(m.get('random_rate_at_controlled_speed'))}) the "
                      f"difference is {_interval(m)} points; {_verdict(m)}.")
         out.append(line)
-    out += ["", "| K | pairs | controlled | random | controlled − random, points [95 % CI] | p | "
-            "at equal caution, points [95 % CI] | stopped because |", "|---:|---:|---:|---:|---|---:|---|---|"]
+    out += ["", "| K | pairs | controlled | random | controlled − random, points [95 % CI] | p | p (Holm) | "
+            "at equal caution, points [95 % CI] | stopped because |", "|---:|---:|---:|---:|---|---:|---:|---|---|"]
     for r in rows:
         m = matched.get(r["k"], {})
         out.append(f"| {r['k']} | {r.get('n_pairs', 0):,} | {_pct(r.get('controlled_rate'))} | "
-                   f"{_pct(r.get('random_rate'))} | {_interval(r)} | {_p(r.get('p'))} | {_interval(m)} | "
-                   f"{_stopped(r)} |")
+                   f"{_pct(r.get('random_rate'))} | {_interval(r)} | {_p(r.get('p'))} | {_p(r.get('p_holm'))} | "
+                   f"{_interval(m)} | {_stopped(r)} |")
     if results.get("protocol_sha256"):
         out += ["", f"Protocol `benchmarks/protocols/primary.toml`, SHA-256 `{results['protocol_sha256'][:16]}…`."]
     return "\n".join(out) + "\n"
@@ -97,6 +109,11 @@ def _p(p: float | None) -> str:
     if p is None:
         return "–"
     return f"{p:.3f}" if p >= 0.001 else "< 0.001"
+
+
+def _holm(row: dict) -> str:
+    """`` (Holm 0.824)``: the p value adjusted over the primary comparisons, where the file has it."""
+    return "" if row.get("p_holm") is None else f" (Holm {_p(row['p_holm'])})"
 
 
 def _p_is(p: float | None) -> str:
