@@ -77,10 +77,19 @@ def test_aggregate_rows_and_paired(tmp_path):
     assert summary[0] == "at-fault collisions at K = 5 (n/N)" and "5/10" in summary[2] and "1/10" in summary[2]
 
     assert csv_text(res["rows"]).splitlines()[0].startswith("scenario,mode,k,episodes")
+    files = {"results.json", "results.csv", "results.md", "collision_rate.png", "safety_vs_progress.png"}
     written = write_all(tmp_path, res)
-    assert all(p.stat().st_size > 0 for p in written) and len(written) == 6
+    assert all(p.stat().st_size > 0 for p in written) and {p.name for p in written} == files  # one K: no K plot
     only_errors = build_results({"primary_k": 5}, [rows[-1]], ["highway"])  # nothing to plot: still written
-    assert len(write_all(tmp_path / "errors", only_errors)) == 6
+    assert {p.name for p in write_all(tmp_path / "errors", only_errors)} == files
+    # controlled and random at a second K: a K sweep, and its plot
+    swept = rows + [_row("highway", mode, 3, e, False) for mode in ("controlled", "random") for e in range(3)]
+    written = write_all(tmp_path / "sweep", build_results({"primary_k": 5}, swept, ["highway"]))
+    assert {p.name for p in written} == files | {"collision_vs_k.png"}
+    assert all(p.stat().st_size > 0 for p in written)
+    # the same folder without the sweep: the stale K plot is removed, not left to mislead
+    write_all(tmp_path / "sweep", res)
+    assert not (tmp_path / "sweep" / "collision_vs_k.png").exists()
 
 
 def test_at_fault_counts_drive_the_paired_test():
