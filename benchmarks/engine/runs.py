@@ -52,13 +52,14 @@ def split_list(text: str, what: str) -> list[str]:
     return list(dict.fromkeys(items))
 
 
-def parse_options(items: list[str], flag: str) -> dict:
-    """KEY=VALUE pairs, VALUE parsed as JSON when it parses, else kept as a string."""
+def parse_sim_options(items: list[str]) -> dict:
+    """``--sim-option`` KEY=VALUE pairs, VALUE parsed as JSON when it parses, else kept as a string (checked
+    per scenario by ``sim.check_options``)."""
     out = {}
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or not key:
-            raise InputError(f"{flag}: expected KEY=VALUE, got {item!r}")
+            raise InputError(f"--sim-option: expected KEY=VALUE, got {item!r}")
         try:
             out[key] = json.loads(value)
         except json.JSONDecodeError:
@@ -83,12 +84,13 @@ def resolve_checkpoint(scenario: str, override: Path | None) -> str:
                      f"(pass --checkpoint or --modes cv,static)")
 
 
-def check_planner_options(options: dict, predict_agents: int) -> None:
-    """The planner options as every episode will use them, checked once (InputError, nothing started)."""
-    from planner import make_config
+def parse_planner_flags(items: list[str]) -> dict:
+    """``--planner-option`` NAME=VALUE items as PlannerConfig fields, parsed and checked once by
+    ``planner.parse_planner_options`` (InputError naming the flag, before anything starts)."""
+    from planner import parse_planner_options
 
     try:
-        make_config(**{"samples": 1, "max_obstacles": predict_agents, "time_budget_ms": None, **options})
+        return parse_planner_options(items)
     except InputError as exc:
         raise InputError(f"--planner-option: {exc}") from None
 
@@ -141,11 +143,10 @@ def resolve(args: argparse.Namespace) -> dict:
     if args.max_steps is not None and args.max_steps < 1:
         raise InputError(f"--max-steps: must be >= 1, got {args.max_steps}")
     sim_options = {"duration": preset["duration"] if args.duration is None else args.duration}
-    sim_options.update(parse_options(args.sim_option, "--sim-option"))
+    sim_options.update(parse_sim_options(args.sim_option))
     for s in scenarios:  # every option of every scenario, before anything starts
         sim.check_options(s, **sim_options)
-    planner_options = parse_options(args.planner_option, "--planner-option")
-    check_planner_options(planner_options, args.predict_agents)
+    planner_options = parse_planner_flags(args.planner_option)
     learned = any(Mode(m).needs_model for m in modes)
     checkpoints = {s: resolve_checkpoint(s, args.checkpoint) if learned else None for s in scenarios}
     caches = AgentCaches()

@@ -97,9 +97,8 @@ def summarize(calls: list[dict]) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from benchmarks.engine.episode import EpisodeSpec
     from benchmarks.engine.mpc_agent import AgentCaches
-    from benchmarks.engine.runs import check_planner_options, parse_options
+    from benchmarks.engine.runs import parse_planner_flags
 
     parser = argparse.ArgumentParser(prog="python -m benchmarks.speed.loop_effort", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="the JSON to write (default: %(default)s)")
@@ -121,8 +120,7 @@ def main(argv: list[str] | None = None) -> int:
         modes = [Mode(m).value for m in args.modes.split(",") if m]
         if args.episodes < 1:
             raise InputError(f"--episodes: must be >= 1, got {args.episodes}")
-        options = parse_options(args.planner_option, "--planner-option")
-        check_planner_options(options, EpisodeSpec.predict_agents)  # the episodes' default
+        options = parse_planner_flags(args.planner_option)
     except (InputError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

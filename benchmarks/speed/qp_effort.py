@@ -68,7 +68,7 @@ def summarize(records: list[tuple[int, bool]], limit: int) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from benchmarks.engine.runs import parse_options
+    from benchmarks.engine.runs import parse_planner_flags
     from planner import MPCPlanner, make_config
     from planner.nlp import HPIPM
 
@@ -86,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
             raise InputError(f"--every: must be >= 1, got {args.every}")
         if not args.problems.is_file():
             raise InputError(f"--problems: {args.problems} not found (python -m benchmarks.speed.mpc_problems records it)")
-        options = parse_options(args.planner_option, "--planner-option")
+        options = parse_planner_flags(args.planner_option)
         episodes = mpc_problems.load(args.problems)[::args.every]
         # HPIPM's QPs: sqpmethod's (qpsol 'riccati', the default, counts its own in SQP.stats()["qp_iter"])
         options = {"qpsol": "hpipm", **options}
