@@ -7,7 +7,9 @@ must be finite and within the range below; a scenario's own numeric options must
 
 from __future__ import annotations
 
+import os
 from numbers import Real
+from pathlib import Path
 from typing import Any
 
 from common.checks import SPEED_LIMIT, integer, number
@@ -24,6 +26,7 @@ _RANGES = {
 }
 _COUNTS = {"max_vehicles": (1, 256), "n_lanes": (1, 16), "lane_points": (2, 1000)}
 _PAIRS = ("accel_range", "steer_range", "render_size")
+_OUTPUT_FILES = ("ssm_output",)  # None, or a file to write into an existing folder
 
 
 def _pair(where: str, name: str, value) -> None:
@@ -34,6 +37,19 @@ def _pair(where: str, name: str, value) -> None:
         raise InputError(f"{where}: option {name} must be (low, high) with low < high, got {value!r}")
     if name == "render_size" and min(lo, hi) < 1:
         raise InputError(f"{where}: option {name} must be (width, height) in pixels, got {value!r}")
+
+
+def _output_file(label: str, value) -> None:
+    if value is None:
+        return
+    text = os.fspath(value) if isinstance(value, (str, os.PathLike)) else None
+    if not isinstance(text, str) or not text.strip():
+        raise InputError(f"{label}: expected a file path or None, got {value!r}")
+    path = Path(text).resolve()
+    if path.is_dir():
+        raise InputError(f"{label}: {text} is a folder, expected a file path")
+    if not path.parent.is_dir():
+        raise InputError(f"{label}: folder {path.parent} does not exist")
 
 
 def check_options(where: str, defaults: dict[str, Any], options: dict[str, Any]) -> dict[str, Any]:
@@ -48,6 +64,8 @@ def check_options(where: str, defaults: dict[str, Any], options: dict[str, Any])
             integer(value, label, *_COUNTS[name])
         elif name in _PAIRS:
             _pair(where, name, value)
+        elif name in _OUTPUT_FILES:
+            _output_file(label, value)
         elif name == "mix":
             try:
                 parse_mix(value)

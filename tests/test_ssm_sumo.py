@@ -132,10 +132,14 @@ def test_where_the_definitions_differ_is_rare_and_away_from_conflicts(run):
     assert not ({FOLLOWING_FOLLOWER, FOLLOWING_LEADER} & set(ours_only))
 
 
-def test_ssm_output_must_be_a_path():
-    env = sim.make("sumo-highway", seed=0, ssm_output=3)
-    try:
-        with pytest.raises(InputError, match="ssm_output"):
-            env.reset()
-    finally:
-        env.close()
+@pytest.mark.parametrize("value, message", [
+    (3, "option ssm_output: expected a file path or None, got 3"),
+    ("", "option ssm_output: expected a file path or None"),
+    (".", "option ssm_output: . is a folder"),
+    ("no/such/folder/ssm.xml", "option ssm_output: folder .* does not exist"),
+])
+def test_a_bad_ssm_output_is_refused_at_make(value, message):
+    with pytest.raises(InputError, match=message):
+        sim.check_options("sumo-highway", ssm_output=value)
+    with pytest.raises(InputError, match=message):
+        sim.make("sumo-highway", seed=0, ssm_output=value)
