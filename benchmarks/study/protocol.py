@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from common.errors import InputError
@@ -67,7 +67,8 @@ def _need(table: dict, key: str, where: str, kind: type | tuple):
         raise InputError(f"{where}: missing field {key!r}")
     value = table[key]
     if not isinstance(value, kind) or isinstance(value, bool) and kind is not bool:
-        raise InputError(f"{where}.{key}: expected {getattr(kind, '__name__', kind)}, got {value!r}")
+        expected = " or ".join(t.__name__ for t in (kind if isinstance(kind, tuple) else (kind,)))
+        raise InputError(f"{where}.{key}: expected {expected}, got {value!r}")
     return value
 
 
@@ -82,9 +83,17 @@ def _comparisons(doc: dict, section: str, arms: set[str], src: str) -> list[Comp
     return out
 
 
-def _check_arms(arms: list[dict], src: str) -> None:
+def _check_arm(a: dict, where: str) -> None:
     from common.modes import Mode
 
+    Mode.parse(_need(a, "mode", where, str), f"{where}.mode")
+    if _need(a, "k", where, int) < 1:
+        raise InputError(f"{where}.k: must be >= 1, got {a['k']}")
+    if not 0.1 <= float(a.get("speed_factor", 1.0)) <= 2.0:
+        raise InputError(f"{where}.speed_factor: expected 0.1 .. 2, got {a.get('speed_factor')}")
+
+
+def _check_arms(arms: list[dict], src: str) -> None:
     seen = set()
     for i, a in enumerate(arms):
         where = f"{src}: arms[{i}]"
@@ -92,11 +101,18 @@ def _check_arms(arms: list[dict], src: str) -> None:
         if name in seen:
             raise InputError(f"{where}.name: arm {name!r} appears twice")
         seen.add(name)
-        Mode.parse(_need(a, "mode", where, str), f"{where}.mode")
-        if _need(a, "k", where, int) < 1:
-            raise InputError(f"{where}.k: must be >= 1, got {a['k']}")
-        if not 0.1 <= float(a.get("speed_factor", 1.0)) <= 2.0:
-            raise InputError(f"{where}.speed_factor: expected 0.1 .. 2, got {a.get('speed_factor')}")
+        _check_arm(a, where)
+
+
+def _check_k(k, arm_names: list[str], arms: list[dict], where: str) -> int:
+    """The K of a comparison: its arms' common K; a K given in the file must be theirs."""
+    ks = {a["name"]: a["k"] for a in arms}
+    theirs = ", ".join(f"{n} K = {ks[n]}" for n in arm_names)
+    if k is not None and (not isinstance(k, int) or isinstance(k, bool) or any(ks[n] != k for n in arm_names)):
+        raise InputError(f"{where}.k: {k!r}, but its arms run {theirs}")
+    if len({ks[n] for n in arm_names}) > 1:
+        raise InputError(f"{where}: its arms run different K ({theirs}): it compares at one K")
+    return ks[arm_names[0]]
 
 
 def _check_serves(arms: list[dict], design: dict, src: str) -> None:
@@ -142,11 +158,14 @@ def load(path: Path, check_model: bool = True) -> Protocol:
                       ("checkpoint", str), ("seed", int), ("pilot_seed", int), ("reference", dict)):
         _need(design, key, f"{src}: design", kind)
     arms = _need(doc, "arms", src, list)
-    _check_arms(arms + [{"name": "<reference>", **design["reference"]}], src)
+    _check_arms(arms, src)
+    _check_arm(design["reference"], f"{src}: design.reference")
     names = {a["name"] for a in arms}
     hypotheses = _comparisons(doc, "hypotheses", names, src)
     if not hypotheses:
         raise InputError(f"{src}: hypotheses: at least one is needed")
+    hypotheses = [replace(h, k=_check_k(h.k, [h.a, h.b], arms, f"{src}: hypotheses[{i}]"))
+                  for i, h in enumerate(hypotheses)]
     endpoints = _need(doc, "endpoints", src, dict)
     if _need(endpoints, "primary", f"{src}: endpoints", str) not in BINARY_ENDPOINTS:
         raise InputError(f"{src}: endpoints.primary: unknown binary endpoint {endpoints['primary']!r} "
@@ -168,7 +187,8 @@ def load(path: Path, check_model: bool = True) -> Protocol:
         for name in [arm, *against]:
             if name not in names:
                 raise InputError(f"{where}: unknown arm {name!r}")
-        matched.append(SpeedMatch(_need(m, "k", where, int), arm, tuple(against)))
+        matched.append(SpeedMatch(_check_k(_need(m, "k", where, int), [arm, *against], arms, where), arm,
+                                  tuple(against)))
     scenarios = _need(doc, "scenarios", src, dict)
     for i, s in enumerate(_need(scenarios, "candidates", f"{src}: scenarios", list)):
         if s not in sim.SCENARIOS:
