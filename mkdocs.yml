@@ -88,11 +88,13 @@ nav:
       - The planner: concepts/planner.md
       - At-fault collisions: concepts/collisions.md
       - Metrics: concepts/metrics.md
+      - Event branches and the study: concepts/branches.md
   - How-to guides:
       - how-to/index.md
       - Train on your own nuScenes copy: how-to/train-nuscenes.md
       - Add a scenario: how-to/add-scenario.md
       - Plug in your own agent: how-to/own-agent.md
+      - Run the study: how-to/run-study.md
       - Run the study on a Ray cluster: how-to/ray-cluster.md
       - Read the results files: how-to/results-files.md
   - Reference:

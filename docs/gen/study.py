@@ -79,12 +79,14 @@ def _not_yet(what: str, command: str) -> str:
 
 
 def _primary(rows: list[dict]) -> list[str]:
-    out = ["| K | pairs | controlled | random | controlled − random, points [95 % CI] | p (exact McNemar) | "
-           "p (Holm) | z | boundary z | stopped because |", "|---:|---:|---:|---:|---|---:|---:|---:|---:|---|"]
+    out = ["| K | pairs | controlled | random | controlled − random, points [95 % CI] | p exact McNemar / Holm | "
+           "z / boundary at the look |", "|---:|---:|---:|---:|---|---:|---:|"]
     for r in rows:
         out.append(f"| {r['k']} | {r.get('n_pairs', 0):,} | {_pct(r.get('controlled_rate'))} | "
-                   f"{_pct(r.get('random_rate'))} | {_ci(r)} | {_p(r.get('p'))} | {_p(r.get('p_holm'))} | "
-                   f"{_num(r.get('z'))} | {_num(r.get('boundary_z'))} | {r.get('stopped_because') or 'not yet'} |")
+                   f"{_pct(r.get('random_rate'))} | {_ci(r)} | {_p(r.get('p'))} / {_p(r.get('p_holm'))} | "
+                   f"{_num(r.get('z'))} / {_num(r.get('boundary_z'))} |")
+    reasons = sorted({str(r["stopped_because"]) for r in rows if r.get("stopped_because")})
+    out += ["", f"Stopped because: {'; '.join(reasons)}." if reasons else "The stopping rule has not ended it yet."]
     strata = [(r["k"], s) for r in rows for s in r.get("strata") or []]
     if strata:
         out += ["", "Per scenario (the strata of the pooled difference):", "",
