@@ -24,6 +24,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-branches", type=int, default=None, metavar="N",
                    help="a smoke run: a one-seed pilot, then stop once the main run has N branches")
     p.add_argument("--pilot-only", action="store_true", help="stop once the pilot has fixed OUT/plan.json")
+    p.add_argument("--report-only", action="store_true", help="run nothing: rewrite OUT's results, tables and "
+                   "figures from its store")
     p.add_argument("--budget-min", type=float, default=None, help="start no chunk after this many minutes")
     p.add_argument("--workers", type=int, default=2, help="worker processes (0 = in this process)")
     p.add_argument("--ray-address", default=None, help="run episode seeds as Ray tasks on this cluster (e.g. auto)")
@@ -41,5 +43,6 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--workers: must be >= 0 (0 = in this process), got {args.workers}")
     proto = protocol.load(args.protocol)
     runner.run(proto, args.out, workers=args.workers, ray_address=args.ray_address, max_branches=args.max_branches,
-               budget_min=args.budget_min, pilot_only=args.pilot_only, progress=not args.no_progress)
+               budget_min=args.budget_min, pilot_only=args.pilot_only, report_only=args.report_only,
+               progress=not args.no_progress)
     return 0

@@ -8,6 +8,7 @@ atomically; without ``--resume`` the old file is moved aside to ``episodes.jsonl
 
 from __future__ import annotations
 
+import gzip
 import json
 import os
 import warnings
@@ -18,11 +19,13 @@ from common.errors import InputError
 
 
 def read_jsonl(path: Path) -> list[dict]:
-    """Rows of an episodes.jsonl; an unreadable (torn) line is skipped with a warning."""
+    """Rows of an episodes.jsonl (or of its gzip-compressed copy, ``*.jsonl.gz``); an unreadable (torn) line
+    is skipped with a warning."""
     rows = []
     if not path.is_file():
         return rows
-    for n, line in enumerate(path.read_text().splitlines(), 1):
+    text = gzip.decompress(path.read_bytes()).decode() if path.suffix == ".gz" else path.read_text()
+    for n, line in enumerate(text.splitlines(), 1):
         if not line.strip():
             continue
         try:

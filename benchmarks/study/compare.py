@@ -37,14 +37,23 @@ IGNORED = {"wall_s", "sim_s", "agent_s", "solve_ms", "predict_ms", "solve_ms_med
            "checkpoint", "attempts", "traceback"}
 
 
-def differences(a: list[dict], b: list[dict], ignored: set[str] = IGNORED) -> list[str]:
-    """Lines ``key field: a != b`` for every outcome field that differs, and keys only one run has."""
+def _same(x, y, rel: float) -> bool:
+    if isinstance(x, float) and isinstance(y, float):
+        return abs(x - y) <= rel * max(abs(x), 1.0)
+    return x == y
+
+
+def differences(a: list[dict], b: list[dict], ignored: set[str] = IGNORED, only: list[str] | None = None,
+                rel: float = 0.0) -> list[str]:
+    """Lines ``key field: a != b`` for every outcome field that differs (``only``: just these fields; floats
+    within ``rel`` relative tolerance agree), and keys only one run has."""
     ra, rb = {r["key"]: r for r in a}, {r["key"]: r for r in b}
     out = [f"{k}: only in the first run" for k in sorted(set(ra) - set(rb))]
     out += [f"{k}: only in the second run" for k in sorted(set(rb) - set(ra))]
     for k in sorted(set(ra) & set(rb)):
-        for f in sorted((set(ra[k]) | set(rb[k])) - ignored):
-            if f in ra[k] and f in rb[k] and ra[k][f] != rb[k][f]:
+        fields = only if only is not None else sorted((set(ra[k]) | set(rb[k])) - ignored)
+        for f in fields:
+            if f in ra[k] and f in rb[k] and not _same(ra[k][f], rb[k][f], rel):
                 out.append(f"{k} {f}: {ra[k][f]!r} != {rb[k][f]!r}")
     return out
 
@@ -130,6 +139,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--paired", type=Path, help="write the paired at-fault / fallback comparison here (JSON)")
     p.add_argument("--rerun", type=Path, help="write the rerun check here (JSON): episodes compared, episodes whose "
                    "outcome differs, at-fault outcomes flipped, and every comparison's conclusion in both runs")
+    p.add_argument("--fields", default=None, help="compare only these fields (comma list), e.g. across versions whose "
+                   "rows carry different metrics")
+    p.add_argument("--rel-tol", type=float, default=0.0, help="floats within this relative tolerance agree (default 0)")
     args = p.parse_args(argv)
     rows = [load_side(x) for x in (args.first, args.second)]
     if args.paired:
@@ -139,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
         atomic.write_json(args.paired, result, indent=2)
         plot_paired_runs(result, args.paired.with_suffix(".png"),
                          tuple(Path(x.split(",")[0]).name for x in (args.first, args.second)))
-    diff = differences(*rows)
+    diff = differences(*rows, only=args.fields.split(",") if args.fields else None, rel=args.rel_tol)
     for line in diff:
         print(line)
     found = conclusions(*rows)

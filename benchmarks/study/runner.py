@@ -137,7 +137,8 @@ def _say(text: str) -> None:
 
 
 def run(proto: Protocol, out: Path, workers: int = 2, ray_address: str | None = None, max_branches: int | None = None,
-        budget_min: float | None = None, pilot_only: bool = False, progress: bool = True) -> dict | None:
+        budget_min: float | None = None, pilot_only: bool = False, report_only: bool = False,
+        progress: bool = True) -> dict | None:
     """Run (or resume) the study of ``proto`` in ``out`` to its stopping rule (or the caps); its results."""
     t0 = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
@@ -147,6 +148,12 @@ def run(proto: Protocol, out: Path, workers: int = 2, ray_address: str | None = 
     if plan is not None and plan.get("protocol_sha256") != proto.sha256:
         raise InputError(f"{out}: holds the study of another protocol (plan.json sha256 {plan['protocol_sha256'][:12]}, "
                          f"{proto.path} is {proto.sha256[:12]}): use another --out")
+    if report_only:
+        if plan is None:
+            raise InputError(f"{out}: no plan.json: the study has not run its pilot yet")
+        rows = read_jsonl(out / STORE)
+        main = analysis.analyse(proto, plan, rows, None)
+        return analysis.write(proto, plan, rows, out, main["stopped_because"] or "not stopped (report only)")
     hashes: dict[str, str] = {}
 
     def chunk(phase: str, scenarios: list[str], episodes: range) -> list[dict]:
