@@ -110,10 +110,12 @@ def test_every_stopping_rule_reason_reads_as_final_and_a_pause_as_interim(proto)
         assert reason.startswith(RULE_REASONS)
         text = answer({"primary": [prim(3, reason), prim(5, reason)]})
         assert text.startswith(f"**Final**: the study reached its stopping rule (K = 3: {reason}")
-    for pause in ("budget (resume with the same command)", "--max-branches 20", "not stopped (report only)"):
+    for pause in ("budget (resume with the same command)", "--max-branches 20"):
         text = answer({"primary": [prim(3, pause), prim(5, pause)]})
         assert text.startswith("**Interim**") and f"(paused: {pause})" in text and PRIMARY_COMMAND in text
         assert "| not yet |" in text
+    text = answer({"primary": [prim(3, "not stopped (report only)"), prim(5, None)]})
+    assert text.startswith("**Interim**") and "paused" not in text and "| not yet |" in text
 
 
 def test_an_extrapolated_equal_caution_comparison_says_so():

@@ -62,7 +62,8 @@ def _status(rows: list[dict]) -> str:
     if all(_final(r) for r in rows):
         reasons = "; ".join(f"K = {r['k']}: {_stopped(r)}" for r in rows)
         return f"**Final**: the study reached its stopping rule ({reasons}), with {pairs}."
-    paused = {str(r["stopped_because"]) for r in rows if r.get("stopped_because") and not _final(r)}
+    paused = {str(r["stopped_because"]) for r in rows if r.get("stopped_because") and not _final(r)
+              and not str(r["stopped_because"]).startswith("not stopped")}  # a report-only rewrite paused nothing
     why = f" (paused: {'; '.join(sorted(paused))})" if paused else ""
     return (f"**Interim**: {pairs} so far; the study has not reached its stopping rule{why}, so these "
             f"intervals will narrow. `{PRIMARY_COMMAND}` resumes it.")
@@ -101,7 +102,8 @@ def answer(results: dict | None) -> str:
                    f"{_pct(r.get('random_rate'))} | {_interval(r)} | {_p(r.get('p'))} | {_p(r.get('p_holm'))} | "
                    f"{_interval(m)} | {_stopped(r)} |")
     if results.get("protocol_sha256"):
-        out += ["", f"Protocol `benchmarks/protocols/primary.toml`, SHA-256 `{results['protocol_sha256'][:16]}…`."]
+        protocol = results.get("protocol") or "benchmarks/protocols/primary.toml"
+        out += ["", f"Protocol `{protocol}`, SHA-256 `{results['protocol_sha256'][:16]}…`."]
     return "\n".join(out) + "\n"
 
 
