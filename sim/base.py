@@ -22,7 +22,6 @@ t = 0; a start where the ego collides during the warm-up is redrawn with another
 
 from __future__ import annotations
 
-import copy
 from typing import Any
 
 import gymnasium as gym
@@ -30,14 +29,15 @@ import numpy as np
 from gymnasium import spaces
 
 from common.errors import InputError
-from common.geometry import rect_overlap
-from common.timegrid import FUTURE_FRAMES, SIM_DT, STEPS_PER_FRAME
-from sim.collisions import Collision, classify
-from sim.events import EVENT_PATIENCE, Event, EventPlan, pick_target, schedule
+from common.timegrid import SIM_DT
+from sim.collisions import BoxCollisions
+from sim.events import Event, EventPlan, schedule
+from sim.forking import Forking
 from sim.geometry import Lane, LaneMap, time_to_collision
 from sim.lane_follower import lane_follow_action
 from sim.observation import History, lanes_observation, observation_space, others_observation
 from sim.options import check_options
+from sim.scripted import ScriptedEvents
 from sim.start import unsafe_at_start
 from sim.styles import StylePopulation, style_label
 
@@ -62,7 +62,7 @@ BASE_CONFIG: dict[str, Any] = {
 }
 
 
-class DrivingEnv(gym.Env):
+class DrivingEnv(Forking, ScriptedEvents, BoxCollisions, gym.Env):
     """The gymnasium face of every scenario."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -170,7 +170,7 @@ class DrivingEnv(gym.Env):
         collision = None if collision_with is None else self._classify(before, ego, collision_with, ids, states, a[0])
         offroad = self.lane_map.edge_excess(ego[:2]) > self.config["offroad_margin"]
         obs, ego_lane = self._observe()
-        step_progress = self._step_progress(before, ego, ego_lane or self._ego_lane)
+        step_progress = progress_along(before, ego, ego_lane or self._ego_lane)
         self._ego_lane = ego_lane or self._ego_lane
         self.progress += step_progress
         cfg = self.config
@@ -184,69 +184,6 @@ class DrivingEnv(gym.Env):
         info["collision_kind"] = None if collision is None else collision.kind
         info["at_fault"] = bool(collision is not None and collision.at_fault)
         return obs, float(reward), bool(terminated), bool(truncated), info
-
-    def _classify(self, ego_before: np.ndarray, ego: np.ndarray, partner: int, ids: np.ndarray,
-                  states: np.ndarray, accel: float) -> Collision:
-        """Kind and fault of the ego's collision with ``partner`` this step (:mod:`sim.collisions`)."""
-        if partner < 0:
-            return classify(ego_before, ego, None, ego, accel, SIM_DT, partner)
-        other = states[np.flatnonzero(ids == partner)[0]]
-        other_before = self.history.previous(partner)
-        lane = self._ego_lane
-        heading = lane.project(ego_before[:2])[2] if lane is not None else None
-        return classify(ego_before, ego, other_before, other, accel, SIM_DT, partner, heading)
-
-    def foresee(self, controls=()) -> tuple[np.ndarray, np.ndarray]:
-        """The simulator's own future of the traffic, 0.5 .. 6.0 s ahead (the ``oracle`` mode).
-
-        A copy of the world (:meth:`_fork`) runs FUTURE_FRAMES x 0.5 s on with the ego playing
-        ``controls`` (float [n, 2], one action per 0.1 s step) and then following its lane
-        (:func:`sim.lane_follower.lane_follow_action`); the scripted events fire in the copy as
-        they would here. This env is left exactly as it was. Returns ``ids`` int64[N] (every
-        vehicle seen in the copy) and ``poses`` float64[N, 12, 3] (x, y, yaw at each 0.5 s
-        frame; NaN once a vehicle has left the road).
-        """
-        controls = np.asarray(controls, np.float64).reshape(-1, 2)
-        twin = self._fork()
-        try:
-            return twin._play(controls, FUTURE_FRAMES * STEPS_PER_FRAME)
-        finally:
-            self._unfork(twin)
-
-    def _fork(self) -> DrivingEnv:
-        """A copy of this env whose steps leave this one untouched (backend hook; here a deep copy)."""
-        return copy.deepcopy(self, memo=self._shared_memo())
-
-    def _shared_memo(self) -> dict[int, object]:
-        """A deepcopy memo that shares what a fork never changes (the lanes, the spaces)."""
-        shared = (self.lanes, self.lane_map, self.route, self.observation_space, self.action_space)
-        return {id(x): x for x in shared}
-
-    def _unfork(self, twin: DrivingEnv) -> None:
-        """Release what :meth:`_fork` took (backend hook)."""
-
-    def _play(self, controls: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray]:
-        """Run ``steps`` steps of this (forked) env: ``controls`` first, then the lane follower."""
-        frames = steps // STEPS_PER_FRAME
-        tracks: dict[int, np.ndarray] = {}
-        for i in range(steps):
-            if i < len(controls):
-                accel, steer = np.clip(controls[i], self.action_space.low, self.action_space.high)
-            else:
-                accel, steer = lane_follow_action(self._observe()[0])
-            self._run_events()
-            self._advance(float(accel), float(steer))
-            self._record()
-            self.time += SIM_DT
-            if (i + 1) % STEPS_PER_FRAME == 0:
-                ids, states = self._traffic()
-                for vid, st in zip(ids.tolist(), states):
-                    if vid not in tracks:
-                        tracks[vid] = np.full((frames, 3), np.nan)
-                    tracks[vid][(i + 1) // STEPS_PER_FRAME - 1] = st[:3]
-        ids = np.array(sorted(tracks), np.int64)
-        poses = np.stack([tracks[v] for v in ids.tolist()]) if len(ids) else np.zeros((0, frames, 3))
-        return ids, poses
 
     def simulate(self, action) -> None:
         """Advance the world one step without building the observation (for speed measurements)."""
@@ -275,62 +212,11 @@ class DrivingEnv(gym.Env):
                 return False
         return True
 
-    def _run_events(self) -> None:
-        """Start the scripted events due now (:mod:`sim.events`) and end the ones whose time is up."""
-        now = self.time + 1e-9
-        for ev in self.events:
-            if ev.vehicle is not None and ev.ends <= now and not ev.done:
-                self._event_end(ev)
-                ev.done = True
-        due = [ev for ev in self.events if ev.time <= now and ev.vehicle is None and not ev.done]
-        if not due:
-            return
-        ids, states = self._traffic()
-        busy = {ev.vehicle for ev in self.events if ev.vehicle is not None and not ev.done}
-        for ev in due:
-            if ev.pinned is None:
-                vid = pick_target(ev.kind, self._ego(), ids, states, busy, self.event_plan)
-                ev.done = vid is None and now > ev.time + EVENT_PATIENCE  # nobody in place for a while: skipped
-            else:  # chosen ahead of time: that vehicle, or nobody once it has left the road
-                vid = ev.pinned if ev.pinned in ids.tolist() and ev.pinned not in busy else None
-                ev.done = vid is None
-            if vid is not None:
-                ev.vehicle, ev.started = vid, round(self.time, 3)
-                ev.ends = ev.started + self.event_plan.duration
-                busy.add(vid)
-                self._event_start(ev)
-
-    def pin_event(self, index: int) -> int | None:
-        """Choose now, from this moment's state, the vehicle that scheduled event ``index`` will command
-        (:func:`sim.events.pick_target` on the current geometry); it then carries the command out at the
-        event's time whatever the ego does meanwhile (or nobody, if it has left the road). Returns its id,
-        or None when no vehicle is in place now (the event is then skipped)."""
-        ev = self.events[index]
-        ids, states = self._traffic()
-        busy = {e.vehicle for e in self.events if e.vehicle is not None and not e.done}
-        ev.pinned = pick_target(ev.kind, self._ego(), ids, states, busy, self.event_plan)
-        ev.done = ev.pinned is None
-        return ev.pinned
-
-    def cancel_events_after(self, index: int) -> None:
-        """Cancel every scheduled event after ``index`` that has not fired (an event branch holds one event)."""
-        for ev in self.events[index + 1:]:
-            if ev.vehicle is None:
-                ev.done = True
-
     def snapshot(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The world now, for recorders: ego [6], traffic ids int64[N] and states float64[N, 6]
         (x, y, yaw, speed, length, width)."""
         ids, states = self._traffic()
         return self._ego().astype(np.float64), np.asarray(ids, np.int64), np.asarray(states, np.float64)
-
-    def _event_start(self, ev: Event) -> None:
-        """Give the event's vehicle its command (backend hook)."""
-        raise NotImplementedError
-
-    def _event_end(self, ev: Event) -> None:
-        """Hand the vehicle back to its own driver model (backend hook)."""
-        raise NotImplementedError
 
     def _clear_start(self) -> None:
         """Remove the vehicles that make t = 0 unsafe for the ego (:mod:`sim.start`)."""
@@ -345,11 +231,6 @@ class DrivingEnv(gym.Env):
     def _remove(self, vids: list[int]) -> None:
         """Take these vehicles out of the world now (backend hook)."""
         raise NotImplementedError
-
-    def reported_collision(self) -> int | None:
-        """What the simulator itself says the ego hit (None: nothing). Only reported in ``info``:
-        a collision is decided by the overlap of the two boxes (:meth:`_collision`)."""
-        return None
 
     def _style_of(self, vid: int) -> float:
         """The style of a vehicle, drawn (and applied by the backend) on first sight."""
@@ -375,28 +256,6 @@ class DrivingEnv(gym.Env):
         self._last_obs = obs
         return obs, ego_lane
 
-    @staticmethod
-    def _step_progress(before: np.ndarray, after: np.ndarray, lane: Lane | None) -> float:
-        """Displacement along the ego lane's direction (m)."""
-        disp = after[:2] - before[:2]
-        if lane is None:
-            return float(np.linalg.norm(disp))
-        _, _, heading = lane.project(after[:2])
-        return float(disp[0] * np.cos(heading) + disp[1] * np.sin(heading))
-
-    @staticmethod
-    def _collision(ego: np.ndarray, ids: np.ndarray, states: np.ndarray) -> int | None:
-        """Id of the nearest vehicle the ego rectangle overlaps (-1: a road object), or None."""
-        if len(ids) == 0:
-            return None
-        dist = np.linalg.norm(states[:, :2] - ego[:2], axis=1)
-        reach = (np.hypot(ego[4], ego[5]) + np.hypot(states[:, 4], states[:, 5])) / 2
-        near = np.flatnonzero(dist <= reach)
-        if len(near) == 0:
-            return None
-        hit = near[rect_overlap(ego[[0, 1, 2, 4, 5]], states[near][:, [0, 1, 2, 4, 5]])]
-        return int(ids[hit[np.argmin(dist[hit])]]) if len(hit) else None
-
     def _info(self, collision_with: int | None, offroad: bool, ids=None, states=None) -> dict[str, Any]:
         ego = self._ego()
         if ids is None:
@@ -418,3 +277,12 @@ class DrivingEnv(gym.Env):
             "events": [{"time": e.started, "scheduled": e.time, "kind": e.kind, "vehicle": e.vehicle}
                        for e in self.events if e.vehicle is not None],
         }
+
+
+def progress_along(before: np.ndarray, after: np.ndarray, lane: Lane | None) -> float:
+    """Displacement (m) from ``before`` to ``after`` along the lane's direction (the straight distance without a lane)."""
+    disp = after[:2] - before[:2]
+    if lane is None:
+        return float(np.linalg.norm(disp))
+    _, _, heading = lane.project(after[:2])
+    return float(disp[0] * np.cos(heading) + disp[1] * np.sin(heading))

@@ -21,6 +21,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from common.geometry import rect_overlap
+from common.timegrid import SIM_DT
+
 COMFORT_DECEL = 3.0  # m/s^2: braking harder than this and being rear-ended is the ego's fault
 STOPPED = 0.5  # m/s: an ego slower than this cannot cause a collision
 LATERAL_SPEED = 0.3  # m/s: sideways speed that counts as moving into another's space
@@ -85,3 +88,37 @@ def classify(ego_before: np.ndarray, ego: np.ndarray, other_before: np.ndarray |
     if kind == "rear":
         return Collision(partner, kind, bool(accel < -COMFORT_DECEL or moving_in))
     return Collision(partner, kind, kind in ("front", "lateral-move"))
+
+
+class BoxCollisions:
+    """The env's collision test (a real overlap of the boxes) and its classification; mixed into
+    :class:`sim.base.DrivingEnv`."""
+
+    def _classify(self, ego_before: np.ndarray, ego: np.ndarray, partner: int, ids: np.ndarray,
+                  states: np.ndarray, accel: float) -> Collision:
+        """Kind and fault of the ego's collision with ``partner`` this step (:mod:`sim.collisions`)."""
+        if partner < 0:
+            return classify(ego_before, ego, None, ego, accel, SIM_DT, partner)
+        other = states[np.flatnonzero(ids == partner)[0]]
+        other_before = self.history.previous(partner)
+        lane = self._ego_lane
+        heading = lane.project(ego_before[:2])[2] if lane is not None else None
+        return classify(ego_before, ego, other_before, other, accel, SIM_DT, partner, heading)
+
+    def reported_collision(self) -> int | None:
+        """What the simulator itself says the ego hit (None: nothing). Only reported in ``info``:
+        a collision is decided by the overlap of the two boxes (:meth:`_collision`)."""
+        return None
+
+    @staticmethod
+    def _collision(ego: np.ndarray, ids: np.ndarray, states: np.ndarray) -> int | None:
+        """Id of the nearest vehicle the ego rectangle overlaps (-1: a road object), or None."""
+        if len(ids) == 0:
+            return None
+        dist = np.linalg.norm(states[:, :2] - ego[:2], axis=1)
+        reach = (np.hypot(ego[4], ego[5]) + np.hypot(states[:, 4], states[:, 5])) / 2
+        near = np.flatnonzero(dist <= reach)
+        if len(near) == 0:
+            return None
+        hit = near[rect_overlap(ego[[0, 1, 2, 4, 5]], states[near][:, [0, 1, 2, 4, 5]])]
+        return int(ids[hit[np.argmin(dist[hit])]]) if len(hit) else None
