@@ -232,7 +232,7 @@ def throughput(rows: list[dict]) -> dict:
 def analyse(proto: Protocol, plan: dict, rows: list[dict], reason: str | None) -> dict:
     main = _ok(rows)
     scen = plan["qualified"]
-    errors = errored_pairs(main, proto, scen)
+    errors = errored_pairs([r for r in rows if r.get("phase", "main") == "main"], proto, scen)  # tasks' own rows too
     prim = primary(proto, plan, main) if scen else []
     stop = reason or stopping(proto, plan, prim, errors)
     for r in prim:

@@ -30,7 +30,7 @@ from pathlib import Path
 from benchmarks.engine.branches import BranchTask
 from benchmarks.engine.episode import episode_seed
 from benchmarks.engine.runs import CHECKPOINT_DIR, branch_hash, task_solvers
-from benchmarks.engine.store import open_store, read_jsonl
+from benchmarks.engine.store import open_store, read_jsonl, task_of
 from benchmarks.engine.workers import run_all
 from benchmarks.study import analysis, sequential
 from benchmarks.study.protocol import Protocol
@@ -118,8 +118,18 @@ def _pack(out: Path) -> None:
     atomic.write_bytes(out / (STORE + ".gz"), gzip.compress((out / STORE).read_bytes(), mtime=0))
 
 
-def _run_tasks(todo: list[BranchTask], out: Path, hashes: dict, workers: int, ray_address: str | None,
+def _rows(out: Path) -> list[dict]:
+    """The store's rows of the tasks that finished (their own row, written last, is there: an error row
+    too); the rows of a task cut short count for nothing until it runs again."""
+    rows = read_jsonl(out / STORE)
+    own = {r["key"] for r in rows if r.get("key") == task_of(r)}
+    return [r for r in rows if task_of(r) in own]
+
+
+def _run_tasks(todo: list[BranchTask], out: Path, workers: int, ray_address: str | None,
                progress: bool) -> list[dict]:
+    # this chunk's fingerprints only: the other chunks' rows, their error rows too, stay as they are
+    hashes = {t.key: branch_hash(t) for t in todo}
     store, done = open_store(out / STORE, hashes, resume=True, solvers={t.key: task_solvers(t) for t in todo})
     try:
         pending = [t for t in todo if t.key not in done]
@@ -129,7 +139,7 @@ def _run_tasks(todo: list[BranchTask], out: Path, hashes: dict, workers: int, ra
         store.close()
     if pending:
         _pack(out)
-    return read_jsonl(out / STORE)
+    return _rows(out)
 
 
 def _say(text: str) -> None:
@@ -151,15 +161,12 @@ def run(proto: Protocol, out: Path, workers: int = 2, ray_address: str | None = 
     if report_only:
         if plan is None:
             raise InputError(f"{out}: no plan.json: the study has not run its pilot yet")
-        rows = read_jsonl(out / STORE)
+        rows = _rows(out)
         main = analysis.analyse(proto, plan, rows, None)
         return analysis.write(proto, plan, rows, out, main["stopped_because"] or "not stopped (report only)")
-    hashes: dict[str, str] = {}
 
     def chunk(phase: str, scenarios: list[str], episodes: range) -> list[dict]:
-        todo = tasks(proto, phase, scenarios, episodes)
-        hashes.update({t.key: branch_hash(t) for t in todo})
-        return _run_tasks(todo, out, hashes, workers, ray_address, progress)
+        return _run_tasks(tasks(proto, phase, scenarios, episodes), out, workers, ray_address, progress)
 
     if plan is None:
         n_pilot = 1 if max_branches is not None else int(proto.scenarios["pilot_episodes"])
@@ -174,9 +181,9 @@ def run(proto: Protocol, out: Path, workers: int = 2, ray_address: str | None = 
         return None
     if not plan["qualified"]:
         _say("no candidate scenario qualified: nothing to run (see plan.json)")
-        return analysis.write(proto, plan, read_jsonl(out / STORE), out, "no scenario qualified")
+        return analysis.write(proto, plan, _rows(out), out, "no scenario qualified")
     per_chunk = int(proto.stopping["chunk_episodes"])
-    rows = read_jsonl(out / STORE)
+    rows = _rows(out)
     reason = None
     episode = 0
     while reason is None:
