@@ -34,7 +34,7 @@ from benchmarks.study.stats import mcnemar_exact, wilson_interval
 from common import atomic
 
 IGNORED = {"wall_s", "sim_s", "agent_s", "solve_ms", "predict_ms", "solve_ms_median", "solve_ms_p95", "predict_ms_median", "spec_hash",
-           "checkpoint", "attempts", "traceback"}
+           "checkpoint", "attempts", "traceback", "predict_s", "plan_s", "cpu_s"}  # the last three: a branch row's
 
 
 def _same(x, y, rel: float) -> bool:
