@@ -1,7 +1,10 @@
-"""`prefcvae study`: its power calculation against textbook cases, and chunked resume giving identical episodes."""
+"""`prefcvae study`: its statistics against textbook cases, and a tiny protocol run end to end: its plan,
+results, report and figures, the branch rows' safety measures, resume (nothing run twice, a task cut short run
+again), a failed task kept and counted, and the refusal of another protocol's folder."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 
@@ -11,6 +14,7 @@ import pytest
 from benchmarks import cli
 from benchmarks.engine.store import read_jsonl
 from benchmarks.study.compare import differences
+from benchmarks.study.runner import STORE
 from benchmarks.study.stats import (
     mcnemar_detectable,
     mcnemar_pairs_needed,
@@ -90,47 +94,222 @@ def test_paired_difference_interval_edges():
         paired_difference_interval(5, 6, 10, both=2)
 
 
-STUDY = ["study", "--scenarios", "highway", "--modes", "cv,controlled", "--duration", "1", "--workers", "2",
-         "--no-progress"]
+# a tiny branched study: one hard scenario, short branches, cheap arms (its pilot seed forks an event at once)
+TINY = """\
+[study]
+name = "tiny"
+question = "Does a tiny branched study run, resume and report?"
+[design]
+lead_s = 1.5
+horizon_s = 2.5
+prefix_s = 7.0
+reference = { mode = "cv", k = 1 }
+checkpoint = "sim-prefcvae.pt"
+seed = 0
+pilot_seed = 3
+[[arms]]
+name = "controlled-k2"
+mode = "controlled"
+k = 2
+[[arms]]
+name = "random-k2"
+mode = "random"
+k = 2
+[[arms]]
+name = "random-k2-slow"
+mode = "random"
+k = 2
+speed_factor = 0.85
+[[arms]]
+name = "cv"
+mode = "cv"
+k = 1
+[[hypotheses]]
+name = "controlled-vs-random-k2"
+k = 2
+a = "controlled-k2"
+b = "random-k2"
+[endpoints]
+primary = "at_fault"
+key_secondary = "tit_s2"
+cost = ["mean_speed"]
+[[speed_matched]]
+k = 2
+controlled = "controlled-k2"
+random = ["random-k2", "random-k2-slow"]
+[scenarios]
+candidates = ["braking"]
+random_arm = "random-k2"
+oracle_arm = "cv"
+random_min_rate = 0.0
+oracle_max_rate = 1.01
+pilot_episodes = 1
+pilot_arms = ["controlled-k2", "random-k2", "cv"]
+[stopping]
+ci_half_width = 0.01
+looks = 4
+alpha = 0.05
+max_error_share = 0.5
+chunk_episodes = 1
+[criticality]
+bands = [0.5, 2.0, 4.0]
+"""
+SMOKE = ["--max-branches", "2", "--workers", "1", "--no-progress"]
+BRANCH_FIELDS = ("min_ttc_s", "tet_s", "tit_s2", "max_drac_mps2", "min_gap_m", "impact_speed_mps",
+                 "in_loop_min_ade_m", "criticality", "at_fault", "collision")
 
 
-@pytest.mark.slow
-def test_chunked_resume_gives_identical_episodes(tmp_path):
-    # in one go, in chunks of one pair, and stopped after one pair then resumed: the same episodes
-    assert cli.main(STUDY + ["--pairs", "2", "--chunk", "2", "--out", str(tmp_path / "a")]) == 0
-    assert cli.main(STUDY + ["--pairs", "1", "--out", str(tmp_path / "b")]) == 0
-    first = read_jsonl(tmp_path / "b" / "episodes.jsonl")
-    assert len(first) == 5  # cv once, controlled at K = 1, 3, 5, 9
-    assert cli.main(STUDY + ["--pairs", "2", "--chunk", "1", "--out", str(tmp_path / "b")]) == 0
-    a, b = (read_jsonl(tmp_path / x / "episodes.jsonl") for x in "ab")
-    assert len(a) == len(b) == 10
-    assert differences(a, b) == []
-    assert [r for r in b if r["episode"] == 0] == first  # resumed: the first pair was not rerun
-    res = json.loads((tmp_path / "b" / "results.json").read_text())
-    assert res["config"]["study"]["pairs_run"] == 2 and res["config"]["study"]["sized_by"] == "--pairs"
-    assert {r["k"] for r in res["rows"] if r["mode"] == "controlled"} == {1, 3, 5, 9}
+@pytest.fixture(scope="module")
+def tiny_study(tmp_path_factory):
+    root = tmp_path_factory.mktemp("study")
+    proto = root / "tiny.toml"
+    proto.write_text(TINY)
+    out = root / "out"
+    assert cli.main(["study", "--protocol", str(proto), "--out", str(out), *SMOKE]) == 0
+    return proto, out
 
 
-@pytest.mark.slow
-def test_study_sizes_itself_from_a_pilot(tmp_path, capsys):
-    out = tmp_path / "s"
-    args = ["study", "--scenarios", "highway", "--modes", "controlled,random", "--duration", "1", "--workers", "2",
-            "--no-progress", "--pilot", "1", "--max-pairs", "2", "--out", str(out)]
+def _main_branches(rows: list[dict], arm: str) -> dict:
+    return {(r["scenario"], r["episode"], r["event"]): r for r in rows
+            if r.get("kind") == "branch" and r["phase"] == "main" and r["arm"] == arm}
+
+
+def test_a_protocol_runs_end_to_end(tiny_study):
+    proto, out = tiny_study
+    sha = hashlib.sha256(proto.read_bytes()).hexdigest()
+    plan = json.loads((out / "plan.json").read_text())
+    assert plan["protocol_sha256"] == sha and plan["qualified"] == ["braking"]
+    assert plan["candidates"]["braking"]["branches"] >= 1
+    res = json.loads((out / "results.json").read_text())
+    assert res["protocol_sha256"] == sha and res["plan"] == plan and res["stopped_because"] == "--max-branches 2"
+    rows = read_jsonl(out / STORE)
+    c, r = _main_branches(rows, "controlled-k2"), _main_branches(rows, "random-k2")
+    assert c.keys() == r.keys() and len(c) == res["branches"] >= 2
+
+    (prim,) = res["primary"]  # one row per K
+    assert {"k", "n_pairs", "controlled_rate", "random_rate", "difference", "ci_low", "ci_high", "p",
+            "stopped_because"} <= set(prim)
+    assert prim["k"] == 2 and prim["n_pairs"] == len(c) and prim["stopped_because"] == "--max-branches 2"
+    assert prim["controlled_rate"] == pytest.approx(np.mean([x["at_fault"] for x in c.values()]))
+    assert prim["random_rate"] == pytest.approx(np.mean([x["at_fault"] for x in r.values()]))
+    assert prim["difference"] == pytest.approx(prim["controlled_rate"] - prim["random_rate"])
+    assert -1 <= prim["ci_low"] <= prim["difference"] <= prim["ci_high"] <= 1 and 0 <= prim["p"] <= 1
+
+    (sm,) = res["speed_matched"]
+    assert {"k", "controlled_speed", "random_rate_at_controlled_speed", "difference", "ci_low", "ci_high"} <= set(sm)
+    assert sm["k"] == 2 and sm["controlled_speed"] == pytest.approx(np.mean([x["mean_speed"] for x in c.values()]))
+    assert 0 <= sm["random_rate_at_controlled_speed"] <= 1 and sm["ci_low"] <= sm["difference"] <= sm["ci_high"]
+
+    md = (out / "results.md").read_text()
+    assert md.startswith("# Study `tiny`") and "**Answer.** at K = 2 controlled futures" in md and sha[:16] in md
+    # every figure with data, and no other
+    expected = {"forest.png", "safety_vs_speed.png"}
+    if any(b["band"] != "unknown" for b in res["by_criticality"]):
+        expected.add("at_fault_by_criticality.png")
+    if any(a["mean_min_ade_m"] is not None for a in res["coverage"]["arms"].values()):
+        expected.add("coverage_vs_safety.png")
+    assert "at_fault_by_criticality.png" in expected  # every branch forked at an event: its criticality is known
+    assert {p.name for p in out.glob("*.png")} == expected
+    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in out.glob("*.png"))
+
+
+def test_branch_rows_carry_the_safety_measures_and_pair_on_one_moment(tiny_study):
+    _, out = tiny_study
+    rows = [x for x in read_jsonl(out / STORE) if x.get("kind") == "branch"]
+    assert rows and all(x["status"] == "ok" for x in rows)
+    for x in rows:
+        missing = [f for f in BRANCH_FIELDS if f not in x]
+        assert not missing, (x["key"], missing)
+        assert x["tet_s"] >= 0 and x["tit_s2"] >= 0 and x["min_gap_m"] is not None
+        assert x["min_ttc_s"] is None or x["min_ttc_s"] >= 0
+        assert x["max_drac_mps2"] is None or x["max_drac_mps2"] >= 0
+        assert (x["impact_speed_mps"] is None) == (not x["collision"])  # null without a collision
+        assert (x["in_loop_min_ade_m"] is None) == (x["in_loop_predictions"] == 0)
+        assert isinstance(x["criticality"], float) and isinstance(x["at_fault"], bool)
+    # the arms of one branch faced the identical moment: one fork, one event vehicle, one criticality
+    moments: dict[tuple, set] = {}
+    arms: dict[tuple, set] = {}
+    for x in rows:
+        key = (x["phase"], x["scenario"], x["episode"], x["event"])
+        moments.setdefault(key, set()).add((x["fork_time_s"], x["event_time_s"], x["event_vehicle"], x["criticality"]))
+        arms.setdefault(key, set()).add(x["arm"])
+    assert all(len(m) == 1 for m in moments.values())
+    all_arms = {"controlled-k2", "random-k2", "random-k2-slow", "cv"}
+    assert all(a == (all_arms - {"random-k2-slow"} if k[0] == "pilot" else all_arms) for k, a in arms.items())
+
+
+def _untimed(results: dict) -> dict:
+    tp = results["throughput"]
+    return {**results, "throughput": {k: v for k, v in tp.items() if k in ("branches", "tasks")}}
+
+
+def test_the_same_command_resumes_and_a_task_cut_short_runs_again(tiny_study, capsys):
+    proto, out = tiny_study
+    args = ["study", "--protocol", str(proto), "--out", str(out), *SMOKE]
+    store = out / STORE
+    lines, plan = store.read_text().splitlines(), (out / "plan.json").read_text()
+    before = json.loads((out / "results.json").read_text())
+    capsys.readouterr()
     assert cli.main(args) == 0
-    err = capsys.readouterr().err
-    assert "pilot chunk, 1 pairs" in err and "power analysis" in err
-    study = json.loads((out / "results.json").read_text())["config"]["study"]
-    assert study["sized_by"] == "power analysis" and 1 <= study["target_pairs"] <= 2
-    assert [c["scenario"] for c in study["power_analysis"]] == ["highway"]
-    # run again: the pilot is not repeated
+    assert "pilot:" not in capsys.readouterr().err  # the plan stands: no second pilot
+    assert store.read_text().splitlines() == lines  # no task was run again
+    assert (out / "plan.json").read_text() == plan
+    assert _untimed(json.loads((out / "results.json").read_text())) == _untimed(before)
+
+    # the last episode seed cut short (a kill before its own row, written last): it alone runs again, the same
+    last = json.loads(lines[-1])
+    assert last["kind"] == "prefix" and last["phase"] == "main" and json.loads(lines[-2])["task"] == last["task"]
+    store.write_text("\n".join(lines[:-1]) + "\n")
     assert cli.main(args) == 0
-    assert "pilot chunk" not in capsys.readouterr().err
+    again = read_jsonl(store)
+    assert [x["key"] for x in again] == [json.loads(x)["key"] for x in lines]
+    assert again[:-5] == [json.loads(x) for x in lines[:-5]]  # the finished seeds' rows untouched
+    assert differences([json.loads(x) for x in lines], again) == []  # the rerun seed's outcomes the same
+    assert _untimed(json.loads((out / "results.json").read_text())) == _untimed(before)
 
 
-@pytest.mark.parametrize("flag,value", [("--pairs", "0"), ("--chunk", "0"), ("--pilot", "-1"), ("--budget-min", "0")])
+def test_a_task_that_fails_stays_in_the_store_and_is_counted(tmp_path, monkeypatch):
+    # a fault injected into one real task (the main run's first seed raises, on both attempts): its error row
+    # survives the later chunks, and the results count it
+    from benchmarks.engine import workers
+
+    real = workers.RUNNERS["branches"]
+
+    def first_seed_fails(task: dict, caches=None):
+        if task["phase"] == "main" and task["episode"] == 0:
+            raise RuntimeError("injected failure")
+        return real(task, caches)
+
+    monkeypatch.setitem(workers.RUNNERS, "branches", first_seed_fails)
+    proto, out = tmp_path / "tiny.toml", tmp_path / "out"
+    proto.write_text(TINY)
+    assert cli.main(["study", "--protocol", str(proto), "--out", str(out), "--max-branches", "1", "--workers", "0",
+                     "--no-progress"]) == 0
+    rows = read_jsonl(out / STORE)
+    (err,) = [r for r in rows if r["status"] != "ok"]
+    assert err["key"] == "main|braking|prefix|e0" and "injected failure" in err["error"] and err["attempts"] == 2
+    assert any(r["phase"] == "main" and r["episode"] == 1 and r["kind"] == "branch" for r in rows)
+    assert json.loads((out / "results.json").read_text())["errors"]["failed_tasks"] == 1
+
+
+def test_a_folder_of_another_protocol_is_refused(tiny_study, tmp_path, capsys):
+    proto, out = tiny_study
+    other = tmp_path / "other.toml"
+    other.write_text(TINY.replace("horizon_s = 2.5", "horizon_s = 3.0"))
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    capsys.readouterr()
+    assert cli.main(["study", "--protocol", str(other), "--out", str(out), *SMOKE]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and str(out) in err and "another protocol" in err, err
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # nothing touched
+
+
+@pytest.mark.parametrize("flag,value", [("--max-branches", "0"), ("--budget-min", "0"), ("--workers", "-1")])
 def test_bad_study_arguments_are_one_line_errors(tmp_path, capsys, flag, value):
-    assert cli.main(["study", "--out", str(tmp_path), flag, value]) == 2
-    assert flag in capsys.readouterr().err
+    assert cli.main(["study", "--out", str(tmp_path / "out"), flag, value]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and flag in err, err
+    assert not (tmp_path / "out").exists()
 
 
 def _rows(at_fault_c: list[bool], at_fault_r: list[bool]) -> list[dict]:
