@@ -199,6 +199,10 @@ def test_a_protocol_runs_end_to_end(tiny_study):
     assert {"k", "controlled_speed", "random_rate_at_controlled_speed", "difference", "ci_low", "ci_high"} <= set(sm)
     assert sm["k"] == 2 and sm["controlled_speed"] == pytest.approx(np.mean([x["mean_speed"] for x in c.values()]))
     assert 0 <= sm["random_rate_at_controlled_speed"] <= 1 and sm["ci_low"] <= sm["difference"] <= sm["ci_high"]
+    slow = _main_branches(rows, "random-k2-slow")
+    cells = [(len(arm), np.mean([b["mean_speed"] for b in arm.values()]), np.mean([b["at_fault"] for b in arm.values()]))
+             for arm in (r, slow)]  # random's cells: their branches, speeds and at-fault rates
+    assert [[x["n"], x["mean_speed"], x["rate"]] for x in sm["cells"]] == pytest.approx(np.array(cells))
 
     md = (out / "results.md").read_text()
     assert md.startswith("# Study `tiny`") and "**Answer.** at K = 2 controlled futures" in md and sha[:16] in md

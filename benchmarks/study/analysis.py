@@ -147,9 +147,9 @@ def speed_matched(proto: Protocol, plan: dict, rows: list[dict]) -> list[dict]:
                 cells = [[(b[key]["mean_speed"], float(b[key][ep] or 0.0)) for key in keys] for b in by]
                 r = stats.rate_at_speed(cells[1:], reference=cells[0], paired=True)
                 row.update({f"random_{name}_at_controlled_speed": r["rate"], f"{name}_difference": r["difference"],
-                            f"{name}_ci_low": r["difference_ci_low"], f"{name}_ci_high": r["difference_ci_high"],
-                            "bracketed": r["bracketed"], "cells": r["cells"]})
-                if ep == "at_fault":
+                            f"{name}_ci_low": r["difference_ci_low"], f"{name}_ci_high": r["difference_ci_high"]})
+                if ep == "at_fault":  # the cells' rates are at-fault rates (not the TIT pass's means)
+                    row.update(bracketed=r["bracketed"], cells=r["cells"])
                     row["controlled_speed"] = r["reference_speed"]
                     row["controlled_rate"] = r["reference_value"]
             row.update(difference=row["rate_difference"], ci_low=row["rate_ci_low"], ci_high=row["rate_ci_high"],
