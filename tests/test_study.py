@@ -272,6 +272,45 @@ def test_the_same_command_resumes_and_a_task_cut_short_runs_again(tiny_study, ca
     assert _untimed(json.loads((out / "results.json").read_text())) == _untimed(before)
 
 
+def _pilot_row(scenario: str, arm: str, episode: int, at_fault: bool, status: str = "ok") -> dict:
+    return {"key": f"pilot|{scenario}|{arm}|e{episode}|v0", "task": f"pilot|{scenario}|prefix|e{episode}",
+            "kind": "branch", "phase": "pilot", "status": status, "scenario": scenario, "arm": arm,
+            "episode": episode, "event": 0, "at_fault": at_fault}
+
+
+def test_the_pilot_qualifies_scenarios_by_the_protocols_rule_and_sizes_the_run(tmp_path):
+    from benchmarks.study import protocol, runner
+    from benchmarks.study.sequential import pairs_for_half_width
+
+    path = tmp_path / "p.toml"
+    path.write_text(TINY.replace('candidates = ["braking"]', 'candidates = ["braking", "cut-in", "sumo-braking"]')
+                    .replace("random_min_rate = 0.0", "random_min_rate = 0.2")
+                    .replace("oracle_max_rate = 1.01", "oracle_max_rate = 0.1").replace("ci_half_width = 0.01",
+                                                                                         "ci_half_width = 0.05"))
+    proto = protocol.load(path, check_model=False)
+    n = 10
+    rows = []
+    for e in range(n):  # braking: random at fault in 4 of 10, controlled in 1 (the same branch), the oracle never
+        rows += [_pilot_row("braking", "random-k2", e, e < 4), _pilot_row("braking", "controlled-k2", e, e == 0),
+                 _pilot_row("braking", "cv", e, False)]
+        # cut-in: random rarely at fault (1 in 10, under the 20 % the rule asks)
+        rows += [_pilot_row("cut-in", "random-k2", e, e == 0), _pilot_row("cut-in", "controlled-k2", e, False),
+                 _pilot_row("cut-in", "cv", e, False)]
+        # sumo-braking: random often at fault, but every oracle branch erred: it cannot qualify
+        rows += [_pilot_row("sumo-braking", "random-k2", e, True), _pilot_row("sumo-braking", "controlled-k2", e, True),
+                 _pilot_row("sumo-braking", "cv", e, False, status="error")]
+    plan = runner.make_plan(proto, rows)
+    assert plan["qualified"] == ["braking"] and plan["protocol_sha256"] == proto.sha256
+    assert plan["candidates"]["braking"] == {"branches": n, "random_rate": 0.4, "oracle_rate": 0.0, "qualified": True}
+    assert plan["candidates"]["cut-in"]["random_rate"] == 0.1 and not plan["candidates"]["cut-in"]["qualified"]
+    assert plan["candidates"]["sumo-braking"]["oracle_rate"] is None
+    assert not plan["candidates"]["sumo-braking"]["qualified"]
+    (sizing,) = plan["sizing"]  # from the qualified scenario's pairs only: 0 only-controlled, 3 only-random, 1 both
+    want = pairs_for_half_width(0.0, 0.3, 0.05, both=0.1)["pairs"]
+    assert sizing["pilot_pairs"] == n and sizing["branches_needed"] == plan["target_branches"] == want
+    assert plan["looks"] == [math.ceil(want * j / 4) for j in (1, 2, 3, 4)]
+
+
 def test_a_task_that_fails_stays_in_the_store_and_is_counted(tmp_path, monkeypatch):
     # a fault injected into one real task (the main run's first seed raises, on both attempts): its error row
     # survives the later chunks, and the results count it

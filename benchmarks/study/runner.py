@@ -79,7 +79,7 @@ def make_plan(proto: Protocol, pilot_rows: list[dict]) -> dict:
             rates[role] = (sum(bool(r["at_fault"]) for r in mine) / len(mine)) if mine else None
         n = len({(r["episode"], r["event"]) for r in rows if r["scenario"] == s})
         ok = (rates["random_arm"] is not None and rates["random_arm"] >= sc["random_min_rate"]
-              and rates["oracle_arm"] < sc["oracle_max_rate"])
+              and rates["oracle_arm"] is not None and rates["oracle_arm"] < sc["oracle_max_rate"])
         per[s] = {"branches": n, "random_rate": rates["random_arm"], "oracle_rate": rates["oracle_arm"],
                   "qualified": bool(ok)}
     qualified = [s for s in sc["candidates"] if per[s]["qualified"]]
