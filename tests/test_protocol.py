@@ -1,4 +1,5 @@
-"""Study protocols: the committed primary protocol loads; bad input is one line naming the file and field, exit 2."""
+"""Study protocols and the study's flags: the committed primary protocol loads; bad input is one line naming the
+file (or flag) and field, exit 2, before anything runs."""
 
 from __future__ import annotations
 
@@ -172,3 +173,11 @@ def test_a_protocol_that_is_not_toml(tmp_path, capsys, text, what):
     assert cli.main(["study", "--protocol", str(path), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and str(path) in err and what in err, err
+
+
+@pytest.mark.parametrize("flag,value", [("--max-branches", "0"), ("--budget-min", "0"), ("--workers", "-1")])
+def test_bad_study_arguments_are_one_line_errors(tmp_path, capsys, flag, value):
+    assert cli.main(["study", "--out", str(tmp_path / "out"), flag, value]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and flag in err, err
+    assert not (tmp_path / "out").exists()

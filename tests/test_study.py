@@ -347,14 +347,6 @@ def test_a_folder_of_another_protocol_is_refused(tiny_study, tmp_path, capsys):
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # nothing touched
 
 
-@pytest.mark.parametrize("flag,value", [("--max-branches", "0"), ("--budget-min", "0"), ("--workers", "-1")])
-def test_bad_study_arguments_are_one_line_errors(tmp_path, capsys, flag, value):
-    assert cli.main(["study", "--out", str(tmp_path / "out"), flag, value]) == 2
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and flag in err, err
-    assert not (tmp_path / "out").exists()
-
-
 def _rows(at_fault_c: list[bool], at_fault_r: list[bool]) -> list[dict]:
     rows = []
     for mode, flags in (("controlled", at_fault_c), ("random", at_fault_r)):
