@@ -136,7 +136,8 @@ def record_episode(scenario: str, seed: int, out: Path, scene: str, split: str, 
     atomic.write_text(meta, f"{lo[0]:.2f}\n{lo[1]:.2f}\n{PPM:.2f}\n")
     styles = {str(a): {"aggressiveness": info["styles"][a - 1], "label": style_label(info["styles"][a - 1]),
                        "sim_id": a - 1} for a in sorted(rows.agents()) if a > 0}
-    sidecar = {"scene": scene, "scenario": scenario, "seed": seed, "split": split, "frame_dt": FRAME_DT,
+    sidecar = {"scene": scene, "scenario": scenario, "backend": sim.backend_of(scenario), "seed": seed, "split": split,
+               "frame_dt": FRAME_DT,
                "frames": frame, "ego_agent": 0, "ego_collision": bool(info["collision"]), "road_speed": road_speed,
                "agents": styles}
     atomic.write_json(out / "styles" / f"{scene}.json", sidecar, indent=1)

@@ -20,7 +20,8 @@ from benchmarks.study.report import registry_means
 
 # what an episode row holds besides the metrics: its identity and the run's bookkeeping
 BOOKKEEPING = {"key", "status", "scenario", "mode", "k", "episode", "seed", "checkpoint", "agent", "seed_used",
-               "discarded_seeds", "wall_s", "sim_s", "agent_s", "spec_hash", "attempts"}
+               "discarded_seeds", "wall_s", "sim_s", "agent_s", "spec_hash", "attempts",
+               "solver"}  # the planner's solver identity: a fingerprint, not a metric
 NEW_COLUMNS = ("stop_rate", "min_ttc_s_p5", "min_ttc_s_median", "tet_s", "tit_s2", "max_drac_mps2", "min_gap_m",
                "impact_speed_mps", "in_loop_min_ade_m", "max_abs_jerk_mps3", "slow_time_s")
 

@@ -32,16 +32,23 @@ def test_local_ray_cluster_gives_the_episodes_of_local_workers(tmp_path):
 
 @pytest.mark.slow
 def test_a_study_joins_a_running_cluster(tmp_path):
+    from test_study import TINY
+
+    proto = tmp_path / "tiny.toml"
+    proto.write_text(TINY)
     # a cluster the caller started (what `ray start --head` + `--ray-address auto` does on a real cluster)
     ray.init(num_cpus=2, runtime_env={"env_vars": {"PYTHONHASHSEED": "0"}}, log_to_driver=False)
     try:
-        assert cli.main(["study", "--scenarios", "highway", "--modes", "cv", "--pairs", "2", "--chunk", "1",
-                         "--duration", "1", "--ray-address", "auto", "--no-progress", "--out", str(tmp_path)]) == 0
+        assert cli.main(["study", "--protocol", str(proto), "--max-branches", "1", "--ray-address", "auto",
+                         "--no-progress", "--out", str(tmp_path / "out")]) == 0
         assert ray.is_initialized()  # not shut down: it is the caller's
     finally:
         ray.shutdown()
-    rows = read_jsonl(tmp_path / "episodes.jsonl")
-    assert sorted(r["key"] for r in rows) == ["highway|cv|k5|e0", "highway|cv|k5|e1"]
+    rows = read_jsonl(tmp_path / "out" / "branches.jsonl")
+    tasks = [r for r in rows if r["kind"] == "prefix"]
+    assert tasks and all(r["status"] == "ok" for r in tasks)
+    assert {r["phase"] for r in tasks} == {"pilot", "main"}
+    assert json.loads((tmp_path / "out" / "results.json").read_text())["primary"][0]["k"] == 2
 
 
 def test_a_node_finds_the_checkpoint_in_its_own_install(tmp_path):

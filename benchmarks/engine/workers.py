@@ -196,9 +196,11 @@ def _ray_task(kind: str, spec_dict: dict) -> list[dict]:
         torch.set_num_threads(1)
         _RAY_CACHES = AgentCaches()
     # a node with its checkout elsewhere than the driver's finds the checkpoint in its own install
-    spec_dict = {**spec_dict, "checkpoint": node_checkpoint(spec_dict.get("checkpoint"))}
     if kind == "branches":
-        spec_dict["arms"] = [{**a, "checkpoint": node_checkpoint(a.get("checkpoint"))} for a in spec_dict["arms"]]
+        spec_dict = {**spec_dict, "arms": [{**a, "checkpoint": node_checkpoint(a.get("checkpoint"))}
+                                           for a in spec_dict["arms"]]}
+    else:
+        spec_dict = {**spec_dict, "checkpoint": node_checkpoint(spec_dict.get("checkpoint"))}
     return _run(kind, spec_dict, _RAY_CACHES)  # Ray reuses its worker processes: so do the caches
 
 
