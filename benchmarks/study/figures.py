@@ -16,7 +16,7 @@ import numpy as np
 
 from common.modes import Mode
 
-COLORS = {Mode.ORACLE: "tab:green", Mode.RANDOM: "tab:red", Mode.CONTROLLED: "tab:blue"}
+COLORS = {Mode.ORACLE: "tab:green", Mode.RANDOM: "tab:red", Mode.CONTROLLED: "tab:blue", Mode.CV: "tab:gray"}
 
 
 def _plt():
@@ -75,23 +75,29 @@ def _criticality(results: dict, out: Path) -> Path | None:
     if not rows:
         return None
     bands = sorted({r["band"] for r in rows}, key=lambda b: float(b.split("-")[0].lstrip(">=")))
-    arms = sorted({r["arm"] for r in rows})
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    x = np.arange(len(bands))
-    for arm in arms:
+    # the arms of the primary comparisons and the bounds; the rest are in results.md
+    shown = [a for p in results["primary"] for a in (p["a"], p["b"])]
+    shown += [a for a, v in results["arms"].items() if v.get("mode") in (Mode.ORACLE, Mode.CV)]
+    shown = [a for a in dict.fromkeys(shown) if any(r["arm"] == a for r in rows)]
+    fig, ax = plt.subplots(figsize=(9, 4.8))
+    width = 0.8 / max(len(shown), 1)
+    for j, arm in enumerate(shown):
         pts = {r["band"]: r for r in rows if r["arm"] == arm}
-        xs = [i for i, b in enumerate(bands) if b in pts]
-        ys = [pts[bands[i]]["at_fault_rate"] for i in xs]
-        (line,) = ax.plot(xs, ys, "o-", lw=1.2, ms=4)
-        ax.annotate(arm, (xs[-1], ys[-1]), xytext=(4, 0), textcoords="offset points", fontsize=7,
-                    color=line.get_color(), va="center")
-    ax.set_xticks(x)
-    ax.set_xticklabels([f"{b} m/s^2\n(n {sum(r['branches'] for r in rows if r['band'] == b) // max(len(arms), 1)})"
+        xs = [i - 0.4 + width * (j + 0.5) for i, b in enumerate(bands) if b in pts]
+        rs = [pts[b] for b in bands if b in pts]
+        ys = [r["at_fault_rate"] for r in rs]
+        err = [[y - r["ci_low"] for y, r in zip(ys, rs)], [r["ci_high"] - y for y, r in zip(ys, rs)]]
+        mode = results["arms"][arm].get("mode")
+        ax.errorbar(xs, ys, yerr=err, fmt="o", ms=5, capsize=2, label=arm,
+                    color=COLORS.get(mode), alpha=1.0 if "k3" in arm or mode in COLORS else 0.75,
+                    markerfacecolor="white" if arm.endswith("k5") else None)
+    ax.set_xticks(range(len(bands)))
+    ax.set_xticklabels([f"{b} m/s^2\n(n {max((r['branches'] for r in rows if r['band'] == b), default=0)} branches)"
                         for b in bands], fontsize=8)
     ax.set_xlabel("criticality at the fork: deceleration needed to stay behind the event's vehicle")
-    ax.set_ylabel("at-fault collision rate")
-    ax.set_xlim(-0.3, len(bands) - 0.2)
-    ax.grid(alpha=0.3)
+    ax.set_ylabel("at-fault collision rate (95 % Wilson interval)")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), title="arm", title_fontsize=8)
+    ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
     path = out / "at_fault_by_criticality.png"
     fig.savefig(path, dpi=110)
@@ -111,6 +117,7 @@ def _scatter(results: dict, out: Path, xkey: str, name: str, xlabel: str) -> Pat
     fig, ax = plt.subplots(figsize=(7.5, 5))
     span = max(p[1] for p in pts) - min(p[1] for p in pts) or 1.0
     seen: dict[tuple, int] = {}
+    placed = []
     for arm, x, yv, lo, hi in pts:
         key = (round(x / span, 2), round(yv, 3))
         shift = seen.get(key, 0)
@@ -118,7 +125,8 @@ def _scatter(results: dict, out: Path, xkey: str, name: str, xlabel: str) -> Pat
         xd = x + 0.012 * span * shift  # coinciding points side by side
         color = COLORS.get(results["arms"][arm].get("mode"), "tab:gray")
         ax.errorbar(xd, yv, yerr=[[yv - lo], [hi - yv]], fmt="o", color=color, capsize=2, ms=5)
-        ax.annotate(arm, (xd, yv), xytext=(5, 4 + 8 * shift), textcoords="offset points", fontsize=8, color=color)
+        placed.append((arm, xd, yv, color))
+    _label_points(ax, fig, placed)
     ax.set_xlabel(xlabel)
     ax.set_ylabel("at-fault collision rate (95 % Wilson interval)")
     ax.grid(alpha=0.3)
@@ -127,6 +135,23 @@ def _scatter(results: dict, out: Path, xkey: str, name: str, xlabel: str) -> Pat
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _label_points(ax, fig, points: list[tuple[str, float, float, str]]) -> None:
+    """Name every point next to it, each label moved up or down until it overlaps no label placed before."""
+    fig.canvas.draw()
+    to_px = ax.transData.transform
+    boxes: list[tuple[float, float, float, float]] = []
+    for name, x, y, color in sorted(points, key=lambda p: (p[1], p[2])):
+        px, py = to_px((x, y))
+        width, height = 6.2 * len(name) + 6, 12
+        for dy in (4, 16, -14, 28, -26, 40, -38, 52, -50, 64):
+            box = (px + 5, py + dy, px + 5 + width, py + dy + height)
+            if not any(b[0] < box[2] and box[0] < b[2] and b[1] < box[3] and box[1] < b[3] for b in boxes):
+                break
+        boxes.append(box)
+        ax.annotate(name, (x, y), xytext=(5, dy), textcoords="offset points", fontsize=8, color=color,
+                    arrowprops={"arrowstyle": "-", "color": color, "lw": 0.5} if abs(dy) > 4 else None)
 
 
 def write_all(results: dict, out: Path) -> list[Path]:
