@@ -14,7 +14,6 @@ from benchmarks.study.sequential import (
     crossing_probabilities,
     mcnemar_z,
     obf_spending,
-    obrien_fleming_boundary,
     pairs_for_half_width,
     spending_boundaries,
 )
@@ -80,8 +79,7 @@ def test_boundary_at_a_look_depends_only_on_the_looks_so_far():
     b2 = boundary_at_look(2, [0.3, 0.55, 0.8, 1.0])
     assert b2 == boundary_at_look(2, [0.3, 0.55]) == spending_boundaries([0.3, 0.55, 0.9])["z"][1]
     assert boundary_at_look(4, QUARTERS) == pytest.approx(2.0141, abs=2e-4)
-    assert obrien_fleming_boundary(QUARTERS[:3]) == boundary_at_look(3, QUARTERS)
-    assert obrien_fleming_boundary(0.25) == pytest.approx(4.3326, abs=2e-4)  # a bare number: a first look
+    assert boundary_at_look(1, [0.25]) == pytest.approx(4.3326, abs=2e-4)  # a first look
     for bad in ([0.5, 0.4], [0.0, 1.0], [0.5, 1.2], []):
         with pytest.raises(ValueError):
             spending_boundaries(bad)

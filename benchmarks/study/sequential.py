@@ -4,7 +4,6 @@
 * :func:`crossing_probabilities` -- the chance of first crossing each look's boundary |Z| >= b_k.
 * :func:`spending_boundaries`, :func:`boundary_at_look` -- the z boundaries that spend
   :func:`obf_spending` over the information fractions of the looks (any fractions, any count).
-* :func:`obrien_fleming_boundary` -- the same at the current look, from the looks so far.
 * :func:`mcnemar_z` -- the paired binary comparison's z statistic at a look.
 * :func:`constant_boundaries` -- the classical designs with planned, equally spaced looks:
   O'Brien-Fleming (b_k = C sqrt(K / k)) and Pocock (b_k = C).
@@ -150,17 +149,6 @@ def boundary_at_look(j: int, fractions: Sequence[float], alpha: float = 0.05) ->
         raise ValueError(f"look {j} outside 1..{len(fractions)}")
     b = spending_boundaries(list(fractions)[:j], alpha)["z"][-1]
     return math.inf if b is None else b
-
-
-def obrien_fleming_boundary(fractions: float | Sequence[float], alpha: float = 0.05) -> float:
-    """The O'Brien-Fleming-type (Lan-DeMets) z boundary of the current look.
-
-    ``fractions``: the information fractions of every look so far, the current one last (what the
-    earlier looks spent shapes this one's boundary); a bare number is a first look.
-    Same as ``boundary_at_look(len(fractions), fractions, alpha)``.
-    """
-    looks = [float(fractions)] if isinstance(fractions, (int, float)) else list(fractions)
-    return boundary_at_look(len(looks), looks, alpha)
 
 
 def mcnemar_z(only_a: int, only_b: int) -> float:
