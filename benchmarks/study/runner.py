@@ -161,9 +161,7 @@ def run(proto: Protocol, out: Path, workers: int = 2, ray_address: str | None = 
     if report_only:
         if plan is None:
             raise InputError(f"{out}: no plan.json: the study has not run its pilot yet")
-        rows = _rows(out)
-        main = analysis.analyse(proto, plan, rows, None)
-        return analysis.write(proto, plan, rows, out, main["stopped_because"] or "not stopped (report only)")
+        return analysis.write(proto, plan, _rows(out), out, None)  # the stopping rule's own verdict, or none yet
 
     def chunk(phase: str, scenarios: list[str], episodes: range) -> list[dict]:
         return _run_tasks(tasks(proto, phase, scenarios, episodes), out, workers, ray_address, progress)
