@@ -8,6 +8,7 @@ everywhere: ``prefcvae train: error: <what is wrong and where>``.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Callable
 
@@ -19,6 +20,22 @@ class Parser(argparse.ArgumentParser):
 
     def error(self, message: str):  # noqa: D401 - argparse API
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def parse_assignments(items, error: Callable[[str], str], strip: bool = False) -> dict:
+    """``["NAME=VALUE", ...]`` -> {NAME: VALUE}, VALUE parsed as JSON when it parses, else kept as its text; a
+    name given twice keeps its last value. An item without ``=`` or a name is InputError(``error(item)``)."""
+    out: dict = {}
+    for item in items:
+        name, sep, text = str(item).partition("=")
+        name = name.strip() if strip else name
+        if not sep or not name:
+            raise InputError(error(item))
+        try:
+            out[name] = json.loads(text)
+        except json.JSONDecodeError:
+            out[name] = text
+    return out
 
 
 def run_command(name: str, run: Callable[[argparse.Namespace], int | None], args: argparse.Namespace) -> int:

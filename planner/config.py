@@ -17,11 +17,11 @@ so a default or a check lives in one place.
 
 from __future__ import annotations
 
-import json
 from dataclasses import MISSING, dataclass, field, fields
 
 import numpy as np
 
+from common.cli import parse_assignments
 from common.errors import InputError
 
 SOLVERS = ("fatrop", "ipopt", "sqp")
@@ -269,16 +269,9 @@ def parse_planner_options(items: list[str]) -> dict:
     every name a PlannerConfig field and every value allowed (InputError, one line naming the field or the
     item). A name given twice keeps its last value. The values stay as parsed (JSON types), ready for
     :func:`make_config`."""
-    out: dict = {}
-    for item in items:
-        name, sep, text = str(item).partition("=")
-        name = name.strip()
-        if not sep or not name:
-            raise InputError(f"planner option {item!r}: expected NAME=VALUE (a PlannerConfig field, a JSON value)")
-        try:
-            out[name] = json.loads(text)
-        except json.JSONDecodeError:
-            out[name] = text
+    out = parse_assignments(
+        items, lambda item: f"planner option {item!r}: expected NAME=VALUE (a PlannerConfig field, a JSON value)",
+        strip=True)
     make_config(**out)
     return out
 

@@ -19,6 +19,7 @@ import sim
 from benchmarks.engine.agents import load_factory
 from benchmarks.engine.episode import EpisodeSpec, episode_seed
 from benchmarks.engine.mpc_agent import AgentCaches, planner_options
+from common.cli import parse_assignments
 from common.errors import InputError
 from common.modes import NAMES, Mode
 from planner.types import REVISION as PLANNER_REVISION
@@ -55,16 +56,7 @@ def split_list(text: str, what: str) -> list[str]:
 def parse_sim_options(items: list[str]) -> dict:
     """``--sim-option`` KEY=VALUE pairs, VALUE parsed as JSON when it parses, else kept as a string (checked
     per scenario by ``sim.check_options``)."""
-    out = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise InputError(f"--sim-option: expected KEY=VALUE, got {item!r}")
-        try:
-            out[key] = json.loads(value)
-        except json.JSONDecodeError:
-            out[key] = value
-    return out
+    return parse_assignments(items, lambda item: f"--sim-option: expected KEY=VALUE, got {item!r}")
 
 
 def resolve_checkpoint(scenario: str, override: Path | None) -> str:
