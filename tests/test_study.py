@@ -255,7 +255,9 @@ def test_the_same_command_resumes_and_a_task_cut_short_runs_again(tiny_study, ca
     before = json.loads((out / "results.json").read_text())
     capsys.readouterr()
     assert cli.main(args) == 0
-    assert "pilot:" not in capsys.readouterr().err  # the plan stands: no second pilot
+    err = capsys.readouterr().err
+    assert "pilot:" not in err  # the plan stands: no second pilot
+    assert "main branches;" not in err  # nor are the finished chunks analysed again one by one
     assert store.read_text().splitlines() == lines  # no task was run again
     assert (out / "plan.json").read_text() == plan
     assert _untimed(json.loads((out / "results.json").read_text())) == _untimed(before)
@@ -265,6 +267,7 @@ def test_the_same_command_resumes_and_a_task_cut_short_runs_again(tiny_study, ca
     assert last["kind"] == "prefix" and last["phase"] == "main" and json.loads(lines[-2])["task"] == last["task"]
     store.write_text("\n".join(lines[:-1]) + "\n")
     assert cli.main(args) == 0
+    assert capsys.readouterr().err.count("main branches;") == 1  # its chunk alone
     again = read_jsonl(store)
     assert [x["key"] for x in again] == [json.loads(x)["key"] for x in lines]
     assert again[:-5] == [json.loads(x) for x in lines[:-5]]  # the finished seeds' rows untouched

@@ -229,14 +229,23 @@ def throughput(rows: list[dict]) -> dict:
             "share_other": share(arms_s - sim_s - pred - plan) if arms_s else None}
 
 
-def analyse(proto: Protocol, plan: dict, rows: list[dict], reason: str | None) -> dict:
-    main = _ok(rows)
+def verdict(proto: Protocol, plan: dict, rows: list[dict], reason: str | None = None) -> dict:
+    """The stopping rule on these rows: ``branches`` (main), ``errors``, ``primary`` and ``stopped_because``
+    (``reason`` when given, else the rule's own: None while the study goes on)."""
     scen = plan["qualified"]
     errors = errored_pairs([r for r in rows if r.get("phase", "main") == "main"], proto, scen)  # tasks' own rows too
-    prim = primary(proto, plan, main) if scen else []
+    prim = primary(proto, plan, _ok(rows)) if scen else []
     stop = reason or stopping(proto, plan, prim, errors)
     for r in prim:
         r["stopped_because"] = stop
+    return {"branches": errors["branches"], "errors": errors, "primary": prim, "stopped_because": stop}
+
+
+def analyse(proto: Protocol, plan: dict, rows: list[dict], reason: str | None) -> dict:
+    main = _ok(rows)
+    scen = plan["qualified"]
+    v = verdict(proto, plan, rows, reason)
+    errors, prim, stop = v["errors"], v["primary"], v["stopped_because"]
     eps = proto.endpoints
     paired = {}
     for h in [*proto.hypotheses, *proto.secondary]:

@@ -127,7 +127,8 @@ def _rows(out: Path) -> list[dict]:
 
 
 def _run_tasks(todo: list[BranchTask], out: Path, workers: int, ray_address: str | None,
-               progress: bool) -> list[dict]:
+               progress: bool) -> tuple[list[dict], bool]:
+    """Run the tasks of ``todo`` not in the store yet; the store's finished rows, and whether any ran."""
     # this chunk's fingerprints only: the other chunks' rows, their error rows too, stay as they are
     hashes = {t.key: branch_hash(t) for t in todo}
     store, done = open_store(out / STORE, hashes, resume=True, solvers={t.key: task_solvers(t) for t in todo})
@@ -139,7 +140,7 @@ def _run_tasks(todo: list[BranchTask], out: Path, workers: int, ray_address: str
         store.close()
     if pending:
         _pack(out)
-    return _rows(out)
+    return _rows(out), bool(pending)
 
 
 def _say(text: str) -> None:
@@ -163,14 +164,14 @@ def run(proto: Protocol, out: Path, workers: int = 2, ray_address: str | None = 
             raise InputError(f"{out}: no plan.json: the study has not run its pilot yet")
         return analysis.write(proto, plan, _rows(out), out, None)  # the stopping rule's own verdict, or none yet
 
-    def chunk(phase: str, scenarios: list[str], episodes: range) -> list[dict]:
+    def chunk(phase: str, scenarios: list[str], episodes: range) -> tuple[list[dict], bool]:
         return _run_tasks(tasks(proto, phase, scenarios, episodes), out, workers, ray_address, progress)
 
     if plan is None:
         n_pilot = 1 if max_branches is not None else int(proto.scenarios["pilot_episodes"])
         _say(f"pilot: {n_pilot} episode seeds x {len(proto.scenarios['candidates'])} candidate scenarios x "
              f"{len(proto.scenarios.get('pilot_arms') or proto.arms)} arms")
-        rows = chunk("pilot", proto.scenarios["candidates"], range(n_pilot))
+        rows, _ = chunk("pilot", proto.scenarios["candidates"], range(n_pilot))
         plan = make_plan(proto, rows)
         atomic.write_text(plan_path, json.dumps(plan, indent=2))
         _say(f"pilot done: qualified {', '.join(plan['qualified']) or 'none'}; the stopping rule implies "
@@ -182,22 +183,28 @@ def run(proto: Protocol, out: Path, workers: int = 2, ray_address: str | None = 
         return analysis.write(proto, plan, _rows(out), out, "no scenario qualified")
     per_chunk = int(proto.stopping["chunk_episodes"])
     rows = _rows(out)
-    reason = None
+
+    def capped(n: int) -> str | None:
+        return f"--max-branches {max_branches}" if max_branches is not None and n >= max_branches else None
+
+    # a resumed study reads its verdict once, on the chunks it holds (not chunk by chunk again)
+    verdict = analysis.verdict(proto, plan, rows)
+    reason = (verdict["stopped_because"] or capped(verdict["branches"])) if verdict["branches"] else None
     episode = 0
     while reason is None:
         if budget_min is not None and time.perf_counter() - t0 > 60 * budget_min:
             reason = "budget (resume with the same command)"
             break
-        rows = chunk("main", plan["qualified"], range(episode, episode + per_chunk))
+        rows, ran = chunk("main", plan["qualified"], range(episode, episode + per_chunk))
         episode += per_chunk
+        if not ran:
+            continue  # a chunk finished before: counted in the verdict above
         results = analysis.write(proto, plan, rows, out, None)
         n = results["branches"]
         _say(f"{n} main branches; " + "; ".join(
             f"K {p['k']}: {p['difference']:+.3f} [{p['ci_low']:+.3f}, {p['ci_high']:+.3f}]"
             for p in results["primary"] if p["difference"] is not None))
-        reason = results["stopped_because"]
-        if reason is None and max_branches is not None and n >= max_branches:
-            reason = f"--max-branches {max_branches}"
+        reason = results["stopped_because"] or capped(n)
     results = analysis.write(proto, plan, rows, out, reason)
     _say(f"stopped: {reason}; {results['branches']} main branches in {time.perf_counter() - t0:.0f} s -> {out}/results.md")
     return results
