@@ -400,3 +400,22 @@ def test_comparisons_pool_the_scenarios_pair_by_pair():
     assert (pooled["pairs"], pooled["a_at_fault"], pooled["b_at_fault"], pooled["only_a"], pooled["only_b"]) == (
         6, 1, 3, 1, 3)
     assert rows[-1]["scenario"] == POOLED and all(r["p_holm"] >= r["mcnemar_p"] for r in rows)
+
+
+def test_throughput_splits_the_time_by_part_and_by_arm():
+    from benchmarks.study.analysis import throughput
+
+    def branch(arm, event, wall, sim, pred, plan):
+        return {"kind": "branch", "status": "ok", "phase": "main", "scenario": "braking", "episode": 0,
+                "event": event, "arm": arm, "wall_s": wall, "sim_s": sim, "predict_s": pred, "plan_s": plan}
+
+    rows = [branch("oracle", 0, 6.0, 1.0, 4.5, 0.3), branch("random-k3", 0, 2.0, 1.0, 0.5, 0.3),
+            branch("oracle", 1, 6.0, 1.0, 4.5, 0.3), branch("random-k3", 1, 2.0, 1.0, 0.5, 0.3),
+            {"kind": "prefix", "status": "ok", "wall_s": 20.0}]  # 16 s in the arms, 4 s driving the prefix
+    tp = throughput(rows)
+    assert tp["branches"] == 2 and tp["tasks"] == 1
+    assert tp["branches_per_core_hour"] == pytest.approx(2 / (20 / 3600), rel=1e-3)
+    assert (tp["share_simulator"], tp["share_predictor"], tp["share_planner"]) == (0.25, 0.625, 0.075)
+    assert tp["share_other"] == pytest.approx(0.05)
+    assert list(tp["share_by_arm"].items()) == [("oracle", 0.75), ("random-k3", 0.25)]  # the costliest first
+    assert tp["share_prefix"] == 0.2

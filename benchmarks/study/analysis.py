@@ -211,7 +211,8 @@ def coverage(proto: Protocol, plan: dict, rows: list[dict]) -> dict:
 
 
 def throughput(rows: list[dict]) -> dict:
-    """Branches per core-hour and the share of the arms' time in the simulator, the predictor, the planner."""
+    """Branches per core-hour, the share of the arms' time in the simulator, the predictor and the planner,
+    each arm's share of the arms' time, and the reference prefix's share of the tasks' time."""
     br = [r for r in rows if r.get("kind") == "branch" and r.get("status") == "ok"]
     tasks = [r for r in rows if r.get("kind") == "prefix" and r.get("status") == "ok"]
     branches = {(r.get("phase"), r["scenario"], r["episode"], r["event"]) for r in br}
@@ -226,7 +227,10 @@ def throughput(rows: list[dict]) -> dict:
     return {"branches": len(branches), "tasks": len(tasks), "core_hours": round(wall / 3600, 3),
             "branches_per_core_hour": round(len(branches) / (wall / 3600), 1) if wall else None,
             "share_simulator": share(sim_s), "share_predictor": share(pred), "share_planner": share(plan),
-            "share_other": share(arms_s - sim_s - pred - plan) if arms_s else None}
+            "share_other": share(arms_s - sim_s - pred - plan) if arms_s else None,
+            "share_by_arm": dict(sorted(((a, share(sum(r.get("wall_s") or 0.0 for r in br if r.get("arm") == a)))
+                                         for a in {r.get("arm") for r in br}), key=lambda x: -(x[1] or 0.0))),
+            "share_prefix": round(1.0 - arms_s / wall, 3) if wall else None}
 
 
 def verdict(proto: Protocol, plan: dict, rows: list[dict], reason: str | None = None) -> dict:

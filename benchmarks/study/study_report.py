@@ -90,4 +90,8 @@ def markdown(results: dict) -> str:
               f"{tp['branches_per_core_hour']} branches per core-hour; time in the simulator {_f(tp['share_simulator'], 2)}, "
               f"the predictor {_f(tp['share_predictor'], 2)}, the planner {_f(tp['share_planner'], 2)}, "
               f"other {_f(tp['share_other'], 2)} (all phases).", ""]
+    if tp.get("share_by_arm"):
+        lines += ["Each arm's share of the arms' time: " + ", ".join(
+            f"{a} {_f(v, 2)}" for a, v in tp["share_by_arm"].items()) +
+            f"; the reference prefix takes {_f(tp.get('share_prefix'), 2)} of the tasks' time.", ""]
     return "\n".join(lines)

@@ -168,10 +168,13 @@ def study_markdown(results_dir: Path = RESULTS) -> str:
         out += ["#### The arms", "", *_arms(results["arms"], (results.get("coverage") or {}).get("arms") or {}), ""]
     tp = results.get("throughput") or {}
     if tp.get("branches"):
+        costliest = next(iter((tp.get("share_by_arm") or {}).items()), None)
         out += [f"Throughput: {tp['branches']:,} branches in {tp.get('core_hours')} core-hours, "
                 f"{tp.get('branches_per_core_hour')} branches per core-hour; of the arms' time, the simulator "
                 f"{_pct(tp.get('share_simulator'))}, the predictor {_pct(tp.get('share_predictor'))}, the planner "
-                f"{_pct(tp.get('share_planner'))}, the rest {_pct(tp.get('share_other'))} (pilot included).", ""]
+                f"{_pct(tp.get('share_planner'))}, the rest {_pct(tp.get('share_other'))} (pilot included)."
+                + (f" The costliest arm is `{costliest[0]}`, with {_pct(costliest[1])} of the arms' time."
+                   if costliest else ""), ""]
     figures = [f for f in (_figure(results_dir, STUDY, n, alt) for n, alt in STUDY_FIGURES) if f]
     out += [x for f in figures for x in (f, "")]
     return "\n".join(out).rstrip() + "\n"
