@@ -101,25 +101,14 @@ class Ratio:
 
 
 @dataclass(frozen=True)
-class Shares:
+class Shares(Ratio):
     """The dict ``field`` (name -> count) summed over the episodes, each count over the sum of ``per``.
 
     With ``key``: ``column`` is that one share (None when no counts or no ``per``); without: a dict of
     every share but the names in ``exclude``, sorted by name (empty when the sum of ``per`` is 0)."""
 
-    field: str
-    per: str
-    column: str
     key: str | None = None
     exclude: tuple[str, ...] = ()
-
-    @property
-    def columns(self) -> tuple[str, ...]:
-        return (self.column,)
-
-    @property
-    def reads(self) -> tuple[str, ...]:
-        return (self.field, self.per)
 
 
 @dataclass(frozen=True)

@@ -2,15 +2,7 @@
 
 from __future__ import annotations
 
-
-def _f(x, nd: int = 3, sign: bool = False) -> str:
-    if x is None:
-        return "–"
-    return f"{x:+.{nd}f}" if sign else f"{x:.{nd}f}"
-
-
-def _p(x) -> str:
-    return "–" if x is None else f"{x:.3f}" if x >= 0.001 else "<0.001"
+from benchmarks.study.numbers import num, p_value
 
 
 def answer(results: dict) -> str:
@@ -22,7 +14,7 @@ def answer(results: dict) -> str:
         verdict = ("fewer" if r["ci_high"] < 0 else "more" if r["ci_low"] > 0 else "no clearly different number of")
         parts.append(f"at K = {r['k']} controlled futures gave {verdict} at-fault collisions than random ones: "
                      f"{r['controlled_rate']:.1%} vs {r['random_rate']:.1%}, difference {r['difference']:+.3f} "
-                     f"[{r['ci_low']:+.3f}, {r['ci_high']:+.3f}], Holm p {_p(r['p_holm'])} ({r['n_pairs']} paired branches)")
+                     f"[{r['ci_low']:+.3f}, {r['ci_high']:+.3f}], Holm p {p_value(r['p_holm'])} ({r['n_pairs']} paired branches)")
     if not parts:
         return "No paired branches yet."
     text = "; ".join(parts) + "."
@@ -49,49 +41,49 @@ def markdown(results: dict) -> str:
              "| K | pairs | controlled | random | difference [95 % CI] | p (McNemar) | p (Holm) | z | boundary |",
              "|---|---|---|---|---|---|---|---|---|"]
     for r in results["primary"]:
-        lines.append(f"| {r['k']} | {r['n_pairs']} | {_f(r['controlled_rate'])} | {_f(r['random_rate'])} | "
-                     f"{_f(r['difference'], sign=True)} [{_f(r['ci_low'], sign=True)}, {_f(r['ci_high'], sign=True)}] | "
-                     f"{_p(r['p'])} | {_p(r.get('p_holm'))} | {_f(r['z'], 2)} | {_f(r['boundary_z'], 2)} |")
+        lines.append(f"| {r['k']} | {r['n_pairs']} | {num(r['controlled_rate'])} | {num(r['random_rate'])} | "
+                     f"{num(r['difference'], sign=True)} [{num(r['ci_low'], sign=True)}, {num(r['ci_high'], sign=True)}] | "
+                     f"{p_value(r['p'])} | {p_value(r.get('p_holm'))} | {num(r['z'], 2)} | {num(r['boundary_z'], 2)} |")
     lines += ["", "## Safety at equal caution", "",
               "| K | branches | controlled speed (m/s) | controlled rate | random rate at that speed | difference [95 % CI] | bracketed |",
               "|---|---|---|---|---|---|---|"]
     for m in results["speed_matched"]:
-        lines.append(f"| {m['k']} | {m['n_branches']} | {_f(m.get('controlled_speed'), 2)} | {_f(m.get('controlled_rate'))} | "
-                     f"{_f(m.get('random_rate_at_controlled_speed'))} | {_f(m.get('difference'), sign=True)} "
-                     f"[{_f(m.get('ci_low'), sign=True)}, {_f(m.get('ci_high'), sign=True)}] | {m.get('bracketed', '–')} |")
+        lines.append(f"| {m['k']} | {m['n_branches']} | {num(m.get('controlled_speed'), 2)} | {num(m.get('controlled_rate'))} | "
+                     f"{num(m.get('random_rate_at_controlled_speed'))} | {num(m.get('difference'), sign=True)} "
+                     f"[{num(m.get('ci_low'), sign=True)}, {num(m.get('ci_high'), sign=True)}] | {m.get('bracketed', '–')} |")
     lines += ["", "## Paired comparisons (A minus B): safety next to cost", "",
               "| comparison | at fault [95 % CI] | TIT s^2 [95 % CI], p | mean speed m/s | progress m |",
               "|---|---|---|---|---|"]
     for name, c in results["paired"].items():
         b, t = c["at_fault"], c["tit_s2"]
         sp, pr = c.get("mean_speed", {}), c.get("progress_m", {})
-        lines.append(f"| {name} ({c['a']} - {c['b']}) | {_f(b['difference'], sign=True)} [{_f(b['ci_low'], sign=True)}, "
-                     f"{_f(b['ci_high'], sign=True)}] | {_f(t['difference'], sign=True)} [{_f(t['ci_low'], sign=True)}, "
-                     f"{_f(t['ci_high'], sign=True)}], {_p(t['p'])} | {_f(sp.get('difference'), 2, True)} | "
-                     f"{_f(pr.get('difference'), 1, True)} |")
+        lines.append(f"| {name} ({c['a']} - {c['b']}) | {num(b['difference'], sign=True)} [{num(b['ci_low'], sign=True)}, "
+                     f"{num(b['ci_high'], sign=True)}] | {num(t['difference'], sign=True)} [{num(t['ci_low'], sign=True)}, "
+                     f"{num(t['ci_high'], sign=True)}], {p_value(t['p'])} | {num(sp.get('difference'), 2, True)} | "
+                     f"{num(pr.get('difference'), 1, True)} |")
     lines += ["", "## Arms", "", "| arm | branches | at-fault rate [95 % CI] | mean speed | TIT mean | in-loop minADE m |",
               "|---|---|---|---|---|---|"]
     cov = results["coverage"]["arms"]
     for arm, a in results["arms"].items():
-        lines.append(f"| {arm} | {a['branches']} | {_f(a['at_fault_rate'])} [{_f(a['ci_low'])}, {_f(a['ci_high'])}] | "
-                     f"{_f(a['mean_speed_mean'], 2)} | {_f(a['tit_s2_mean'])} | {_f(cov.get(arm, {}).get('mean_min_ade_m'), 2)} |")
+        lines.append(f"| {arm} | {a['branches']} | {num(a['at_fault_rate'])} [{num(a['ci_low'])}, {num(a['ci_high'])}] | "
+                     f"{num(a['mean_speed_mean'], 2)} | {num(a['tit_s2_mean'])} | {num(cov.get(arm, {}).get('mean_min_ade_m'), 2)} |")
     lines += ["", "## By criticality at the fork (m/s^2 the ego needs)", "", "| band | arm | branches | at-fault rate | TIT mean |",
               "|---|---|---|---|---|"]
-    lines += [f"| {r['band']} | {r['arm']} | {r['branches']} | {_f(r['at_fault_rate'])} | {_f(r['tit_s2_mean'])} |"
+    lines += [f"| {r['band']} | {r['arm']} | {r['branches']} | {num(r['at_fault_rate'])} | {num(r['tit_s2_mean'])} |"
               for r in results["by_criticality"]]
     lines += ["", "## Does in-loop coverage predict safety? (branch-wise Spearman, A - B)", "",
               "| hypothesis | pairs | minADE difference m | rho with at-fault difference | rho with TIT difference |",
               "|---|---|---|---|---|"]
-    lines += [f"| {r['hypothesis']} | {r['n_pairs']} | {_f(r.get('ade_difference_mean'), 2, True)} | "
-              f"{_f(r.get('spearman_at_fault'), 2)} | {_f(r.get('spearman_tit_s2'), 2)} |" for r in results["coverage"]["links"]]
+    lines += [f"| {r['hypothesis']} | {r['n_pairs']} | {num(r.get('ade_difference_mean'), 2, True)} | "
+              f"{num(r.get('spearman_at_fault'), 2)} | {num(r.get('spearman_tit_s2'), 2)} |" for r in results["coverage"]["links"]]
     tp = results["throughput"]
     lines += ["", "## Throughput", "",
               f"{tp['branches']} branches in {tp['tasks']} episode seeds, {tp['core_hours']} core-hours: "
-              f"{tp['branches_per_core_hour']} branches per core-hour; time in the simulator {_f(tp['share_simulator'], 2)}, "
-              f"the predictor {_f(tp['share_predictor'], 2)}, the planner {_f(tp['share_planner'], 2)}, "
-              f"other {_f(tp['share_other'], 2)} (all phases).", ""]
+              f"{tp['branches_per_core_hour']} branches per core-hour; time in the simulator {num(tp['share_simulator'], 2)}, "
+              f"the predictor {num(tp['share_predictor'], 2)}, the planner {num(tp['share_planner'], 2)}, "
+              f"other {num(tp['share_other'], 2)} (all phases).", ""]
     if tp.get("share_by_arm"):
         lines += ["Each arm's share of the arms' time: " + ", ".join(
-            f"{a} {_f(v, 2)}" for a, v in tp["share_by_arm"].items()) +
-            f"; the reference prefix takes {_f(tp.get('share_prefix'), 2)} of the tasks' time.", ""]
+            f"{a} {num(v, 2)}" for a, v in tp["share_by_arm"].items()) +
+            f"; the reference prefix takes {num(tp.get('share_prefix'), 2)} of the tasks' time.", ""]
     return "\n".join(lines)

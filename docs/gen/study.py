@@ -16,6 +16,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from benchmarks.study.numbers import num
+from benchmarks.study.numbers import p_value as _p
+from benchmarks.study.numbers import pct as _pct
+from benchmarks.study.numbers import pts as _pts
+
 from .figures import RESULTS, site_path
 
 STUDY = "study-primary"
@@ -39,24 +44,6 @@ def _load(path: Path) -> dict | None:
         return None
     except json.JSONDecodeError as e:  # a run rewrites its files atomically; a torn file is a real error
         raise ValueError(f"{path}: not JSON ({e.msg}, line {e.lineno})") from None
-
-
-def _pct(x) -> str:
-    return "–" if x is None else f"{100 * x:.1f} %"
-
-
-def _pts(x) -> str:
-    return "–" if x is None else f"{100 * x:+.1f}"
-
-
-def _num(x, nd: int = 2, sign: bool = False) -> str:
-    if x is None:
-        return "–"
-    return f"{x:+.{nd}f}" if sign else f"{x:.{nd}f}"
-
-
-def _p(x) -> str:
-    return "–" if x is None else f"{x:.3f}" if x >= 0.001 else "< 0.001"
 
 
 def _ci(row: dict, fmt=_pts, prefix: str = "") -> str:
@@ -84,7 +71,7 @@ def _primary(rows: list[dict]) -> list[str]:
     for r in rows:
         out.append(f"| {r['k']} | {r.get('n_pairs', 0):,} | {_pct(r.get('controlled_rate'))} | "
                    f"{_pct(r.get('random_rate'))} | {_ci(r)} | {_p(r.get('p'))} / {_p(r.get('p_holm'))} | "
-                   f"{_num(r.get('z'))} / {_num(r.get('boundary_z'))} |")
+                   f"{num(r.get('z'), 2)} / {num(r.get('boundary_z'), 2)} |")
     reasons = sorted({str(r["stopped_because"]) for r in rows if r.get("stopped_because")})
     out += ["", f"Stopped because: {'; '.join(reasons)}." if reasons else "The stopping rule has not ended it yet."]
     strata = [(r["k"], s) for r in rows for s in r.get("strata") or []]
@@ -92,7 +79,7 @@ def _primary(rows: list[dict]) -> list[str]:
         out += ["", "Per scenario (the strata of the pooled difference):", "",
                 "| K | scenario | weight | pairs | controlled | random | difference, points [95 % CI] | p |",
                 "|---:|---|---:|---:|---:|---:|---|---:|"]
-        out += [f"| {k} | `{s['stratum']}` | {_num(s.get('weight'))} | {s.get('n_pairs', 0):,} | "
+        out += [f"| {k} | `{s['stratum']}` | {num(s.get('weight'), 2)} | {s.get('n_pairs', 0):,} | "
                 f"{_pct(s.get('a_rate'))} | {_pct(s.get('b_rate'))} | {_ci(s)} | {_p(s.get('p'))} |"
                 for k, s in strata]
     return out
@@ -104,9 +91,9 @@ def _speed_matched(rows: list[dict]) -> list[str]:
            "|---:|---:|---:|---:|---:|---|---|---|"]
     for m in rows:
         bracketed = {True: "yes", False: "no: extrapolated"}.get(m.get("bracketed"), "–")
-        out.append(f"| {m['k']} | {m.get('n_branches', 0):,} | {_num(m.get('controlled_speed'), 1)} | "
+        out.append(f"| {m['k']} | {m.get('n_branches', 0):,} | {num(m.get('controlled_speed'), 1)} | "
                    f"{_pct(m.get('controlled_rate'))} | {_pct(m.get('random_rate_at_controlled_speed'))} | "
-                   f"{_ci(m)} | {_ci(m, lambda x: _num(x, 3, True), 'tit_')} | {bracketed} |")
+                   f"{_ci(m)} | {_ci(m, lambda x: num(x, 3, True), 'tit_')} | {bracketed} |")
     return out
 
 
@@ -116,9 +103,9 @@ def _paired(paired: dict) -> list[str]:
     for name, c in paired.items():
         b, t = c.get("at_fault", {}), c.get("tit_s2", {})
         out.append(f"| {name} (`{c['a']}` − `{c['b']}`) | {b.get('n_pairs', 0):,} | {_ci(b)} | "
-                   f"{_ci(t, lambda x: _num(x, 3, True))} | {_p(t.get('p'))} | "
-                   f"{_num(c.get('mean_speed', {}).get('difference'), 2, True)} | "
-                   f"{_num(c.get('progress_m', {}).get('difference'), 1, True)} |")
+                   f"{_ci(t, lambda x: num(x, 3, True))} | {_p(t.get('p'))} | "
+                   f"{num(c.get('mean_speed', {}).get('difference'), 2, True)} | "
+                   f"{num(c.get('progress_m', {}).get('difference'), 1, True)} |")
     return out
 
 
@@ -128,8 +115,8 @@ def _arms(arms: dict, coverage: dict) -> list[str]:
     for name, a in arms.items():
         rate = f"{_pct(a.get('at_fault_rate'))} [{_pct(a.get('ci_low'))}, {_pct(a.get('ci_high'))}]"
         out.append(f"| `{name}` | {a.get('mode', '–')} | {a.get('branches', 0):,} | {rate} | "
-                   f"{_num(a.get('mean_speed_mean'))} | {_num(a.get('tit_s2_mean'), 3)} | "
-                   f"{_num(coverage.get(name, {}).get('mean_min_ade_m'))} |")
+                   f"{num(a.get('mean_speed_mean'), 2)} | {num(a.get('tit_s2_mean'), 3)} | "
+                   f"{num(coverage.get(name, {}).get('mean_min_ade_m'), 2)} |")
     return out
 
 

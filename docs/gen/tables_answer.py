@@ -16,18 +16,13 @@ import json
 import subprocess
 from pathlib import Path
 
+from benchmarks.study.numbers import p_value as _p
+from benchmarks.study.numbers import pct as _pct
+from benchmarks.study.numbers import pts as _pts
+
 PRIMARY_COMMAND = "prefcvae study --protocol benchmarks/protocols/primary.toml --out results/study-primary"
 # how the reasons of benchmarks.study.analysis.stopping begin: the study's own stopping rule
 RULE_REASONS = ("interval half-width", "group-sequential boundary", "last look reached", "errored pairs")
-
-
-def _pts(x: float | None) -> str:
-    """A fraction as signed percentage points."""
-    return "–" if x is None else f"{100 * x:+.1f}"
-
-
-def _pct(x: float | None) -> str:
-    return "–" if x is None else f"{100 * x:.1f} %"
 
 
 def _interval(row: dict) -> str:
@@ -107,10 +102,6 @@ def answer(results: dict | None) -> str:
     return "\n".join(out) + "\n"
 
 
-def _p(p: float | None) -> str:
-    if p is None:
-        return "–"
-    return f"{p:.3f}" if p >= 0.001 else "< 0.001"
 
 
 def _holm(row: dict) -> str:
