@@ -20,9 +20,9 @@ from highway_env.road.lane import StraightLane
 
 from common.geometry import rect_overlap
 from common.timegrid import SIM_DT
+from sim import highway_fast_road
 from sim.base import DrivingEnv
 from sim.geometry import Lane, source_to_sink_paths
-from sim.highway_fast_road import FastRoad
 from sim.styles import driver_params
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # highway-env imports pygame; never open a window
@@ -77,6 +77,7 @@ class HighwayEnvScenario(DrivingEnv):
 
     backend = "highway"  # the simulator behind every subclass (sim.backend_of reads it)
     hw_class: type = None
+    fast_road = True  # False: highway-env's own Road and RoadNetwork (the speed benchmark's baseline)
     hw_config: dict = {}
     traffic_speed = 25.0  # m/s, the "normal" driver's desired speed before the style factor
     speed_limit: float | None = None  # m/s reported for every lane (None: highway-env's lane limits)
@@ -108,7 +109,8 @@ class HighwayEnvScenario(DrivingEnv):
     def _start(self, seed: int) -> None:
         hw = self._hw()
         hw.reset(seed=seed)
-        hw.road.__class__ = FastRoad  # same behaviour, vectorised (see sim.highway_fast_road)
+        if self.fast_road:
+            highway_fast_road.install(hw.road)  # the same behaviour, with less Python per step
         self.road = hw.road
         self.ego_vehicle = hw.vehicle
         # not solid: highway-env then neither pushes the ego and its partner apart nor stops them

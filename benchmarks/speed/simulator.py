@@ -7,6 +7,8 @@ Each repeat resets with its own seed, drives a lane-following ego for ``--steps`
 (episode ends trigger a reset outside the timed region) and the medians are reported.
 ``--sublane-baseline`` also times every SUMO scenario with the sublane model off
 (``lateral_resolution=0``) in the same run: what seeing the ego's true lateral position costs.
+``--road-baseline`` also times every highway-env scenario on the library's own Road and
+RoadNetwork in the same run (``fast_road = False``): what :mod:`sim.highway_fast_road` saves.
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--sublane-baseline", action="store_true",
                    help="also time the SUMO scenarios without the sublane model (lateral_resolution=0)")
+    p.add_argument("--road-baseline", action="store_true",
+                   help="also time the highway-env scenarios on highway-env's own Road and RoadNetwork")
 
 
 def _timed(env, steps: int, seed: int, observe: bool) -> tuple[float, float]:
@@ -69,6 +73,12 @@ def run(args) -> list[dict]:
             off.close()
         else:
             rate_off = None
+        rate_library = None
+        if args.road_baseline and sim.backend_of(name) == "highway":
+            library = sim.make(name, seed=0)
+            library.unwrapped.fast_road = False
+            rate_library, _ = _median_rate(library, args, observe=True)
+            library.close()
         env = sim.make(name, seed=0)
         for observe in (False, True):
             rates, vehicles = [], []
@@ -84,11 +94,18 @@ def run(args) -> list[dict]:
         if rate_off is not None:
             rows[-1]["steps_per_s_without_sublane"] = rate_off
             rows[-1]["ratio_vs_without_sublane"] = round(full / rate_off, 3)
-    print("| scenario | observation | steps_per_s | vehicles | ratio vs sim only | without sublane | sublane cost |")
-    print("|---|---|---:|---:|---:|---:|---:|")
+        if rate_library is not None:
+            rows[-1]["steps_per_s_library_road"] = rate_library
+            rows[-1]["ratio_vs_library_road"] = round(full / rate_library, 3)
+    print("| scenario | observation | steps_per_s | vehicles | ratio vs sim only | without sublane | sublane cost | "
+          "library road | speed-up |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
+
+    def cell(row: dict, key: str) -> str:
+        return "" if row.get(key) is None else str(row[key])
     for row in rows:
-        ratio, off = row.get("ratio_vs_sim_only"), row.get("steps_per_s_without_sublane")
         print(f"| {row['scenario']} | {'with history' if row['observation'] else 'sim only'} | "
-              f"{row['steps_per_s']} | {row['vehicles']:g} | {'' if ratio is None else ratio} | "
-              f"{'' if off is None else off} | {'' if off is None else row['ratio_vs_without_sublane']} |")
+              f"{row['steps_per_s']} | {row['vehicles']:g} | {cell(row, 'ratio_vs_sim_only')} | "
+              f"{cell(row, 'steps_per_s_without_sublane')} | {cell(row, 'ratio_vs_without_sublane')} | "
+              f"{cell(row, 'steps_per_s_library_road')} | {cell(row, 'ratio_vs_library_road')} |")
     return rows

@@ -48,14 +48,14 @@ TABLES = {
         "study_cost", "rerun")},
     **{name: getattr(speed, name) for name in (
         "mpc_options", "mpc_recorded", "mpc_scenes", "predictor_speed", "prediction_speed", "loop_speed",
-        "sim_speed", "sublane")},
+        "sim_speed", "sublane", "fast_road")},
     **{name: getattr(predictor, name) for name in ("coverage", "evaluate", "semantic_dims", "style",
                                                      "style_traffic", "use_rate")},
 }
 MANIFEST_TABLES = {"manifest": answer.manifest_table, "files": answer.files_table}  # they also get results/
 OPTIONAL = {"answer"}  # tables whose file may not exist yet
 TIMED = {"mpc_options", "mpc_recorded", "mpc_scenes", "predictor_speed", "prediction_speed", "loop_speed",
-         "sim_speed", "sublane"}
+         "sim_speed", "sublane", "fast_road"}
 
 
 def _entry(manifest: dict, path: str) -> dict | None:

@@ -29,6 +29,17 @@ def sublane(rows: list) -> str:
     return "\n".join(out) + "\n"
 
 
+def fast_road(rows: list) -> str:
+    """``benchmarks.speed sim --road-baseline``: highway-env steps/s on sim.highway_fast_road's road and on the
+    library's own, with the observation, in the same run."""
+    out = ["| scenario | vehicles | steps/s, fast road | steps/s, highway-env's road | speed-up |", "|---|---:|---:|---:|---:|"]
+    for r in rows:
+        if r.get("steps_per_s_library_road") is not None:
+            out.append(f"| {r['scenario']} | {r['vehicles']:g} | {r['steps_per_s']} | {r['steps_per_s_library_road']} | "
+                       f"{r['ratio_vs_library_road']:.2f}× |")
+    return "\n".join(out) + "\n"
+
+
 def mpc_recorded(rows: list) -> str:
     """``benchmarks.speed mpc``'s recorded table: every variant on the closed loop's own problems."""
     out = ["| planner | K | scenarios | plans | median ms | p95 ms | cold start ms | fallbacks | by cause | soft plans "

@@ -13,6 +13,7 @@ class Intersection(HighwayEnvScenario):
 
     name = "intersection"
     hw_class = IntersectionEnv
+    revision = 2  # 2: the traffic keeps highway-env's priority rules (RegulatedRoad) at the junction
     scenario_config = {"duration": 20.0, "ego_speed": 8.0}
     traffic_speed = 8.0
 
