@@ -419,3 +419,7 @@ def test_throughput_splits_the_time_by_part_and_by_arm():
     assert tp["share_other"] == pytest.approx(0.05)
     assert list(tp["share_by_arm"].items()) == [("oracle", 0.75), ("random-k3", 0.25)]  # the costliest first
     assert tp["share_prefix"] == 0.2
+    assert "to_last_look_branches" not in tp  # no plan, no looks
+    left = throughput(rows, {"looks": [10, 20]}, main_branches=2)
+    assert left["to_last_look_branches"] == 18
+    assert left["to_last_look_core_hours"] == pytest.approx(18 / tp["branches_per_core_hour"], abs=0.05)

@@ -210,9 +210,10 @@ def coverage(proto: Protocol, plan: dict, rows: list[dict]) -> dict:
     return {"arms": arms, "links": links}
 
 
-def throughput(rows: list[dict]) -> dict:
+def throughput(rows: list[dict], study_plan: dict | None = None, main_branches: int = 0) -> dict:
     """Branches per core-hour, the share of the arms' time in the simulator, the predictor and the planner,
-    each arm's share of the arms' time, and the reference prefix's share of the tasks' time."""
+    each arm's share of the arms' time, and the reference prefix's share of the tasks' time; with the
+    ``study_plan``, the main branches still to run to its last look and the core-hours they take at this rate."""
     br = [r for r in rows if r.get("kind") == "branch" and r.get("status") == "ok"]
     tasks = [r for r in rows if r.get("kind") == "prefix" and r.get("status") == "ok"]
     branches = {(r.get("phase"), r["scenario"], r["episode"], r["event"]) for r in br}
@@ -230,7 +231,17 @@ def throughput(rows: list[dict]) -> dict:
             "share_other": share(arms_s - sim_s - pred - plan) if arms_s else None,
             "share_by_arm": dict(sorted(((a, share(sum(r.get("wall_s") or 0.0 for r in br if r.get("arm") == a)))
                                          for a in {r.get("arm") for r in br}), key=lambda x: -(x[1] or 0.0))),
-            "share_prefix": round(1.0 - arms_s / wall, 3) if wall else None}
+            "share_prefix": round(1.0 - arms_s / wall, 3) if wall else None,
+            **_to_last_look(study_plan, main_branches, len(branches) / (wall / 3600) if wall else None)}
+
+
+def _to_last_look(plan: dict | None, main_branches: int, per_core_hour: float | None) -> dict:
+    looks = (plan or {}).get("looks") or []
+    if not looks:
+        return {}
+    left = max(looks[-1] - main_branches, 0)
+    return {"to_last_look_branches": left,
+            "to_last_look_core_hours": round(left / per_core_hour, 1) if per_core_hour else None}
 
 
 def verdict(proto: Protocol, plan: dict, rows: list[dict], reason: str | None = None) -> dict:
@@ -270,7 +281,7 @@ def analyse(proto: Protocol, plan: dict, rows: list[dict], reason: str | None) -
             "question": proto.question, "plan": plan, "branches": errors["branches"], "errors": errors,
             "stopped_because": stop, "primary": prim, "speed_matched": speed_matched(proto, plan, main),
             "paired": paired, "arms": arms, "by_criticality": by_criticality(proto, plan, main),
-            "coverage": coverage(proto, plan, main), "throughput": throughput(rows)}
+            "coverage": coverage(proto, plan, main), "throughput": throughput(rows, plan, errors["branches"])}
 
 
 def write(proto: Protocol, plan: dict, rows: list[dict], out: Path, reason: str | None) -> dict:

@@ -86,4 +86,7 @@ def markdown(results: dict) -> str:
         lines += ["Each arm's share of the arms' time: " + ", ".join(
             f"{a} {num(v, 2)}" for a, v in tp["share_by_arm"].items()) +
             f"; the reference prefix takes {num(tp.get('share_prefix'), 2)} of the tasks' time.", ""]
+    if tp.get("to_last_look_branches"):
+        lines += [f"To the last look: {tp['to_last_look_branches']} main branches, about "
+                  f"{num(tp.get('to_last_look_core_hours'), 1)} core-hours at this rate.", ""]
     return "\n".join(lines)

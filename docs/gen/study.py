@@ -161,7 +161,10 @@ def study_markdown(results_dir: Path = RESULTS) -> str:
                 f"{_pct(tp.get('share_simulator'))}, the predictor {_pct(tp.get('share_predictor'))}, the planner "
                 f"{_pct(tp.get('share_planner'))}, the rest {_pct(tp.get('share_other'))} (pilot included)."
                 + (f" The costliest arm is `{costliest[0]}`, with {_pct(costliest[1])} of the arms' time."
-                   if costliest else ""), ""]
+                   if costliest else "")
+                + (f" To the stopping rule's last look: {tp['to_last_look_branches']:,} main branches, about "
+                   f"{tp.get('to_last_look_core_hours')} core-hours at this rate." if tp.get("to_last_look_branches") else ""),
+                ""]
     figures = [f for f in (_figure(results_dir, STUDY, n, alt) for n, alt in STUDY_FIGURES) if f]
     out += [x for f in figures for x in (f, "")]
     return "\n".join(out).rstrip() + "\n"
