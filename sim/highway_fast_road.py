@@ -7,10 +7,10 @@ network :class:`FastRoadNetwork`; they keep every decision the library makes and
 computes:
 
 - ``neighbour_vehicles`` on a ``StraightLane`` (without connected-lane search) projects every
-  road object at once, with the same on-lane test (|lat| <= width/2 + 1, -5 <= s < length + 5)
-  and the same front (s_v >= s) / rear (s_v < s) split; other lanes use the original code.
-  Positions and each lane's objects, sorted along it, are cached for the duration of ``act()``
-  (nothing moves while drivers decide); a query is then a bisection.
+  road object on the lane once per ``act()`` (nothing moves while drivers decide), with the same
+  on-lane test (|lat| <= width/2 + 1, -5 <= s < length + 5), and sorts them along it; a query is
+  then a bisection, with the same front (s_v >= s) / rear (s_v < s) split and the same choice
+  among equal positions. Other lanes use the original code.
 - ``step`` calls ``handle_collisions`` only for the pairs that could touch: those that pass
   highway-env's own spherical pre-check (distance <= (diag_a + diag_b) / 2 + speed_a * dt) and that
   no box axis separates by more than :data:`MARGIN` m, swept by the pair's relative displacement
