@@ -9,8 +9,10 @@ Everything lives in ``OUT``:
 * ``plan.json``: what the pilot fixed, once, before the main run: the qualified scenarios (the
   protocol's rule on the pilot's branches), the branch count that the stopping rule implies and
   its looks; it is never rewritten, and a folder holding another protocol's plan is refused;
-* ``results.json`` / ``results.md`` and the figures, rewritten after every chunk
-  (:mod:`benchmarks.study.analysis`, :mod:`benchmarks.study.figures`).
+* ``results.json`` / ``results.md`` and the figures (:mod:`benchmarks.study.analysis`,
+  :mod:`benchmarks.study.figures`), rewritten after a chunk as often as they cost at most a tenth
+  of the run's time (:data:`REPORT_SHARE`), and when the run stops; ``--report-only`` rewrites
+  them from the store at any time.
 
 The pilot runs ``scenarios.pilot_episodes`` episode seeds of every candidate scenario (its own
 seeds: its branches are not in the main analysis). The main run takes ``stopping.chunk_episodes``
@@ -104,6 +106,9 @@ def make_plan(proto: Protocol, pilot_rows: list[dict]) -> dict:
 
 
 STORE = "branches.jsonl"
+# the full report (results, tables, figures: its bootstraps grow with the study) takes at most this share of
+# the main run's time; the stopping rule's verdict, which is cheap, is read after every chunk
+REPORT_SHARE = 0.1
 
 
 def _unpack(out: Path) -> None:
@@ -191,6 +196,7 @@ def run(proto: Protocol, out: Path, workers: int = 2, ray_address: str | None = 
     verdict = analysis.verdict(proto, plan, rows)
     reason = (verdict["stopped_because"] or capped(verdict["branches"])) if verdict["branches"] else None
     episode = 0
+    last_report, report_cost = -math.inf, 0.0
     while reason is None:
         if budget_min is not None and time.perf_counter() - t0 > 60 * budget_min:
             reason = "budget (resume with the same command)"
@@ -199,12 +205,17 @@ def run(proto: Protocol, out: Path, workers: int = 2, ray_address: str | None = 
         episode += per_chunk
         if not ran:
             continue  # a chunk finished before: counted in the verdict above
-        results = analysis.write(proto, plan, rows, out, None)
-        n = results["branches"]
+        verdict = analysis.verdict(proto, plan, rows)
+        n = verdict["branches"]
         _say(f"{n} main branches; " + "; ".join(
             f"K {p['k']}: {p['difference']:+.3f} [{p['ci_low']:+.3f}, {p['ci_high']:+.3f}]"
-            for p in results["primary"] if p["difference"] is not None))
-        reason = results["stopped_because"] or capped(n)
+            for p in verdict["primary"] if p["difference"] is not None))
+        reason = verdict["stopped_because"] or capped(n)
+        if reason is None and time.perf_counter() - last_report >= report_cost / REPORT_SHARE:
+            t_report = time.perf_counter()
+            analysis.write(proto, plan, rows, out, None)
+            last_report = time.perf_counter()
+            report_cost = last_report - t_report
     results = analysis.write(proto, plan, rows, out, reason)
     _say(f"stopped: {reason}; {results['branches']} main branches in {time.perf_counter() - t0:.0f} s -> {out}/results.md")
     return results
