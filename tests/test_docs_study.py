@@ -14,10 +14,11 @@ import numpy as np
 import pytest
 
 from benchmarks.study import analysis, protocol
+from benchmarks.study.analysis import RULE_REASONS
 from benchmarks.study.study_report import answer as report_answer
 from docs.gen import figures, study
 from docs.gen.tables import render
-from docs.gen.tables_answer import PRIMARY_COMMAND, RULE_REASONS, answer
+from docs.gen.tables_answer import PRIMARY_COMMAND, answer
 
 REPO = Path(__file__).resolve().parents[1]
 PRIMARY = REPO / "benchmarks" / "protocols" / "primary.toml"
@@ -182,3 +183,12 @@ def test_the_site_serves_every_result_folders_figures_under_their_folder(tmp_pat
                                                   "figures/study-primary/sub/b.png"}
     for uri, path in figures.figure_uris().items():  # the real results/: every link on the pages resolves here
         assert path.is_file() and uri == figures.site_path(path)
+
+
+def test_results_md_calls_an_interim_interval_that_leaves_out_0_nominal():
+    row = {"k": 3, "n_pairs": 900, "controlled_rate": 0.04, "random_rate": 0.07, "difference": -0.03,
+           "ci_low": -0.05, "ci_high": -0.01, "p_holm": 0.01}
+    interim = report_answer({"primary": [row], "speed_matched": [], "stopped_because": None})
+    assert "nominally fewer (an interim interval, not a finding) at-fault collisions" in interim
+    final = report_answer({"primary": [row], "speed_matched": [], "stopped_because": "last look reached (3869 branches)"})
+    assert "gave fewer at-fault collisions" in final and "nominally" not in final

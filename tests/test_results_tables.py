@@ -126,13 +126,18 @@ def test_an_interim_answer_says_so_and_how_far_it_is(tmp_path):
     assert "**Interim**: 900 pairs at K = 3 and 800 pairs at K = 5 so far" in text and PRIMARY_COMMAND in text
     k3, k5 = (line for line in text.splitlines() if line.startswith("- **K = "))
     assert k3.startswith("- **K = 3**") and "4.0 % of branches, against 7.0 %" in k3
-    assert "-3.0 [-5.0, -1.0] points" in k3 and "p < 0.001" in k3 and "fewer at-fault collisions" in k3
+    assert "-3.0 [-5.0, -1.0] points" in k3 and "p < 0.001" in k3
+    # an interim interval that leaves out 0 is nominal: the sequential design, not the interval, decides
+    assert "nominally fewer at-fault collisions with controlled futures, which an interim interval does not " \
+           "establish, before the stopping rule's first look" in k3
     assert "At equal caution" in k3 and "22.3 m/s: 5.5 %" in k3
     assert "-1.5 [-4.0, +1.0] points; no difference shown" in k3
     assert "no difference shown; the interval rules out differences beyond 3.0 points" in k5
     assert "At equal caution" not in k5  # no speed-matched row for K = 5 yet
     assert "| 3 | 900 | 4.0 % | 7.0 % | -3.0 [-5.0, -1.0] | < 0.001 | – | -1.5 [-4.0, +1.0] | not yet |" in text
     assert "SHA-256 `ffffffffffffffff…`" in text
+    at_look = answer({"primary": [{**_primary(3, 1000, 0.04, 0.07, -0.05, -0.01), "z": -2.3, "boundary_z": 4.33}]})
+    assert "which an interim interval does not establish: |z| 2.30 against its boundary 4.33 at this look" in at_look
 
 
 def test_a_final_answer_gives_the_stopping_reasons():

@@ -110,6 +110,15 @@ def primary(proto: Protocol, plan: dict, rows: list[dict]) -> list[dict]:
     return out
 
 
+# how the reasons of :func:`stopping` begin: a study stopped by its own rule (not paused by a budget or a cap)
+RULE_REASONS = ("interval half-width", "group-sequential boundary", "last look reached", "errored pairs")
+
+
+def stopped_by_rule(reason: str | None) -> bool:
+    """Whether ``reason`` (a ``stopped_because``) is the stopping rule's own: the study is final."""
+    return str(reason or "").startswith(RULE_REASONS)
+
+
 def stopping(proto: Protocol, plan: dict, prim: list[dict], errors: dict) -> str | None:
     """Why the study stops now, or None: errored pairs over their share; every hypothesis either within
     the interval half-width or across its O'Brien-Fleming boundary at a look; the last look reached."""

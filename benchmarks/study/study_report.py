@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from benchmarks.study.analysis import stopped_by_rule
 from benchmarks.study.numbers import num, p_value
 
 
@@ -12,6 +13,8 @@ def answer(results: dict) -> str:
         if r["difference"] is None:
             continue
         verdict = ("fewer" if r["ci_high"] < 0 else "more" if r["ci_low"] > 0 else "no clearly different number of")
+        if verdict != "no clearly different number of" and not stopped_by_rule(results["stopped_because"]):
+            verdict = f"nominally {verdict} (an interim interval, not a finding)"
         parts.append(f"at K = {r['k']} controlled futures gave {verdict} at-fault collisions than random ones: "
                      f"{r['controlled_rate']:.1%} vs {r['random_rate']:.1%}, difference {r['difference']:+.3f} "
                      f"[{r['ci_low']:+.3f}, {r['ci_high']:+.3f}], Holm p {p_value(r['p_holm'])} ({r['n_pairs']} paired branches)")

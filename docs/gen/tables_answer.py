@@ -5,7 +5,7 @@
 ``p_holm``, ``stopped_because``; rates and differences as fractions) and a ``speed_matched`` row per K (``k``,
 ``controlled_speed``, ``random_rate_at_controlled_speed``, ``difference``, ``ci_low``, ``ci_high``,
 ``bracketed``). It says what the file holds: the final answer once every K's ``stopped_because`` is one of
-the stopping rule's reasons (``RULE_REASONS``, those of ``benchmarks.study.analysis.stopping``), an interim
+the stopping rule's reasons (``benchmarks.study.analysis.RULE_REASONS``), an interim
 state otherwise (a study paused by its time budget or a ``--max-branches`` cap has not reached its rule), and
 which command makes the file while there is none.
 """
@@ -16,13 +16,12 @@ import json
 import subprocess
 from pathlib import Path
 
+from benchmarks.study.analysis import stopped_by_rule
 from benchmarks.study.numbers import p_value as _p
 from benchmarks.study.numbers import pct as _pct
 from benchmarks.study.numbers import pts as _pts
 
 PRIMARY_COMMAND = "prefcvae study --protocol benchmarks/protocols/primary.toml --out results/study-primary"
-# how the reasons of benchmarks.study.analysis.stopping begin: the study's own stopping rule
-RULE_REASONS = ("interval half-width", "group-sequential boundary", "last look reached", "errored pairs")
 
 
 def _interval(row: dict) -> str:
@@ -31,21 +30,27 @@ def _interval(row: dict) -> str:
     return f"{_pts(row['difference'])} [{_pts(row.get('ci_low'))}, {_pts(row.get('ci_high'))}]"
 
 
-def _verdict(row: dict) -> str:
-    """What one K's interval shows, in words."""
+def _verdict(row: dict, final: bool = True) -> str:
+    """What one K's interval shows, in words. Before the stopping rule ends the study an interval that
+    leaves out 0 is only nominal: the study looks at its data after every chunk, and only its
+    group-sequential boundary (``z`` against ``boundary_z`` at a look) holds the error rate."""
     lo, hi = row.get("ci_low"), row.get("ci_high")
     if lo is None or hi is None:
         return "no interval yet"
-    if hi < 0:
-        return "fewer at-fault collisions with controlled futures"
-    if lo > 0:
-        return "more at-fault collisions with controlled futures"
+    if hi < 0 or lo > 0:
+        words = f"{'fewer' if hi < 0 else 'more'} at-fault collisions with controlled futures"
+        if final:
+            return words
+        z, bound = row.get("z"), row.get("boundary_z")
+        against = (f": |z| {abs(z):.2f} against its boundary {bound:.2f} at this look" if z is not None and bound
+                   else ", before the stopping rule's first look")
+        return f"nominally {words}, which an interim interval does not establish{against}"
     return f"no difference shown; the interval rules out differences beyond {100 * max(-lo, hi):.1f} points"
 
 
 def _final(row: dict) -> bool:
     """Whether the study stopped by its own rule (not paused by a budget, a cap or a report-only rewrite)."""
-    return str(row.get("stopped_because") or "").startswith(RULE_REASONS)
+    return stopped_by_rule(row.get("stopped_because"))
 
 
 def _stopped(row: dict) -> str:
@@ -80,14 +85,14 @@ def answer(results: dict | None) -> str:
         line = (f"- **K = {k}**: planning against {k} controlled futures, the ego collided at fault in "
                 f"{_pct(r.get('controlled_rate'))} of branches, against {_pct(r.get('random_rate'))} with {k} random "
                 f"futures: {_interval(r)} points (95 % CI), {_p_is(r.get('p'))}{_holm(r)}, "
-                f"{r.get('n_pairs', 0):,} pairs; {_verdict(r)}.")
+                f"{r.get('n_pairs', 0):,} pairs; {_verdict(r, _final(r))}.")
         m = matched.get(k)
         if m is not None and m.get("difference") is not None:
             extrapolated = ", extrapolated beyond random's speeds" if m.get("bracketed") is False else ""
             line += (f" At equal caution (random's rate at controlled's mean speed, "
                      f"{m['controlled_speed']:.1f} m/s{extrapolated}: "
                      f"{_pct(m.get('random_rate_at_controlled_speed'))}) the "
-                     f"difference is {_interval(m)} points; {_verdict(m)}.")
+                     f"difference is {_interval(m)} points; {_verdict(m, _final(r))}.")
         out.append(line)
     out += ["", "| K | pairs | controlled | random | controlled − random, points [95 % CI] | p | p (Holm) | "
             "at equal caution, points [95 % CI] | stopped because |", "|---:|---:|---:|---:|---|---:|---:|---|---|"]
