@@ -131,3 +131,18 @@ def test_a_road_of_another_class_keeps_its_own():
     road = OwnRoad(network=RoadNetwork.straight_road_network(3))
     highway_fast_road.install(road)
     assert type(road) is OwnRoad and type(road.network) is FastRoadNetwork
+
+
+def test_the_speed_benchmark_times_the_librarys_road_in_the_same_run(tmp_path):
+    import json
+
+    from benchmarks.speed import __main__ as speed
+    from docs.gen.tables_speed import fast_road
+
+    out = tmp_path / "road.json"
+    assert speed.main(["sim", "--scenarios", "cut-in", "--steps", "5", "--repeats", "1", "--road-baseline",
+                       "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())
+    timed = [r for r in rows if r.get("steps_per_s_library_road")]
+    assert len(timed) == 1 and timed[0]["observation"] and timed[0]["ratio_vs_library_road"] > 0
+    assert fast_road(rows).splitlines()[2].startswith("| cut-in | ")
