@@ -20,6 +20,7 @@ from benchmarks.study.numbers import num
 from benchmarks.study.numbers import p_value as _p
 from benchmarks.study.numbers import pct as _pct
 from benchmarks.study.numbers import pts as _pts
+from benchmarks.study.stats import wilson_interval
 
 from .figures import RESULTS, site_path
 
@@ -191,12 +192,13 @@ def discordance_markdown(results_dir: Path = RESULTS) -> str:
     env = " ".join(f"{k}={v}" for k, v in (r.get("other_cpu_path") or {}).items())
 
     def row(name: str, s: dict) -> str:
-        return f"| {name} | {s['pairs']} | {s['discordant']} | {_pct(s['share'])} |"
+        lo, hi = wilson_interval(s["discordant"], s["pairs"]) if s["pairs"] else (None, None)
+        return f"| {name} | {s['pairs']} | {s['discordant']} | {_pct(s['share'])} [{_pct(lo)}, {_pct(hi)}] |"
 
     flip = r["branch_outcomes_flipped"]
     out = [f"`{discordance_command(r)}`: `controlled` against `random` at K = {r['k']} on `{r['scenario']}`, "
            f"{r['episodes']} episode seeds of {r['duration_s']:g} s.", "",
-           "| design | pairs | discordant pairs | share |", "|---|---:|---:|---:|",
+           "| design | pairs | discordant pairs | share [95 % Wilson interval] |", "|---|---:|---:|---:|",
            row(f"whole episodes ({r['duration_s']:g} s)", r["whole_episodes"]),
            row("event branches", r["branches_default"]),
            row(f"event branches, `{env}`", r["branches_other_cpu_path"]), "",
