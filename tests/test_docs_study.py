@@ -168,7 +168,8 @@ def test_the_discordance_section_gives_the_command_that_made_its_file(tmp_path):
     text = study.discordance_markdown(tmp_path)
     assert ("`python -m benchmarks.research.discordance --scenario braking --k 3 --episodes 10 --duration 20 "
             "--out results/discordance`") in text
-    assert "| whole episodes (20 s) | 10 | 3 | 30.0 % |" in text and "| event branches | 24 | 2 | 8.3 % |" in text
+    assert "| whole episodes (20 s) | 10 | 3 | 30.0 % [10.8 %, 60.3 %] |" in text  # with its Wilson interval
+    assert "| event branches | 24 | 2 | 8.3 % [2.3 %, 25.8 %] |" in text
     assert "`MKL_CBWR=SSE4_2`" in text and "1 of 48 (2.1 %)" in text and "![" not in text
 
 
