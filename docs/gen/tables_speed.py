@@ -19,25 +19,25 @@ def _variant(name: str) -> str | None:
     return None if _BASELINE.match(name) else _REVISION_TAG.sub("", name)
 
 
+def _against_baseline(rows: list, baseline: str, columns: tuple[str, str, str]) -> str:
+    """``benchmarks.speed sim``'s rows that timed ``baseline`` in the same run: steps/s, the baseline's, ratio."""
+    out = [f"| scenario | {' | '.join(columns)} |", "|---|---:|---:|---:|"]
+    for r in rows:
+        if r.get(f"steps_per_s_{baseline}") is not None:
+            out.append(f"| {r['scenario']} | {r['steps_per_s']} | {r[f'steps_per_s_{baseline}']} | "
+                       f"{r[f'ratio_vs_{baseline}']:.2f} |")
+    return "\n".join(out) + "\n"
+
+
 def sublane(rows: list) -> str:
     """``benchmarks.speed sim --sublane-baseline``: SUMO steps/s with and without the sublane model."""
-    out = ["| scenario | steps/s, sublane model | steps/s, without | ratio |", "|---|---:|---:|---:|"]
-    for r in rows:
-        if r.get("steps_per_s_without_sublane") is not None:
-            out.append(f"| {r['scenario']} | {r['steps_per_s']} | {r['steps_per_s_without_sublane']} | "
-                       f"{r['ratio_vs_without_sublane']:.2f} |")
-    return "\n".join(out) + "\n"
+    return _against_baseline(rows, "without_sublane", ("steps/s, sublane model", "steps/s, without", "ratio"))
 
 
 def fast_road(rows: list) -> str:
-    """``benchmarks.speed sim --road-baseline``: highway-env steps/s on sim.highway_fast_road's road and on the
-    library's own, with the observation, in the same run."""
-    out = ["| scenario | vehicles | steps/s, fast road | steps/s, highway-env's road | speed-up |", "|---|---:|---:|---:|---:|"]
-    for r in rows:
-        if r.get("steps_per_s_library_road") is not None:
-            out.append(f"| {r['scenario']} | {r['vehicles']:g} | {r['steps_per_s']} | {r['steps_per_s_library_road']} | "
-                       f"{r['ratio_vs_library_road']:.2f}× |")
-    return "\n".join(out) + "\n"
+    """``benchmarks.speed sim --road-baseline``: highway-env steps/s with the observation on
+    sim.highway_fast_road's road and on the library's own, in the same run."""
+    return _against_baseline(rows, "library_road", ("steps/s, fast road", "steps/s, highway-env's road", "speed-up"))
 
 
 def mpc_recorded(rows: list) -> str:
