@@ -14,6 +14,7 @@ import pytest
 from benchmarks import cli
 from benchmarks.engine.store import read_jsonl
 from benchmarks.study.compare import differences
+from benchmarks.study.figures import MIN_PAIRS
 from benchmarks.study.runner import STORE
 from benchmarks.study.stats import (
     mcnemar_detectable,
@@ -212,6 +213,13 @@ def test_a_protocol_runs_end_to_end(tiny_study):
         expected.add("at_fault_by_criticality.png")
     if any(a["mean_min_ade_m"] is not None for a in res["coverage"]["arms"].values()):
         expected.add("coverage_vs_safety.png")
+    prog = res["progress"]  # the primary comparison as the run grew: its last point is the whole run
+    assert prog["looks"] == res["plan"]["looks"] and prog["ci_half_width"] == 0.01
+    last = max(prog["points"], key=lambda x: x["episodes"])
+    assert (last["n_pairs"], last["difference"], last["ci_low"]) == (prim["n_pairs"], prim["difference"], prim["ci_low"])
+    assert [x["n_pairs"] for x in prog["points"]] == sorted(x["n_pairs"] for x in prog["points"])
+    if any(x["n_pairs"] >= MIN_PAIRS for x in prog["points"]):
+        expected.add("progress.png")
     assert "at_fault_by_criticality.png" in expected  # every branch forked at an event: its criticality is known
     assert {p.name for p in out.glob("*.png")} == expected
     assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in out.glob("*.png"))
@@ -423,3 +431,14 @@ def test_throughput_splits_the_time_by_part_and_by_arm():
     left = throughput(rows, {"looks": [10, 20]}, main_branches=2)
     assert left["to_last_look_branches"] == 18
     assert left["to_last_look_core_hours"] == pytest.approx(18 / tp["branches_per_core_hour"], abs=0.05)
+
+
+def test_the_progress_figure_draws_both_k_from_the_first_pairs_it_trusts(tmp_path):
+    from benchmarks.study.figures import _progress
+
+    points = [{"k": k, "episodes": e, "n_pairs": 10 * e, "difference": -0.02, "ci_low": -0.02 - 1 / e,
+               "ci_high": -0.02 + 1 / e} for k in (3, 5) for e in range(1, 60)]
+    path = _progress({"progress": {"ci_half_width": 0.01, "looks": [300, 600], "points": points}}, tmp_path)
+    assert path == tmp_path / "progress.png" and path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    few = [p for p in points if p["n_pairs"] < MIN_PAIRS]
+    assert _progress({"progress": {"ci_half_width": 0.01, "looks": [], "points": few}}, tmp_path / "none") is None

@@ -110,6 +110,31 @@ def primary(proto: Protocol, plan: dict, rows: list[dict]) -> list[dict]:
     return out
 
 
+def progress(proto: Protocol, plan: dict, rows: list[dict], points: int = 40) -> dict:
+    """How each primary comparison's difference and interval moved as the main run grew: ``points``, at up
+    to ``points`` episode counts, one row per count and hypothesis on the branches of the first that many
+    episode seeds; with the stopping rule's ``ci_half_width`` and ``looks`` (in branches)."""
+    scen, ep = plan["qualified"], proto.endpoints["primary"]
+    main = _ok(rows)
+    episodes = sorted({r["episode"] for r in main})
+    result = {"ci_half_width": float(proto.stopping["ci_half_width"]), "looks": plan.get("looks") or [], "points": []}
+    if not episodes or not scen:
+        return result
+    counts = sorted({int(c) for c in np.linspace(1, len(episodes), min(points, len(episodes))).round()})
+    out = result["points"]
+    for h in proto.hypotheses:
+        both = matched(main, h.a, h.b, scen)
+        for c in counts:
+            below = episodes[c - 1]
+            strata = {s: ([bool(x[ep]) for x, _ in sel], [bool(y[ep]) for _, y in sel])
+                      for s in scen if (sel := [(x, y) for x, y in both if x["scenario"] == s and x["episode"] <= below])}
+            if strata:
+                t = stats.stratified_paired_binary(strata)
+                out.append({"hypothesis": h.name, "k": h.k, "episodes": c, "n_pairs": t["n_pairs"],
+                            "difference": t["difference"], "ci_low": t["ci_low"], "ci_high": t["ci_high"]})
+    return result
+
+
 # how the reasons of :func:`stopping` begin: a study stopped by its own rule (not paused by a budget or a cap)
 RULE_REASONS = ("interval half-width", "group-sequential boundary", "last look reached", "errored pairs")
 
@@ -290,7 +315,8 @@ def analyse(proto: Protocol, plan: dict, rows: list[dict], reason: str | None) -
             "question": proto.question, "plan": plan, "branches": errors["branches"], "errors": errors,
             "stopped_because": stop, "primary": prim, "speed_matched": speed_matched(proto, plan, main),
             "paired": paired, "arms": arms, "by_criticality": by_criticality(proto, plan, main),
-            "coverage": coverage(proto, plan, main), "throughput": throughput(rows, plan, errors["branches"])}
+            "coverage": coverage(proto, plan, main), "progress": progress(proto, plan, rows),
+            "throughput": throughput(rows, plan, errors["branches"])}
 
 
 def write(proto: Protocol, plan: dict, rows: list[dict], out: Path, reason: str | None) -> dict:

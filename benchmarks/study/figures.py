@@ -5,7 +5,9 @@
 * ``at_fault_by_criticality.png``: each arm's at-fault rate per criticality band at the fork;
 * ``coverage_vs_safety.png``: each arm's in-loop minADE of the event vehicle against its at-fault rate;
 * ``safety_vs_speed.png``: each arm's at-fault rate against its mean speed (random at several speed
-  factors traces random's frontier; the oracle is the ideal corner).
+  factors traces random's frontier; the oracle is the ideal corner);
+* ``progress.png``: each primary difference and its interval as the main run grew, and the interval's
+  half-width against the stopping rule's target, with the looks.
 """
 
 from __future__ import annotations
@@ -154,10 +156,47 @@ def _label_points(ax, fig, points: list[tuple[str, float, float, str]]) -> None:
                     arrowprops={"arrowstyle": "-", "color": color, "lw": 0.5} if abs(dy) > 4 else None)
 
 
+MIN_PAIRS = 50  # the progress figure starts here: the first few pairs' intervals would set its scale
+
+
+def _progress(results: dict, out: Path) -> Path | None:
+    prog = results.get("progress") or {}
+    points = [p for p in prog.get("points") or [] if p["n_pairs"] >= MIN_PAIRS]
+    if not points:
+        return None
+    plt = _plt()
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 3.8))
+    for (k, color) in zip(sorted({p["k"] for p in points}), ("tab:blue", "tab:purple", "tab:orange")):
+        rows = [p for p in points if p["k"] == k and p["ci_low"] is not None and p["n_pairs"] >= MIN_PAIRS]
+        n = np.array([p["n_pairs"] for p in rows])
+        d, lo, hi = (np.array([p[f] for p in rows]) for f in ("difference", "ci_low", "ci_high"))
+        left.plot(n, d, color=color, label=f"K = {k}")
+        left.fill_between(n, lo, hi, color=color, alpha=0.15)
+        right.plot(n, (hi - lo) / 2, color=color, label=f"K = {k}")
+    left.axhline(0.0, color="grey", lw=0.8)
+    left.set(xlabel="paired branches", ylabel="at fault, controlled - random", xlim=(0, None),
+             title="the primary difference and its 95 % interval")
+    right.axhline(prog["ci_half_width"], color="black", ls="--", lw=0.8, label="the stopping rule's target")
+    for j, look in enumerate(prog.get("looks") or []):
+        for ax in (left, right):
+            ax.axvline(look, color="grey", ls=":", lw=0.8, label="looks" if (j == 0 and ax is right) else None)
+    right.set(xlabel="paired branches", ylabel="interval half-width", title="the interval against its target",
+              ylim=(0, None), xlim=(0, None))
+    for ax in (left, right):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = out / "progress.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def write_all(results: dict, out: Path) -> list[Path]:
     """Write every figure the results can fill; returns their paths (a figure without data is not written)."""
     made = [_forest(results, out), _criticality(results, out),
             _scatter(results, out, "min_ade", "coverage_vs_safety.png",
                      "in-loop minADE of the event's vehicle (m): the K futures the planner used vs its path"),
-            _scatter(results, out, "mean_speed_mean", "safety_vs_speed.png", "mean speed in the branch (m/s)")]
+            _scatter(results, out, "mean_speed_mean", "safety_vs_speed.png", "mean speed in the branch (m/s)"),
+            _progress(results, out)]
     return [p for p in made if p is not None]

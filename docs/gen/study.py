@@ -27,7 +27,7 @@ from .figures import RESULTS, site_path
 STUDY = "study-primary"
 STUDY_COMMAND = f"prefcvae study --protocol benchmarks/protocols/primary.toml --out results/{STUDY}"
 DISCORDANCE = "discordance"
-DISCORDANCE_ARGS = {"scenario": "braking", "k": 3, "episodes": 10, "duration": 20, "seed": 0}
+DISCORDANCE_ARGS = {"scenario": "braking", "k": 3, "episodes": 40, "duration": 20, "seed": 0}
 STUDY_FIGURES = (
     ("forest.png", "paired differences, controlled minus random (and the secondary cells), per scenario and "
                    "pooled, for at-fault collisions and TIT, with 95 % intervals"),
@@ -35,6 +35,8 @@ STUDY_FIGURES = (
     ("coverage_vs_safety.png", "each arm's in-loop minADE of the event vehicle against its at-fault rate"),
     ("safety_vs_speed.png", "each arm's at-fault rate against its mean speed: random at two speed factors "
                             "traces its frontier, the oracle is the ideal corner"),
+    ("progress.png", "each primary difference and its 95 % interval as the main run grew, and the interval's "
+                     "half-width against the stopping rule's target, with the looks"),
 )
 
 
