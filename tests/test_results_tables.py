@@ -188,8 +188,12 @@ def test_every_manifest_entry_has_its_fields_and_files():
 
 def test_results_and_figures_stay_small_and_episode_stores_compressed():
     files = _result_files()
-    assert sum(p.stat().st_size for p in files) < 10e6
     assert not [p for p in files if p.name.endswith(".jsonl")], "compress episode stores (.jsonl.gz)"
+    stores = [p for p in files if p.name.endswith(".jsonl.gz")]
+    assert sum(p.stat().st_size for p in files if p not in stores) < 10e6
+    # the stores are the runs' own record (a study's grows by about 2 kB a branch: the primary study's rule
+    # allows 3,869 branches, about 8 MB): each within its own bound, not in the results' budget
+    assert all(p.stat().st_size < 15e6 for p in stores) and sum(p.stat().st_size for p in stores) < 20e6
 
 
 def test_the_readme_links_and_images_resolve():
