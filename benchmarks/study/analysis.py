@@ -12,16 +12,13 @@ mean difference). The primary p values are Holm-adjusted over the protocol's hyp
 
 from __future__ import annotations
 
-import json
 from collections import defaultdict
-from pathlib import Path
 
 import numpy as np
 from scipy import stats as sps
 
 from benchmarks.study import sequential, stats
 from benchmarks.study.protocol import Protocol
-from common import atomic
 
 POOLED = "pooled"
 
@@ -317,14 +314,3 @@ def analyse(proto: Protocol, plan: dict, rows: list[dict], reason: str | None) -
             "paired": paired, "arms": arms, "by_criticality": by_criticality(proto, plan, main),
             "coverage": coverage(proto, plan, main), "progress": progress(proto, plan, rows),
             "throughput": throughput(rows, plan, errors["branches"])}
-
-
-def write(proto: Protocol, plan: dict, rows: list[dict], out: Path, reason: str | None) -> dict:
-    """Analyse and write results.json, results.md and the figures; returns the results."""
-    from benchmarks.study import figures, study_report
-
-    results = analyse(proto, plan, rows, reason)
-    atomic.write_text(out / "results.json", json.dumps(results, indent=2, default=str))
-    atomic.write_text(out / "results.md", study_report.markdown(results))
-    figures.write_all(results, out)
-    return results

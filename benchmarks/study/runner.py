@@ -34,7 +34,7 @@ from benchmarks.engine.episode import episode_seed
 from benchmarks.engine.runs import CHECKPOINT_DIR, branch_hash, task_solvers
 from benchmarks.engine.store import open_store, read_jsonl, task_of
 from benchmarks.engine.workers import run_all
-from benchmarks.study import analysis, sequential
+from benchmarks.study import analysis, figures, sequential, study_report
 from benchmarks.study.protocol import Protocol
 from benchmarks.study.stats import paired_binary
 from common import atomic
@@ -148,6 +148,15 @@ def _run_tasks(todo: list[BranchTask], out: Path, workers: int, ray_address: str
     return _rows(out), bool(pending)
 
 
+def _write_report(proto: Protocol, plan: dict, rows: list[dict], out: Path, reason: str | None) -> dict:
+    """Analyse the rows and write results.json, results.md and the figures; returns the results."""
+    results = analysis.analyse(proto, plan, rows, reason)
+    atomic.write_text(out / "results.json", json.dumps(results, indent=2, default=str))
+    atomic.write_text(out / "results.md", study_report.markdown(results))
+    figures.write_all(results, out)
+    return results
+
+
 def _say(text: str) -> None:
     print(f"prefcvae study: {text}", file=sys.stderr)
 
@@ -167,7 +176,7 @@ def run(proto: Protocol, out: Path, workers: int = 2, ray_address: str | None = 
     if report_only:
         if plan is None:
             raise InputError(f"{out}: no plan.json: the study has not run its pilot yet")
-        return analysis.write(proto, plan, _rows(out), out, None)  # the stopping rule's own verdict, or none yet
+        return _write_report(proto, plan, _rows(out), out, None)  # the stopping rule's own verdict, or none yet
 
     def chunk(phase: str, scenarios: list[str], episodes: range) -> tuple[list[dict], bool]:
         return _run_tasks(tasks(proto, phase, scenarios, episodes), out, workers, ray_address, progress)
@@ -185,7 +194,7 @@ def run(proto: Protocol, out: Path, workers: int = 2, ray_address: str | None = 
         return None
     if not plan["qualified"]:
         _say("no candidate scenario qualified: nothing to run (see plan.json)")
-        return analysis.write(proto, plan, _rows(out), out, "no scenario qualified")
+        return _write_report(proto, plan, _rows(out), out, "no scenario qualified")
     per_chunk = int(proto.stopping["chunk_episodes"])
     rows = _rows(out)
 
@@ -213,9 +222,9 @@ def run(proto: Protocol, out: Path, workers: int = 2, ray_address: str | None = 
         reason = verdict["stopped_because"] or capped(n)
         if reason is None and time.perf_counter() - last_report >= report_cost / REPORT_SHARE:
             t_report = time.perf_counter()
-            analysis.write(proto, plan, rows, out, None)
+            _write_report(proto, plan, rows, out, None)
             last_report = time.perf_counter()
             report_cost = last_report - t_report
-    results = analysis.write(proto, plan, rows, out, reason)
+    results = _write_report(proto, plan, rows, out, reason)
     _say(f"stopped: {reason}; {results['branches']} main branches in {time.perf_counter() - t0:.0f} s -> {out}/results.md")
     return results
