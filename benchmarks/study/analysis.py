@@ -118,17 +118,13 @@ def progress(proto: Protocol, plan: dict, rows: list[dict], points: int = 40) ->
     if not episodes or not scen:
         return result
     counts = sorted({int(c) for c in np.linspace(1, len(episodes), min(points, len(episodes))).round()})
-    out = result["points"]
     for h in proto.hypotheses:
-        both = matched(main, h.a, h.b, scen)
-        for c in counts:
-            below = episodes[c - 1]
-            strata = {s: ([bool(x[ep]) for x, _ in sel], [bool(y[ep]) for _, y in sel])
-                      for s in scen if (sel := [(x, y) for x, y in both if x["scenario"] == s and x["episode"] <= below])}
-            if strata:
-                t = stats.stratified_paired_binary(strata)
-                out.append({"hypothesis": h.name, "k": h.k, "episodes": c, "n_pairs": t["n_pairs"],
-                            "difference": t["difference"], "ci_low": t["ci_low"], "ci_high": t["ci_high"]})
+        arms = [r for r in main if r.get("arm") in (h.a, h.b)]
+        for c in counts:  # the primary's own comparison, on the first c episode seeds
+            t = binary([r for r in arms if r["episode"] <= episodes[c - 1]], h.a, h.b, scen, ep)
+            if t["n_pairs"]:
+                result["points"].append({"hypothesis": h.name, "k": h.k, "episodes": c, "n_pairs": t["n_pairs"],
+                                         "difference": t["difference"], "ci_low": t["ci_low"], "ci_high": t["ci_high"]})
     return result
 
 
@@ -252,18 +248,21 @@ def throughput(rows: list[dict], study_plan: dict | None = None, main_branches: 
     sim_s = sum(r.get("sim_s") or 0.0 for r in br)
     pred = sum(r["predict_s"] if "predict_s" in r else sum(r.get("predict_ms") or []) / 1e3 for r in br)
     plan = sum(r["plan_s"] if "plan_s" in r else sum(r.get("solve_ms") or []) / 1e3 for r in br)
-    arms_s = sum(r.get("wall_s") or 0.0 for r in br)
+    by_arm: dict[str, float] = defaultdict(float)
+    for r in br:
+        by_arm[r.get("arm")] += r.get("wall_s") or 0.0
+    arms_s = sum(by_arm.values())
+    rate = len(branches) / (wall / 3600) if wall else None
 
     def share(x: float) -> float | None:
         return round(x / arms_s, 3) if arms_s else None
     return {"branches": len(branches), "tasks": len(tasks), "core_hours": round(wall / 3600, 3),
-            "branches_per_core_hour": round(len(branches) / (wall / 3600), 1) if wall else None,
+            "branches_per_core_hour": round(rate, 1) if rate else None,
             "share_simulator": share(sim_s), "share_predictor": share(pred), "share_planner": share(plan),
             "share_other": share(arms_s - sim_s - pred - plan) if arms_s else None,
-            "share_by_arm": dict(sorted(((a, share(sum(r.get("wall_s") or 0.0 for r in br if r.get("arm") == a)))
-                                         for a in {r.get("arm") for r in br}), key=lambda x: -(x[1] or 0.0))),
+            "share_by_arm": {a: share(t) for a, t in sorted(by_arm.items(), key=lambda x: -x[1])},
             "share_prefix": round(1.0 - arms_s / wall, 3) if wall else None,
-            **_to_last_look(study_plan, main_branches, len(branches) / (wall / 3600) if wall else None)}
+            **_to_last_look(study_plan, main_branches, rate)}
 
 
 def _to_last_look(plan: dict | None, main_branches: int, per_core_hour: float | None) -> dict:

@@ -166,8 +166,8 @@ def _progress(results: dict, out: Path) -> Path | None:
         return None
     plt = _plt()
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 3.8))
-    for (k, color) in zip(sorted({p["k"] for p in points}), ("tab:blue", "tab:purple", "tab:orange")):
-        rows = [p for p in points if p["k"] == k and p["ci_low"] is not None and p["n_pairs"] >= MIN_PAIRS]
+    for k, color in zip(sorted({p["k"] for p in points}), ("tab:blue", "tab:purple", "tab:orange")):
+        rows = [p for p in points if p["k"] == k and p["ci_low"] is not None]
         n = np.array([p["n_pairs"] for p in rows])
         d, lo, hi = (np.array([p[f] for p in rows]) for f in ("difference", "ci_low", "ci_high"))
         left.plot(n, d, color=color, label=f"K = {k}")

@@ -158,16 +158,17 @@ def study_markdown(results_dir: Path = RESULTS) -> str:
         out += ["#### The arms", "", *_arms(results["arms"], (results.get("coverage") or {}).get("arms") or {}), ""]
     tp = results.get("throughput") or {}
     if tp.get("branches"):
-        costliest = next(iter((tp.get("share_by_arm") or {}).items()), None)
-        out += [f"Throughput: {tp['branches']:,} branches in {tp.get('core_hours')} core-hours, "
+        said = [f"Throughput: {tp['branches']:,} branches in {tp.get('core_hours')} core-hours, "
                 f"{tp.get('branches_per_core_hour')} branches per core-hour; of the arms' time, the simulator "
                 f"{_pct(tp.get('share_simulator'))}, the predictor {_pct(tp.get('share_predictor'))}, the planner "
-                f"{_pct(tp.get('share_planner'))}, the rest {_pct(tp.get('share_other'))} (pilot included)."
-                + (f" The costliest arm is `{costliest[0]}`, with {_pct(costliest[1])} of the arms' time."
-                   if costliest else "")
-                + (f" To the stopping rule's last look: {tp['to_last_look_branches']:,} main branches, about "
-                   f"{tp.get('to_last_look_core_hours')} core-hours at this rate." if tp.get("to_last_look_branches") else ""),
-                ""]
+                f"{_pct(tp.get('share_planner'))}, the rest {_pct(tp.get('share_other'))} (pilot included)."]
+        costliest = next(iter((tp.get("share_by_arm") or {}).items()), None)
+        if costliest:
+            said.append(f"The costliest arm is `{costliest[0]}`, with {_pct(costliest[1])} of the arms' time.")
+        if tp.get("to_last_look_branches"):
+            said.append(f"To the stopping rule's last look: {tp['to_last_look_branches']:,} main branches, about "
+                        f"{tp.get('to_last_look_core_hours')} core-hours at this rate.")
+        out += [" ".join(said), ""]
     figures = [f for f in (_figure(results_dir, STUDY, n, alt) for n, alt in STUDY_FIGURES) if f]
     out += [x for f in figures for x in (f, "")]
     return "\n".join(out).rstrip() + "\n"

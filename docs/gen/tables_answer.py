@@ -107,8 +107,6 @@ def answer(results: dict | None) -> str:
     return "\n".join(out) + "\n"
 
 
-
-
 def _holm(row: dict) -> str:
     """`` (Holm 0.824)``: the p value adjusted over the primary comparisons, where the file has it."""
     return "" if row.get("p_holm") is None else f" (Holm {_p(row['p_holm'])})"
