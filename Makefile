@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# controlled vs random on two hard scenarios, ~3 min on 2 cores (`prefcvae bench --preset full`: every mode)
+# controlled vs random on two hard scenarios, about a minute on 2 cores (`prefcvae bench --preset full`: every mode)
 bench: $(STAMP)
 	$(BIN)/prefcvae bench --out runs/bench
 
